@@ -65,3 +65,32 @@ def test_algebraic_loop_is_detected():
     with pytest.raises(ParameterError, match="algebraic loop through a, b"):
         compose("ring", [a, b], [Connection("a.u", "b.y"), Connection("b.u", "a.y")],
                 external=["a.r", "b.r"])
+
+
+def test_merged_step_evaluates_a_feedthrough_block_once_and_agrees():
+    """The composed step calls the controller's output and update as one Function with common
+    subexpressions merged: its results equal the separate output and update Functions."""
+    loop = compose("loop", [_integrator(), _gain()], LOOP, external=["ctrl.r"])
+    p = loop.default_parameters()
+    x_next, y = loop.info["step"](np.array([0.3]), 1.0, p)
+    assert float(x_next) == pytest.approx(0.3 + 0.1 * 2.0 * 0.7, rel=1e-15)
+    assert np.asarray(y).ravel() == pytest.approx([0.3, 2.0 * 0.7], rel=1e-15)
+
+
+def test_buffered_call_equals_the_function_call():
+    """BufferedCall writes into preallocated arrays exactly what the Function returns, and
+    rejects an argument of the wrong shape by name."""
+    from itsense_cosim.cosim.codegen import BufferedCall
+
+    x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 2)
+    fn = ca.Function("f", [x, p], [ca.mtimes(x, p.T), ca.sin(x) * p[0]], ["x", "p"],
+                     ["outer", "scaled"])
+    call = BufferedCall(fn)
+    for xv, pv in ((np.array([1.0, 2.0, 3.0]), np.array([0.5, -1.0])),
+                   (np.array([-1.0, 0.0, 4.0]), np.array([2.0, 3.0]))):
+        outer, scaled = call(xv, pv)
+        want = fn(xv, pv)
+        np.testing.assert_array_equal(outer, np.asarray(want[0]))
+        np.testing.assert_array_equal(scaled, np.asarray(want[1]))
+    with pytest.raises(ParameterError, match="'p'"):
+        call(np.zeros(3), np.zeros(3))

@@ -52,16 +52,18 @@ def fused_run(loop: Loop, duration: float, chunk: int = CHUNK_PERIODS):
         each period), ``n = duration / period``.
     """
     n = _periods(loop, duration)
-    fn = loop.chunk_function(chunk)
+    advance = loop.advance(chunk)
     noise = sensor_noise(loop, n)
-    x, xs, ys = loop.x0, [], []
+    xs = np.empty((n, loop.x0.size))
+    ys = np.empty((n, loop.block.output.nnz_out()))
+    x = loop.x0
     for start in range(0, n, chunk):
-        xc, yc = fn(x, noise[start:start + chunk].T, loop.p)
+        xc, yc = advance(x, noise[start:start + chunk].T, loop.p)
         take = min(chunk, n - start)
-        xs.append(np.asarray(xc)[:, :take])
-        ys.append(np.asarray(yc)[:, :take])
-        x = xs[-1][:, -1]
-    return np.hstack(xs).T, np.hstack(ys).T
+        xs[start:start + take] = xc[:, :take].T
+        ys[start:start + take] = yc[:, :take].T
+        x = xs[start + take - 1]
+    return xs, ys
 
 
 def loop_blocks(loop: Loop) -> dict:

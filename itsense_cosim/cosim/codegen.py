@@ -1,8 +1,13 @@
-"""CasADi Functions as compiled C, cached by a hash of the generated source.
+"""CasADi Functions as compiled C, cached by a hash of the generated source, and called on
+numpy arrays without conversions.
 
 The generated source is the key, so a changed model, option or CasADi version gives a new
 library and a second run with the same model compiles nothing. Without a C compiler the
 Function is returned as it is (CasADi's virtual machine) with a warning.
+
+:class:`BufferedCall` evaluates a Function straight into preallocated numpy arrays: for the
+runner's chunks of 500 periods, converting the DM results to numpy cost as much as the
+simulation itself.
 """
 
 import hashlib
@@ -14,8 +19,11 @@ import warnings
 from pathlib import Path
 
 import casadi as ca
+import numpy as np
 
-__all__ = ["compiled", "cache_dir"]
+from ..errors import ParameterError
+
+__all__ = ["compiled", "cache_dir", "BufferedCall"]
 
 _FLAGS = ("-O2", "-fPIC", "-shared")
 
@@ -64,3 +72,54 @@ def compiled(fn: ca.Function, flags=_FLAGS) -> ca.Function:
                 raise RuntimeError(f"compiling {fn.name()} failed:\n{proc.stderr[-2000:]}")
             os.replace(partial, lib)
     return ca.external(fn.name(), str(lib))
+
+
+class BufferedCall:
+    """``fn`` bound to numpy arrays it reads and writes in place.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        With dense inputs and outputs.
+
+    Notes
+    -----
+    Calling it copies the arguments into the input arrays, evaluates ``fn`` and returns the
+    output arrays (shaped as ``fn``'s outputs). They are overwritten by the next call: copy
+    what must outlive it.
+    """
+
+    def __init__(self, fn: ca.Function):
+        for i in range(fn.n_in()):
+            if not fn.sparsity_in(i).is_dense():
+                raise ParameterError(f"fn: input {fn.name_in(i)!r} of {fn.name()} is sparse; "
+                                     "expected dense inputs and outputs")
+        for i in range(fn.n_out()):
+            if not fn.sparsity_out(i).is_dense():
+                raise ParameterError(f"fn: output {fn.name_out(i)!r} of {fn.name()} is "
+                                     "sparse; expected dense inputs and outputs")
+        self.function = fn
+        self._buffer, self._trigger = fn.buffer()
+        # Column-major, as CasADi stores a dense matrix: the flat views share the memory.
+        self.inputs = [np.zeros(fn.size_in(i), order="F") for i in range(fn.n_in())]
+        self.outputs = [np.zeros(fn.size_out(i), order="F") for i in range(fn.n_out())]
+        for i, arr in enumerate(self.inputs):
+            self._buffer.set_arg(i, arr.reshape(-1, order="F"))
+        for i, arr in enumerate(self.outputs):
+            self._buffer.set_res(i, arr.reshape(-1, order="F"))
+
+    def __call__(self, *args):
+        """Evaluate on ``args`` (broadcast to the input shapes: a vector fills a column)."""
+        if len(args) != len(self.inputs):
+            raise ParameterError(f"{self.function.name()}: expected {len(self.inputs)} "
+                                 f"arguments, got {len(args)}")
+        for dst, src, i in zip(self.inputs, args, range(len(args)), strict=True):
+            src = np.asarray(src, dtype=float)
+            try:
+                dst[...] = src.reshape(dst.shape) if src.size == dst.size else src
+            except ValueError:
+                raise ParameterError(
+                    f"{self.function.name()}: argument {self.function.name_in(i)!r} has "
+                    f"shape {src.shape}, expected {dst.shape}") from None
+        self._trigger()
+        return tuple(self.outputs)

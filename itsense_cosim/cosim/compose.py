@@ -132,18 +132,21 @@ def compose(name: str, blocks, connections, external=()) -> Block:
                                   **{p.name: ca.MX.zeros(p.size) for p in b.inputs}})
             for port in b.outputs:
                 values[f"{b.name}.{port.name}"] = outs[port.name]
+    x_next = {}
     for b in order:
         if b.feedthrough:
             args = {"x": xs[b.name], "p": ps[b.name],
                     **{p.name: input_value(b, p) for p in b.inputs}}
-            outs = b.output.call(args)
+            outs = _merged_step(b).call(args)
             for port in b.outputs:
                 values[f"{b.name}.{port.name}"] = outs[port.name]
-    x_next = []
+            x_next[b.name] = outs["x_next"]
     for b in blocks:
-        args = {"x": xs[b.name], "p": ps[b.name],
-                **{p.name: input_value(b, p) for p in b.inputs}}
-        x_next.append(b.update.call(args)["x_next"])
+        if not b.feedthrough:
+            args = {"x": xs[b.name], "p": ps[b.name],
+                    **{p.name: input_value(b, p) for p in b.inputs}}
+            x_next[b.name] = b.update.call(args)["x_next"]
+    x_next = [x_next[b.name] for b in blocks]
 
     out_ports = [Port(f"{b.name}_{p.name}", p.size, p.unit, p.description, p.labels)
                  for b in blocks for p in b.outputs]
@@ -169,6 +172,27 @@ def compose(name: str, blocks, connections, external=()) -> Block:
     return Block(name, tuple(ext_ports), tuple(out_ports), states, params, output, update,
                  feedthrough=bool(external),
                  info={"blocks": [b.name for b in blocks], "step": step})
+
+
+def _merged_step(block: Block) -> ca.Function:
+    """``(x, inputs..., p) -> (outputs..., x_next)`` of a feedthrough block in one Function.
+
+    The output and update of a block read the same arguments and mostly compute the same
+    things (the controller's share 90 % of their work): inlined together and with common
+    subexpressions merged they cost about half of the two calls. Blocks with MX Functions
+    are joined in one call without the merge.
+    """
+    fns = (block.output, block.update)
+    names = [block.output.name_in(i) for i in range(block.output.n_in())]
+    kind = ca.SX if all(f.is_a("SXFunction") for f in fns) else ca.MX
+    args = {n: kind.sym(n, block.output.sparsity_in(i)) for i, n in enumerate(names)}
+    results = {**block.output.call(args), **block.update.call(args)}
+    out_names = [*block.output.name_out(), "x_next"]
+    exprs = [results[n] for n in out_names]
+    if kind is ca.SX:
+        exprs = ca.cse(exprs)
+    return ca.Function(f"{block.name}_step", [args[n] for n in names], exprs, names,
+                       out_names)
 
 
 def _prefixed(block_name, parameter):

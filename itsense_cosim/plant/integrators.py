@@ -116,11 +116,20 @@ def period_function(step: ca.Function, n_substeps: int) -> ca.Function:
     n = int(n_substeps)
     if n < 1 or n != n_substeps:
         raise ParameterError(f"n_substeps: expected an integer >= 1, got {n_substeps!r}")
-    folded = step.fold(n)
+    xs = ca.SX.sym("x", step.size1_in(0))
+    us = ca.SX.sym("u", step.size1_in(1))
+    ps = ca.SX.sym("p", step.size1_in(2))
+    # What depends on the parameters alone (the object's rotation, the links' inertia terms)
+    # is computed once per period instead of once per stage of every substep.
+    x_next, lifted, values = ca.extract_parametric(step(xs, us, ps), ps)
+    w = ca.vertcat(*lifted)
+    inner = ca.Function("substep", [xs, us, ps, w], [x_next], ["x", "u", "p", "w"], ["x_next"])
+    derived = ca.Function("step_constants", [ps], [ca.vertcat(*values)], ["p"], ["w"])
     x = ca.MX.sym("x", step.size1_in(0))
     u = ca.MX.sym("u", step.size1_in(1))
     p = ca.MX.sym("p", step.size1_in(2))
-    return ca.Function("period", [x, u, p], [folded(x, u, p)], ["x", "u", "p"], ["x_next"])
+    x_end = inner.fold(n)(x, u, p, derived(p))
+    return ca.Function("period", [x, u, p], [x_end], ["x", "u", "p"], ["x_next"])
 
 
 def _inputs(u, nu, n):

@@ -18,7 +18,7 @@ import pandas as pd
 
 from ..control.hybrid import build_hybrid_controller
 from ..cosim import Connection, compose
-from ..cosim.codegen import compiled
+from ..cosim.codegen import BufferedCall, compiled
 from ..errors import ScenarioError, SimulationError
 from ..geometry import Ellipsoid, Sphere
 from ..plant.block import plant_block
@@ -121,6 +121,7 @@ class Loop:
         self.columns = columns_for(self.block.outputs)
         self.noise_std = 1.0 if v["sensor"]["noise"] else 0.0
         self._chunks = {}
+        self._advance = {}
 
     def chunk_function(self, periods: int, flags=None) -> ca.Function:
         """The compiled Function advancing ``periods`` control periods per call:
@@ -132,9 +133,25 @@ class Loop:
             self._chunks[key] = _chunk(self.block, periods, key[1])
         return self._chunks[key]
 
+    def advance(self, periods: int) -> BufferedCall:
+        """:meth:`chunk_function` bound to numpy arrays: ``advance(x0, noise, p) -> (xs,
+        ys)``, arrays of shapes ``(nx, periods)`` and ``(ny, periods)`` that the next call
+        overwrites."""
+        if periods not in self._advance:
+            self._advance[periods] = BufferedCall(self.chunk_function(periods))
+        return self._advance[periods]
+
 
 def _chunk(block, periods, flags):
-    chunk = block.info["step"].mapaccum("loop_chunk", periods, ["x"], ["x_next"])
+    step = block.info["step"]
+    mapped = step.mapaccum("loop_periods", periods, ["x"], ["x_next"])
+    # The parameters are one column for the whole chunk, not one per period.
+    x = ca.MX.sym("x", step.sparsity_in("x"))
+    noise = ca.MX.sym("noise", step.size1_in(1), periods)
+    p = ca.MX.sym("p", step.sparsity_in("p"))
+    xs, ys = mapped(x, noise, ca.repmat(p, 1, periods))
+    chunk = ca.Function("loop_chunk", [x, noise, p], [xs, ys], ["x", "noise", "p"],
+                        ["x_next", "y"])
     return compiled(chunk) if flags is None else compiled(chunk, flags)
 
 
@@ -290,7 +307,7 @@ def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:
     tracker = Reconstruction(sc, dim=2 if loop.model.chain.is_planar else 3)
     strategy = exploration_strategy(loop, tracker)
     periods = strategy.chunk_periods
-    chunk = loop.chunk_function(periods)
+    advance = loop.advance(periods)
     noise = sensor_noise(loop, n_periods)
     n_rows = len(loop.columns)
     out = np.empty((n_periods, n_rows))
@@ -301,8 +318,7 @@ def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:
     started = time.perf_counter()
     done = 0
     while done < n_periods:
-        xs, ys = chunk(x, noise[done:done + periods].T, p)
-        xs, ys = np.asarray(xs), np.asarray(ys)
+        xs, ys = advance(x, noise[done:done + periods].T, p)
         take = min(periods, n_periods - done)
         block = ys[rows, :take].T
         bad = _first_bad(block, xs[:, :take], loop)
@@ -315,7 +331,7 @@ def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:
         out[done:done + take] = block
         tracker.update(block, loop.columns, (done + np.arange(take)) * loop.period)
         p = strategy.steer(p, block)
-        x = xs[:, take - 1]
+        x = xs[:, take - 1].copy()
         done += take
         if bar is not None:
             bar.update(take)
