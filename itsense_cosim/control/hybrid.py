@@ -2,13 +2,51 @@
 
 Each control period it locates the contact from the measured wrench by IT sensing, puts
 the constraint frame in the base frame through the finger's kinematics at the measured
-joint angles, and sums three torques: the normal-force law (eqs. 1-2), the position law in
-the tangent plane (eqs. 3-4) and, when enabled, the friction compensation (eq. 5).
+joint angles, and sums the torques of the normal-force law (eqs. 1-2), the position law in
+the constraint frame (eqs. 3-4) and, when enabled, the friction compensation (eq. 5) and
+its spin counterpart ``J_w^T (-q n)``, which cancels the IT-sensed spin torque ``q`` about
+the normal ``n`` through the fingertip's angular-velocity Jacobian ``J_w``. The two
+compensations are switched separately (``friction_compensation``, ``spin_compensation``):
+the spin torque exists only for a spatial finger with a soft contact patch, and keeping the
+switches apart lets a run measure what each one does; both share ``compensation_gain`` and
+``compensation_filter``, since the same positive-feedback argument bounds both.
+
+The exploratory motion ``delta`` is one of the paper's five positional degrees of freedom
+of the constraint frame, chosen by ``motion``:
+
+``0`` (slide)
+    a translation of the contact point along ``axis x n`` in the tangent plane at
+    ``tangential_speed``, mapped to the joints through the damped pseudo-inverse of the
+    3 x n contact-point Jacobian ``J`` (eq. 3): the tip slips over the object.
+``1`` (roll)
+    a rotation of the fingertip at ``roll_rate`` about the tangent axis ``t x n``
+    (``t = axis x n``) through the contact point, the turn that pure rolling would carry
+    along ``t``, with no translation of the contact point demanded, mapped through the
+    damped pseudo-inverse of the stacked 6 x n Jacobian ``[J; J_w]`` whose rotation rows are
+    weighted by ``roll_length``. The rotation error is the tangent part of the demanded
+    rotation less the measured one (``J_w`` times the change of the joint angles), so a spin
+    about the normal is never demanded back.
+
+    Pure rolling needs ``J dq = 0`` with a rotation: three equations in the n joint rates,
+    so with three joints on a fixed object it exists only where ``J`` is singular. Elsewhere
+    the roll is the least-squares compromise: the joint motion that turns the tip most per
+    slip, a rotation about the point of the chain's reachable rotation axes nearest the
+    contact, which slips by the distance from the contact to that point per radian. For two
+    parallel flexion joints those axes meet the flexion plane on the line through the two
+    joints, so the slip per radian is the contact's distance from that line: 57 mm at
+    sphere_3d's flexed posture, zero when a nearly straight finger presses its pad. There
+    ``J`` is singular along the line, so a slide along it has no first-order motion and can
+    stall, while the stacked Jacobian keeps full rank and the roll stays well posed.
+    Where that point lies beyond the contact from the object, the tip's material point slips
+    against ``t`` and the contact may travel against ``t`` too. In the flexion plane the
+    contact leaves a three-joint finger one motion, so there a roll and a slide follow the
+    same path, at a rate set by a rotation instead of a speed.
 
 It also runs the paper's experiment sequence (section 4): *approach* the object slowly
 along a given direction under position control, *press* once the sensor reports contact
 until the normal force has stayed near the desired value for a dwell time, then *explore*:
-move the target along the surface at the tangential speed while holding the normal force.
+move the target along the surface at the tangential speed (or turn the tip at the roll
+rate) while holding the normal force.
 """
 
 from dataclasses import dataclass
@@ -25,6 +63,7 @@ from .laws import (
     normal_force_error_torque,
     normal_force_torque,
     pid_update,
+    spin_compensation_torque,
     tangent_projector,
 )
 
@@ -74,7 +113,22 @@ def controller_parameters() -> tuple:
             "base, so the distal link trails the contact: pushed the other way it jams "
             "(sprag-slip) and vibrates")
           for c, d in zip(_XYZ, (0.0, 0.0, -1.0), strict=True)),
+        P("motion", "1", 0.0, 0.0, 1.0, "exploratory motion: 0 slides the contact point "
+          "along axis x n at tangential_speed, 1 rolls the fingertip about the tangent axis "
+          "perpendicular to it at roll_rate"),
+        P("roll_rate", "rad/s", 0.3, 0.0, 10.0, "rotation rate of the fingertip about the "
+          "tangent axis through the contact while rolling (motion = 1)"),
+        P("roll_length", "m", 0.02, 0.0, 1.0, "weight of the rotation rows of the stacked "
+          "Jacobian against its translation rows while rolling: a rotation error of 1 rad "
+          "counts as much as a slip of roll_length. Where the roll must slip s per radian "
+          "the position PID sees the fraction L^2 / (L^2 + s^2) of the rotation error (the "
+          "direction of the roll does not depend on L); twice the fingertip radius passes "
+          "all of it where the finger can roll and 11 % at sphere_3d's flexed posture "
+          "(s = 57 mm), which the integral still tracks", lower_inclusive=False),
         P("friction_compensation", "1", 0.0, 0.0, 1.0, "1 to add tau_f = J^T f_f (eq. 5)"),
+        P("spin_compensation", "1", 0.0, 0.0, 1.0, "1 to add J_w^T (-q n), which cancels "
+          "the IT-sensed spin torque q about the normal n (low-passed and scaled like the "
+          "friction compensation)"),
         P("compensation_gain", "1", 0.9, 0.0, 1.0, "fraction of the measured friction that is "
           "compensated: while the tip sticks the measured friction is the reaction to the "
           "applied force, so compensation is positive feedback of this gain, which must stay "
@@ -122,7 +176,8 @@ class HybridController:
         return np.asarray(self.initial_state(theta, tau, p)).ravel()
 
 
-def build_hybrid_controller(point_kinematics: ca.Function, tip, joint_stiffness, period: float,
+def build_hybrid_controller(point_kinematics: ca.Function, frame_kinematics: ca.Function, tip,
+                            joint_stiffness, period: float,
                             sensing_options: dict | None = None) -> HybridController:
     """Build the hybrid controller.
 
@@ -132,6 +187,10 @@ def build_hybrid_controller(point_kinematics: ca.Function, tip, joint_stiffness,
         ``(q, point_sensor) -> (position, jacobian)``: the base-frame position (m) of a point
         fixed in the sensor frame and its 3 x n Jacobian, for the controller's model of the
         finger at joint angles ``q`` (rad).
+    frame_kinematics : casadi.Function
+        ``q -> (rotation, angular_jacobian)``: the world-from-sensor rotation and the 3 x n
+        angular-velocity Jacobian (world frame) of the same model (the plant's
+        :attr:`~itsense_cosim.plant.finger.FingerModel.frame_jacobian`).
     tip : Surface
         The fingertip surface in the sensor frame, as the IT sensing assumes it.
     joint_stiffness : sequence of float
@@ -152,7 +211,7 @@ def build_hybrid_controller(point_kinematics: ca.Function, tip, joint_stiffness,
     stiffness = ca.DM(np.asarray(joint_stiffness, dtype=float))
     n = stiffness.numel()
     layout = (("phase", 1, "1"), ("dwell", 1, "s"), ("force_mean", 1, "N"), ("target", 3, "m"),
-              ("friction_mean", 3, "N"),
+              ("friction_mean", 3, "N"), ("spin_mean", 1, "N m"), ("roll_error", 3, "rad"),
               ("force_int", n, "N m s"), ("force_prev", n, "N m"), ("force_der", n, "N m/s"),
               ("pos_int", n, "rad s"), ("pos_prev", n, "rad"), ("pos_der", n, "rad/s"),
               ("theta_prev", n, "rad"), ("theta_rate", n, "rad/s"), ("tau_prev", n, "N m"),
@@ -169,15 +228,15 @@ def build_hybrid_controller(point_kinematics: ca.Function, tip, joint_stiffness,
 
     def frame(q):
         origin, _ = point_kinematics(q, ca.DM.zeros(3))
-        columns = [point_kinematics(q, ca.DM(np.eye(3)[:, i]))[0] - origin for i in range(3)]
-        return origin, ca.horzcat(*columns)
+        rotation, angular = frame_kinematics(q)
+        return origin, rotation, angular
 
     approach = ca.vertcat(*(P[f"approach_direction_{c}"] for c in _XYZ))
     approach = approach / ca.norm_2(approach)
     axis = ca.vertcat(*(P[f"explore_axis_{c}"] for c in _XYZ))
 
     contact = contact_expressions(force, torque, tip, **(sensing_options or {}))
-    origin, rot = frame(theta)
+    origin, rot, jac_w = frame(theta)
     valid = contact["valid"] * (contact["normal_force"] > P["contact_threshold"])
     f_n = valid * contact["normal_force"]
     phase = X["phase"]
@@ -211,14 +270,25 @@ def build_hybrid_controller(point_kinematics: ca.Function, tip, joint_stiffness,
     proj = ca.if_else(in_contact_phase, tangent_projector(normal), ca.DM.eye(3))
     tangent = ca.cross(axis, normal)
     tangent = tangent / ca.fmax(ca.norm_2(tangent), 1e-12)
+    # While rolling the target follows the contact (no translation is demanded: the
+    # contact point legitimately moves as the tip rolls) and the rotation error drives.
+    rolling = P["motion"] * (next_phase == 2)
     target = ca.if_else(
         in_contact_phase,
         position + ca.mtimes(proj, X["target"] - position)
         + ca.if_else(next_phase == 2, P["tangential_speed"] * period, 0.0) * tangent,
         X["target"] + P["approach_speed"] * period * approach)
+    target = ca.if_else(rolling, position, target)
     delta = ca.mtimes(proj, target - position)
-
-    delta_q = ca.mtimes(damped_pseudo_inverse(jac, P["jacobian_damping"]), delta)
+    # Rolling along the tangent t turns the tip about t x n (n points into the object); the
+    # rotation measured over the period is J_w times the joints' change.
+    roll_axis = ca.cross(tangent, normal)
+    roll_error = rolling * ca.mtimes(
+        proj, X["roll_error"] + P["roll_rate"] * period * roll_axis
+        - ca.mtimes(jac_w, theta - X["theta_prev"]))
+    weights = ca.vertcat(ca.DM.ones(3), rolling * P["roll_length"] * ca.DM.ones(3))
+    inverse = damped_pseudo_inverse(ca.vertcat(jac, jac_w), P["jacobian_damping"], weights)
+    delta_q = ca.mtimes(inverse, ca.vertcat(delta, roll_error))
     tau_q, q_int, q_prev, q_der = pid_update(
         delta_q, X["pos_int"], X["pos_prev"], X["pos_der"],
         (P["position_kp"], P["position_ki"], P["position_kd"], P["position_tf"]),
@@ -242,18 +312,24 @@ def build_hybrid_controller(point_kinematics: ca.Function, tip, joint_stiffness,
                      / (P["compensation_filter"] + period))
     tau_f = (P["friction_compensation"] * P["compensation_gain"] * (next_phase == 2)
              * friction_compensation_torque(jac, friction_mean, normal))
+    spin_now = valid * contact["spin_torque"]
+    spin_mean = ((P["compensation_filter"] * X["spin_mean"] + period * spin_now)
+                 / (P["compensation_filter"] + period))
+    tau_s = (P["spin_compensation"] * P["compensation_gain"] * (next_phase == 2)
+             * spin_compensation_torque(jac_w, spin_mean, normal))
     limit = P["torque_limit"]
-    tau = ca.fmin(ca.fmax(tau_q + tau_n + tau_f + tau_v, -limit), limit)
+    tau = ca.fmin(ca.fmax(tau_q + tau_n + tau_f + tau_s + tau_v, -limit), limit)
 
     x_next = _pack(layout, phase=next_phase, dwell=dwell, force_mean=force_mean, target=target,
-                   friction_mean=friction_mean, force_int=f_int, force_prev=f_prev,
+                   friction_mean=friction_mean, spin_mean=spin_mean, roll_error=roll_error,
+                   force_int=f_int, force_prev=f_prev,
                    force_der=f_der, pos_int=q_int, pos_prev=q_prev, pos_der=q_der,
                    theta_prev=theta, theta_rate=theta_rate, tau_prev=tau, last_normal=normal,
                    last_point=point_s)
     # Reported contact: located with the link angles, the actuator angles less the springs'
     # deflection under the last command (the encoders are on the actuator side).
     links = theta - P["deflection_compensation"] * X["tau_prev"] / stiffness
-    link_origin, link_rot = frame(links)
+    link_origin, link_rot, _ = frame(links)
     contact_point_world = ca.if_else(valid, link_origin + ca.mtimes(link_rot, contact["point"]),
                                      ca.DM.zeros(3))
     contact_normal_world = ca.if_else(valid, ca.mtimes(link_rot, contact["normal"]),
@@ -268,6 +344,8 @@ def build_hybrid_controller(point_kinematics: ca.Function, tip, joint_stiffness,
         "sensed_contact_point": contact_point_world,
         "sensed_normal": contact_normal_world,
         "friction_torque": tau_f,
+        "sensed_spin_torque": spin_now,
+        "spin_compensation_torque": tau_s,
         "target": target,
     }
     # Common subexpressions (the forward kinematics evaluated for several points) are
@@ -288,6 +366,10 @@ def build_hybrid_controller(point_kinematics: ca.Function, tip, joint_stiffness,
         Port("sensed_normal", 3, "1", "IT fingertip normal in the base frame (link angles "
              "estimated)", _XYZ),
         Port("friction_torque", n, "N m", "friction compensation torque tau_f", joints),
+        Port("sensed_spin_torque", 1, "N m", "spin torque q about the fingertip normal from "
+             "IT sensing"),
+        Port("spin_compensation_torque", n, "N m", "spin compensation torque J_w^T (-q n)",
+             joints),
         Port("target", 3, "m", "target point of the position loop", _XYZ),
     )
     block = Block(
@@ -305,7 +387,7 @@ def build_hybrid_controller(point_kinematics: ca.Function, tip, joint_stiffness,
     )
 
     theta0, tau0 = ca.SX.sym("theta0", n), ca.SX.sym("tau0", n)
-    _, rot0 = frame(theta0)
+    _, rot0, _ = frame(theta0)
     point0 = tip.support_point(ca.mtimes(rot0.T, approach))
     start, _ = point_kinematics(theta0, point0)
     # The finger starts at rest holding its posture (against gravity): the integral starts

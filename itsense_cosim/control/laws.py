@@ -5,7 +5,10 @@ into the object); ``f_tip`` is the force the environment exerts on the fingertip
 sensor reads), so the normal force is ``f_n = -f_tip . n >= 0`` and the force the finger
 applies to the object is ``-f_tip``. ``J`` is the 3 x n translational Jacobian of the
 contact centroid with respect to the joint angles, so joint torques ``J^T F`` push the
-object with force ``F``.
+object with force ``F``; ``J_w`` is the 3 x n angular-velocity Jacobian of the fingertip, so
+``J_w^T M`` applies the torque ``M`` to it. ``q`` is the IT-sensed spin torque: the
+environment exerts ``q n`` on the fingertip about the normal (the sensing model
+``m = c x f + q n``).
 """
 
 import casadi as ca
@@ -16,6 +19,7 @@ __all__ = [
     "tangent_projector",
     "damped_pseudo_inverse",
     "friction_compensation_torque",
+    "spin_compensation_torque",
     "pid_update",
 ]
 
@@ -36,15 +40,31 @@ def tangent_projector(n):
     return ca.DM.eye(3) - ca.mtimes(n, n.T)
 
 
-def damped_pseudo_inverse(J, damping):
-    """``(J^T J + damping^2 I)^-1 J^T``: eq. 3's ``J^-1`` for a 3 x n Jacobian of a planar
-    or redundant finger, bounded near singular configurations.
+def damped_pseudo_inverse(J, damping, weights=None):
+    """``(J^T W^2 J + damping^2 I)^-1 J^T W^2``: eq. 3's ``J^-1`` for an m x n Jacobian of a
+    planar, spatial or redundant finger, bounded near singular configurations.
 
-    ``damping`` (m) trades tracking accuracy for bounded joint motion: below singular values
-    of about ``damping`` the inverse rolls off instead of growing without bound.
+    Parameters
+    ----------
+    J : SX or DM (m, n)
+        The Jacobian; rows of mixed units (translation in m/rad, rotation in rad/rad) are
+        made commensurate by ``weights``.
+    damping : SX or float
+        ``damping`` (m) trades tracking accuracy for bounded joint motion: below singular
+        values of about ``damping`` the inverse rolls off instead of growing without bound.
+    weights : SX or DM (m, 1), optional
+        Row weights ``W = diag(weights)`` (m per row unit: 1 for a translation row, a length
+        for a rotation row); all ones if None. A row of weight 0 takes no part.
+
+    Returns
+    -------
+    SX or DM (n, m)
+        The weighted damped least-squares inverse: ``delta_q`` minimises
+        ``|W (J delta_q - delta)|^2 + damping^2 |delta_q|^2``.
     """
     n = J.shape[1]
-    return ca.solve(ca.mtimes(J.T, J) + damping**2 * ca.DM.eye(n), J.T)
+    weighted = J.T if weights is None else ca.mtimes(J.T, ca.diag(weights**2))
+    return ca.solve(ca.mtimes(weighted, J) + damping**2 * ca.DM.eye(n), weighted)
 
 
 def friction_compensation_torque(J, f_tip, n):
@@ -54,6 +74,13 @@ def friction_compensation_torque(J, f_tip, n):
     f_c = -f_tip
     f_f = f_c - ca.dot(f_c, n) * n
     return ca.mtimes(J.T, f_f)
+
+
+def spin_compensation_torque(J_w, q, n):
+    """The spin counterpart of eq. 5: the joint torques that cancel the measured spin torque,
+    ``tau_s = J_w^T (-q n)``, the torque the finger applies about the normal (``-q n``, as
+    ``f_c = -f_tip`` in eq. 5)."""
+    return ca.mtimes(J_w.T, -q * n)
 
 
 def pid_update(error, state_int, state_prev, state_der, gains, period, limit, active):

@@ -107,6 +107,11 @@ class FingerModel:
     point_jacobian : ca.Function
         ``point_jacobian(q, point_sensor, p) -> (position_world, jacobian)``: the world
         position (m) of a point fixed in the sensor frame and its 3 x n Jacobian (m/rad).
+    frame_jacobian : ca.Function
+        ``frame_jacobian(q, p) -> (rotation, angular_jacobian)``: the world-from-sensor
+        rotation of the fingertip frame and its 3 x n angular-velocity Jacobian ``J_w``
+        (world frame, rad/s per rad/s), ``omega = J_w dq``: the ``J_w`` the spin torque acts
+        through in the dynamics.
     static_torque : ca.Function
         ``static_torque(q, p) -> tau``: the actuator torque (N m) that holds posture ``q``
         at rest (gravity minus the contact force mapped by ``J_c^T``).
@@ -129,6 +134,7 @@ class FingerModel:
     rhs: ca.Function
     outputs: ca.Function
     point_jacobian: ca.Function
+    frame_jacobian: ca.Function
     static_torque: ca.Function
     clearance: ca.Function
     penetration: ca.Function = field(repr=False)
@@ -389,6 +395,10 @@ def _build(chain, tip, obj, friction, quadric_sign) -> FingerModel:
                             [o[0] for o in outs], opts),
         point_jacobian=ca.Function("point_jacobian", [q, point_s, p], [point_w, point_jac],
                                    ["q", "point_sensor", "p"], ["position_world", "jacobian"]),
+        # omega is linear in dq, so its Jacobian depends on q alone.
+        frame_jacobian=ca.Function("frame_jacobian", [q, p],
+                                   [rot, ca.jacobian(ce.sensor_angular_velocity, dq)],
+                                   ["q", "p"], ["rotation", "angular_jacobian"]),
         static_torque=ca.Function("static_torque", [q, p], [static], ["q", "p"], ["tau"]),
         clearance=ca.Function("clearance", [q, p], [clear], ["q", "p"], ["distance"]),
         penetration=ca.Function("penetration", [q, p], [pen], ["q", "p"], ["penetration"]),

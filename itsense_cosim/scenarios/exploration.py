@@ -23,6 +23,16 @@ chunk's contacts and sets the axis for the next chunk (``control.strategy``):
 
 Both steer from the position loop's target, which the tip follows a few millimetres behind.
 
+``control.motion`` chooses how the tip travels (see :mod:`~itsense_cosim.control.hybrid`):
+``"slide"`` translates the contact point along ``axis x n``; ``"roll"`` turns the fingertip
+about the tangent axis through the contact at ``control.roll_rate`` (rad/s), so that the
+contact travels over the fingertip as well as over the object. The three-joint finger turns
+its tip only about its abduction and flexion axes, so it rolls along the flexion plane (a
+roll about the finger's own axis is out of its reach), and with little slip only near the
+posture where the contact lies on the line through its two flexion joints
+(``scenarios/sphere_3d_rolling.toml``); in the flexion plane the held contact leaves it one
+path, which a roll and a slide both follow.
+
 The strategy also follows the estimate against the true object at the end of every chunk,
 which gives the contacts each strategy needs to reach a radius error (:meth:`summary`).
 """
@@ -40,8 +50,8 @@ from ..plant.contact import DEFAULT_QUADRIC_SIGN, object_surface
 __all__ = ["STRATEGIES", "STEER_PERIODS", "CANDIDATES", "LOOK_AHEAD", "COMMIT_LENGTH",
            "FLAT_RADIUS",
            "ROUND_TOLERANCE", "ExplorationStrategy", "RasterStrategy", "ActiveStrategy",
-           "exploration_strategy", "principal_frame", "project_on", "classify_radii",
-           "true_surface"]
+           "exploration_strategy", "check_motion", "principal_frame", "project_on",
+           "classify_radii", "true_surface"]
 
 STRATEGIES = ("fixed", "raster", "active")
 
@@ -469,6 +479,18 @@ class ActiveStrategy(ExplorationStrategy):
         if best is None:  # at the edge of the disc in every direction: head back inside
             return self.origin - point
         return best
+
+
+def check_motion(scenario, chain) -> None:
+    """Refuse ``control.motion = "roll"`` for a planar ``chain`` with ScenarioError: its two
+    joints, held on the object, have one motion left, which the roll and the slide both
+    follow (the tip turns and slips in a ratio its kinematics fixes), so a roll is no other
+    path."""
+    if scenario.values["control"]["motion"] == "roll" and chain.is_planar:
+        raise ScenarioError(f"{scenario.source}: control.motion: 'roll' needs the spatial "
+                            "finger (finger.chain = 'spatial_three_joint'); a planar finger "
+                            "in contact has one degree of freedom, so its roll is its slide, "
+                            "use 'slide'")
 
 
 _CLASSES = {"fixed": ExplorationStrategy, "raster": RasterStrategy, "active": ActiveStrategy}

@@ -26,12 +26,12 @@ from ..plant.chain import CHAINS
 from ..plant.finger import build_finger
 from ..sensing.sensor_block import sensor_block, sensor_parameters
 from ..sensing.sensor_model import ForceTorqueSensor
-from .exploration import exploration_strategy
+from .exploration import check_motion, exploration_strategy
 from .metrics import summarise
 from .reconstruction import Reconstruction
 from .results import SimulationResult
 from .scenario import Scenario, load_scenario
-from .spec import CONTROL_KEYS, OBJECT_KEYS
+from .spec import CONTROL_KEYS, CONTROL_SWITCHES, MOTIONS, OBJECT_KEYS
 
 __all__ = ["simulate", "build_loop", "run_loop", "Loop", "CHUNK_PERIODS", "MAX_PENETRATION",
            "CONNECTIONS", "columns_for", "sensor_noise", "progress_bar", "penetration_failure",
@@ -99,16 +99,17 @@ class Loop:
         p_sensor = sensor_parameters(sensor, sensor_from(scenario), v["sensor"]["latency"])
         p_plant = ca.DM(self.p_plant)
 
-        def kinematics_of(q, point):
-            return self.model.point_jacobian(q, point, p_plant)
-
+        # The controller's model of the finger: the plant's kinematics at its parameters.
         q_sym, pt_sym = ca.SX.sym("q", self.model.n_joints), ca.SX.sym("point", 3)
-        kinematics = ca.Function("kinematics", [q_sym, pt_sym], list(kinematics_of(q_sym,
-                                                                                    pt_sym)))
+        kinematics = ca.Function("kinematics", [q_sym, pt_sym],
+                                 list(self.model.point_jacobian(q_sym, pt_sym, p_plant)))
+        frame = ca.Function("frame", [q_sym], list(self.model.frame_jacobian(q_sym, p_plant)))
         values = self.model.parameter_set.as_dict(self.p_plant)
         stiffness = [values[f"joint{i}_stiffness"] for i in range(1, self.model.n_joints + 1)]
+        check_motion(scenario, self.model.chain)
         self.controller = build_hybrid_controller(
-            kinematics, controller_tip(self.model, self.p_plant), stiffness, self.period)
+            kinematics, frame, controller_tip(self.model, self.p_plant), stiffness,
+            self.period)
         ctrl = self.controller.block
         p_ctrl = controller_vector(scenario, ctrl)
         self.blocks = (plant, sensor, ctrl)
@@ -200,7 +201,9 @@ def controller_vector(scenario: Scenario, ctrl) -> np.ndarray:
     c.pop("rate")
     for key, names in CONTROL_KEYS.items():
         c.update(zip(names, c.pop(key), strict=True))
-    c["friction_compensation"] = float(c["friction_compensation"])
+    for name in CONTROL_SWITCHES:
+        c[name] = float(c[name])
+    c["motion"] = float(MOTIONS.index(c["motion"]))
     return np.array([float(c[par.name]) for par in ctrl.parameters])
 
 

@@ -24,11 +24,19 @@ from ..sensing.sensor_model import ForceTorqueSensor
 from .exploration import STRATEGIES
 from .schema import Field, Section
 
-__all__ = ["scenario_schema", "OBJECT_KEYS", "CONTROL_KEYS", "PLANT_RUNS"]
+__all__ = ["scenario_schema", "OBJECT_KEYS", "CONTROL_KEYS", "CONTROL_SWITCHES", "PLANT_RUNS",
+           "MOTIONS"]
 
 PLANT_RUNS = ("native", "fmu")
 """How ``simulation.plant`` runs the plant: compiled into the loop, or as an FMU."""
 
+
+MOTIONS = ("slide", "roll")
+"""``control.motion``: the exploratory motion, in the order of the controller's ``motion``
+parameter (0, 1)."""
+
+CONTROL_SWITCHES = ("friction_compensation", "spin_compensation")
+"""Controller parameters that are on/off switches (1 or 0), booleans in a scenario."""
 
 # [object] key -> plant parameter names it sets.
 OBJECT_KEYS = {
@@ -112,8 +120,16 @@ def _control_section() -> Section:
     for name, par in params.items():
         if name in grouped:
             continue
-        if name == "friction_compensation":
+        if name in CONTROL_SWITCHES:
             fields[name] = Field("bool", False, description=par.description)
+        elif name == "motion":
+            fields[name] = Field("str", MOTIONS[0], choices=MOTIONS, description="exploratory "
+                                 "motion: 'slide' translates the contact point along the "
+                                 "surface at tangential_speed (m/s); 'roll' turns the "
+                                 "fingertip about the tangent axis through the contact at "
+                                 "roll_rate (rad/s), demanding no slip (a least-squares roll: "
+                                 "a three-joint finger on a fixed object cannot roll purely "
+                                 "except at singular postures); spatial fingers only")
         else:
             fields[name] = _from_parameter(par)
     for key, names in CONTROL_KEYS.items():
