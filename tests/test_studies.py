@@ -1,6 +1,8 @@
 """The shipped sweeps that reproduce the paper's claims: the five cylinders (radius error of
 each estimator) and the compensation benefit against link stiffness."""
 
+from dataclasses import replace
+
 import pytest
 
 from itsense_cosim.errors import ScenarioError
@@ -36,11 +38,17 @@ def test_the_paper_form_has_not_converged_where_least_squares_has(five_cylinders
 
 def test_compensation_benefit_falls_with_link_stiffness(tmp_path):
     """Finite link stiffness keeps compensation imperfect (paper, section 2): with joints of
-    100 N m/rad compensation removes the stick-slip, with 2 N m/rad it cannot."""
-    rows = run_sweep(SCENARIO_DIR / "sweeps" / "stick_slip_map.toml", tmp_path,
-                     progress=False)
-    assert (rows["status"] == "ok").all()
+    100 N m/rad compensation removes the stick-slip, with 2 N m/rad it cannot. The shipped
+    map's stiffness x compensation slice at 2 mm/s and a friction ratio of 2."""
+    spec = load_sweep(SCENARIO_DIR / "sweeps" / "stick_slip_map.toml")
+    grid = {key: (values if key.startswith("plant.joint") or "compensation" in key
+                  else {"control.tangential_speed": (0.002,),
+                        "plant.friction_mu_s": (1.0,)}[key])
+            for key, values in spec.grid.items()}
+    rows = run_sweep(replace(spec, grid=grid), tmp_path, progress=False)
+    assert (rows["status"] == "ok").all() and len(rows) == 10
     assert (tmp_path / "plot.png").stat().st_size > 10_000
+    assert (tmp_path / "map.png").stat().st_size > 10_000
 
     def stick(stiffness, comp):
         row = rows[(rows["plant.joint2_stiffness"] == stiffness)

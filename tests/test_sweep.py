@@ -197,14 +197,28 @@ def test_sweep_file_resolves_scenario_relative_to_itself(tmp_path, scenario_file
 
 
 def test_example_stick_slip_map():
-    """The shipped example: 5 stiffnesses (both joints linked) x 2 compensation settings
-    over a built-in scenario, all valid."""
+    """The shipped map: 5 stiffnesses (both joints linked) x 4 speeds x 3 friction ratios x
+    2 compensation settings over a built-in scenario, all valid, with its map table."""
     spec = load_sweep(SCENARIO_DIR / "sweeps" / "stick_slip_map.toml")
     assert spec.varied_keys == ("plant.joint1_stiffness", "plant.joint2_stiffness",
+                                "control.tangential_speed", "plant.friction_mu_s",
                                 "control.friction_compensation")
     plan = spec.plan()
     assert plan.scenario.name == "stick_slip_uncompensated"
-    assert len(plan.points) == 10
+    assert len(plan.points) == 5 * 4 * 3 * 2
+    assert spec.map["z"] == "stick_fraction" and spec.map["rows"] == "plant.friction_mu_s"
+
+
+@pytest.mark.parametrize("table, names", [
+    ({"x": "duration", "z": "stick_fraction"}, "map.y"),
+    ({"x": "duration", "y": "object.radius", "z": 3}, "map.z"),
+    ({"x": "duration", "y": "duration", "z": "stick_fraction", "rows": "plant.x"}, "map.rows"),
+    ({"x": "duration", "y": "duration", "z": "m", "colour": "x"}, "map.colour"),
+])
+def test_malformed_map_table_names_the_key(table, names):
+    raw = {"scenario": "x", "grid": {"duration": [0.1, 0.2]}, "map": table}
+    with pytest.raises(ScenarioError, match=names):
+        sweep_from_dict(raw, source="bad.toml")
 
 
 # -- running -----------------------------------------------------------------------------

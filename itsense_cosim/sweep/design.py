@@ -40,11 +40,12 @@ from ..scenarios.scenario import Scenario, load_scenario, read_toml
 
 __all__ = ["SweepSpec", "SweepPlan", "Point", "load_sweep", "sweep_from_dict", "point_id"]
 
-_TOP_KEYS = ("scenario", "description", "fixed", "grid", "random", "plot")
+_TOP_KEYS = ("scenario", "description", "fixed", "grid", "random", "plot", "map")
 LINK = "+"
 """Joins scenario keys that a design varies together: ``"plant.joint1_stiffness+
 plant.joint2_stiffness" = [3, 10, 30]`` sets both to each value."""
 _PLOT_KEYS = ("x", "y", "hue", "logx")
+_MAP_KEYS = ("x", "y", "z", "rows", "columns")
 _DIST_KEYS = {"low", "high", "log", "choices"}
 
 
@@ -95,6 +96,9 @@ class SweepSpec:
     plot : dict
         ``[plot]``: ``x`` (a varied key), ``y`` (summary metrics), optional ``hue`` (another
         varied key, one line per value) and ``logx``; empty for no plot.
+    map : dict
+        ``[map]``: a metric ``z`` coloured over two varied keys ``x`` and ``y``, one panel
+        per value of the optional varied keys ``rows`` and ``columns``; empty for no map.
     """
 
     source: str
@@ -106,6 +110,7 @@ class SweepSpec:
     seed: int = 0
     description: str = ""
     plot: dict = field(default_factory=dict)
+    map: dict = field(default_factory=dict)
 
     @property
     def kind(self) -> str:
@@ -236,11 +241,12 @@ def sweep_from_dict(raw: dict, source: str = "<sweep>", base_dir=".") -> SweepSp
     for key in sorted(fixed.keys() & set(varied)):
         problems.append(f"{source}: {key}: set in [fixed] and varied in the design")
     plot = _plot(raw.get("plot", {}), varied, source, problems)
+    heat = _map(raw.get("map", {}), varied, source, problems)
     if problems:
         raise ScenarioError("\n".join(problems))
     return SweepSpec(source=source, scenario=_resolve(scenario, Path(base_dir)), fixed=fixed,
                      grid=grid, random=random, samples=samples, seed=seed,
-                     description=description, plot=plot)
+                     description=description, plot=plot, map=heat)
 
 
 def _plot(table, varied, source, problems) -> dict:
@@ -267,6 +273,27 @@ def _plot(table, varied, source, problems) -> dict:
         problems.append(f"{source}: plot.logx: expected true or false")
     return {"x": table.get("x"), "y": y, "hue": table.get("hue"),
             "logx": table.get("logx", False)}
+
+
+def _map(table, varied, source, problems) -> dict:
+    if not isinstance(table, dict):
+        problems.append(f"{source}: map: expected a table")
+        return {}
+    if not table:
+        return {}
+    for key in table:
+        if key not in _MAP_KEYS:
+            problems.append(f"{source}: map.{key}: unknown key (known keys: "
+                            f"{', '.join(_MAP_KEYS)})")
+    for key in ("x", "y", "rows", "columns"):
+        value = table.get(key)
+        if (key in ("x", "y") or value is not None) and value not in varied:
+            problems.append(f"{source}: map.{key}: expected one of the varied keys "
+                            f"({', '.join(varied)}), got {value!r}")
+    if not isinstance(table.get("z"), str):
+        problems.append(f"{source}: map.z: expected a summary metric name, got "
+                        f"{table.get('z')!r}")
+    return {key: table.get(key) for key in _MAP_KEYS}
 
 
 def _resolve(scenario: str, base_dir: Path) -> str:

@@ -9,7 +9,7 @@ import pandas as pd
 from .._checks import positive
 from .design import SweepSpec, load_sweep, sweep_from_dict
 from .executors import execute
-from .plot import save_sweep_plot
+from .plot import save_sweep_map, save_sweep_plot
 from .store import ResultStore
 
 __all__ = ["run_sweep", "FLUSH_SECONDS"]
@@ -31,7 +31,8 @@ def run_sweep(sweep, out_dir, executor: str = "local", scheduler: str | None = N
         against the working directory), or a parsed sweep.
     out_dir : str or Path
         Output folder: ``points/`` (part files, written as points finish),
-        ``results.parquet`` and ``results.csv`` (the consolidated table, written at the end).
+        ``results.parquet`` and ``results.csv`` (the consolidated table, written at the end),
+        and ``plot.png`` / ``map.png`` when the sweep has a ``[plot]`` / ``[map]`` table.
         Running again with the same folder resumes: points already ``ok`` or ``failed``
         there are not run again.
     executor : {"local", "dask", "serial"}
@@ -102,6 +103,8 @@ def run_sweep(sweep, out_dir, executor: str = "local", scheduler: str | None = N
     frame = store.consolidate([point.id for point in plan.points])
     if spec.plot:
         save_sweep_plot(frame, spec.plot, Path(out_dir) / "plot.png")
+    if spec.map:
+        save_sweep_map(frame, spec.map, Path(out_dir) / "map.png")
     return frame
 
 
