@@ -288,36 +288,41 @@ def chain_expressions(chain: Chain, params: ParameterSet, q: ca.SX, dq: ca.SX,
     ``params`` must hold :func:`chain_parameters`; ``gravity`` is a (3, 1) expression (m/s^2).
     """
     sym = params.symbol
+    n = chain.n_joints
     rot = ca.SX.eye(3)
     origin = ca.SX.zeros(3, 1)
-    joints, coms, omegas, rotations = [], [], [], []
-    omega = ca.SX.zeros(3, 1)
+    joints = []
+    axes = ca.SX.zeros(3, n)
+    mass_matrix = ca.SX.zeros(n, n)
+    potential = 0
     for i, joint in enumerate(chain.joints):
-        axis_world = ca.mtimes(rot, ca.DM(joint.axis))
+        axes[:, i] = ca.mtimes(rot, ca.DM(joint.axis))
         rot = ca.mtimes(rot, rotation_matrix(np.array(joint.axis), q[i]))
-        omega = omega + axis_world * dq[i]
         joints.append(origin)
         x_axis = rot[:, 0]
-        coms.append(origin + sym(f"link{i + 1}_com") * x_axis)
-        omegas.append(omega)
-        rotations.append(rot)
+        com = origin + sym(f"link{i + 1}_com") * x_axis
         origin = origin + sym(f"link{i + 1}_length") * x_axis
-    kinetic = 0
-    potential = 0
-    for i, (com, omg, r) in enumerate(zip(coms, omegas, rotations, strict=True), start=1):
-        mass = sym(f"link{i}_mass")
+        mass = sym(f"link{i + 1}_mass")
         inertia = ca.SX(3, 3)
         for name, row, col in _INERTIA_ENTRIES:
-            inertia[row, col] = sym(f"link{i}_inertia_{name}")
+            inertia[row, col] = sym(f"link{i + 1}_inertia_{name}")
             inertia[col, row] = inertia[row, col]
-        v = ca.jtimes(com, q, dq)
-        w_local = ca.mtimes(r.T, omg)
-        kinetic += 0.5 * mass * ca.dot(v, v) + 0.5 * ca.dot(w_local, ca.mtimes(inertia, w_local))
+        # M = sum of m J_v^T J_v + J_w^T I J_w (link frame), from the link Jacobians: half
+        # the operations of the Hessian of the kinetic energy, which CasADi cannot simplify.
+        jac_v = ca.jacobian(com, q)
+        jac_w = ca.mtimes(rot.T, axes)
+        mass_matrix += mass * ca.mtimes(jac_v.T, jac_v) + ca.mtimes([jac_w.T, inertia, jac_w])
         potential -= mass * ca.dot(gravity, com)
-    mass_matrix = ca.hessian(kinetic, dq)[0]
-    momentum = ca.mtimes(mass_matrix, dq)
-    bias = (ca.mtimes(ca.jacobian(momentum, q), dq) - ca.gradient(kinetic, q)
-            + ca.gradient(potential, q))
+    omega = ca.mtimes(axes, dq)
+    kinetic = 0.5 * ca.dot(dq, ca.mtimes(mass_matrix, dq))
+    # Coriolis and centrifugal torques from the Christoffel symbols of M:
+    # c_i = sum_jk (dM_ij/dq_k - dM_jk/dq_i / 2) dq_j dq_k.
+    coriolis = ca.SX.zeros(n, 1)
+    for j in range(n):
+        dm_j = ca.jacobian(mass_matrix[:, j], q)
+        for k in range(n):
+            coriolis += (dm_j[:, k] - 0.5 * ca.gradient(mass_matrix[j, k], q)) * dq[j] * dq[k]
+    bias = coriolis + ca.gradient(potential, q)
     return ChainExpressions(joints, origin, rot, omega, mass_matrix, bias, kinetic, potential)
 
 

@@ -296,8 +296,13 @@ def _build(chain, tip, obj, friction, quadric_sign) -> FingerModel:
     center = origin + sym("tip_offset") * rot[:, 0]
     surface = object_surface(obj, sym, quadric_sign)
     contact, normal, pen = contact_geometry(tip_surface(tip, sym, center, rot), surface, center)
-    jac_c = ca.substitute(point_jac, point_s, ca.mtimes(rot.T, contact - origin))
-    v_c = ca.mtimes(jac_c, dq)
+    # The tip is rigid: its material point at the contact moves with v_o + omega x (c - o)
+    # and a force f there acts on the joints as J_o^T f + J_w^T ((c - o) x f). Written so,
+    # the contact Jacobian costs a third of the operations of point_jac at that point.
+    lever = contact - origin
+    jac_origin = ca.jacobian(origin, q)
+    jac_omega = ca.jacobian(ce.sensor_angular_velocity, dq)
+    v_c = ca.mtimes(jac_origin, dq) + ca.cross(ce.sensor_angular_velocity, lever)
     slip = v_c - ca.dot(v_c, normal) * normal
     fn = normal_force(pen, ca.jtimes(pen, q, dq), sym("contact_stiffness"),
                       sym("contact_damping"))
@@ -327,8 +332,8 @@ def _build(chain, tip, obj, friction, quadric_sign) -> FingerModel:
         zsdot = ca.SX(0, 1)
         spin_torque = ca.SX(0.0)
     f_world = fn * normal + f_friction
-    tau_contact = (ca.mtimes(jac_c.T, f_world)
-                   + ca.mtimes(ca.jacobian(omega, dq).T, spin_torque * tip_normal))
+    tau_contact = (ca.mtimes(jac_origin.T, f_world)
+                   + ca.mtimes(jac_omega.T, ca.cross(lever, f_world) + spin_torque * tip_normal))
 
     stiff = ca.vertcat(*(sym(f"joint{i}_stiffness") for i in range(1, n + 1)))
     damp = ca.vertcat(*(sym(f"joint{i}_damping") for i in range(1, n + 1)))

@@ -1,0 +1,58 @@
+"""Sweep throughput: points per second of 10 s stick-slip runs on one and on two workers.
+
+A random design over the stick-slip map's keys (link stiffness, exploration speed, static
+friction, compensation on or off) runs through :func:`~itsense_cosim.sweep.run_sweep` with
+the local process pool, first with one worker, then with every core. Reported: wall time,
+points per second, the time 10,000 such points would take on this machine (extrapolated
+from the measured rate) and the parallel efficiency ``T1 / (workers T_workers)``.
+"""
+
+import os
+import tempfile
+import time
+
+__all__ = ["DESIGN", "throughput"]
+
+DESIGN = {
+    "scenario": "stick_slip_uncompensated",
+    "fixed": {"plant.friction_mu_c": 0.5},
+    "random": {
+        "seed": 7,
+        "plant.joint1_stiffness+plant.joint2_stiffness": {"low": 5.0, "high": 100.0,
+                                                          "log": True},
+        "control.tangential_speed": {"low": 0.001, "high": 0.01, "log": True},
+        "plant.friction_mu_s": {"low": 0.55, "high": 1.0},
+        "control.friction_compensation": {"choices": [False, True]},
+    },
+}
+"""The benchmark design (SI values), 10 s per point."""
+
+
+def throughput(points: int = 40, duration: float = 10.0, workers: int | None = None) -> dict:
+    """Run ``points`` points on one worker, then on ``workers`` (default: every core).
+
+    Returns
+    -------
+    dict
+        ``points``, ``duration_s``, and per worker count ``wall_s``, ``points_per_s``,
+        ``ok`` (points that completed); ``workers``, ``efficiency``,
+        ``seconds_for_10000_points``.
+    """
+    from ..sweep import run_sweep
+
+    workers = workers or os.cpu_count() or 1
+    design = {**DESIGN, "fixed": {**DESIGN["fixed"], "duration": duration},
+              "random": {**DESIGN["random"], "samples": points}}
+    out = {"points": points, "duration_s": duration, "workers": workers}
+    for count in sorted({1, workers}):
+        with tempfile.TemporaryDirectory(prefix="itsense-bench-sweep-") as tmp:
+            started = time.perf_counter()
+            rows = run_sweep(design, tmp, executor="local", max_workers=count,
+                             progress=False)
+            wall = time.perf_counter() - started
+        out[f"workers_{count}"] = {"wall_s": wall, "points_per_s": points / wall,
+                                   "ok": int((rows["status"] == "ok").sum())}
+    one, many = out["workers_1"]["wall_s"], out[f"workers_{workers}"]["wall_s"]
+    out["efficiency"] = one / (workers * many)
+    out["seconds_for_10000_points"] = 10_000 / out[f"workers_{workers}"]["points_per_s"]
+    return out
