@@ -9,6 +9,7 @@ from itsense_cosim.benchmarks.__main__ import _loop, _table, scheme_study
 from itsense_cosim.benchmarks.baselines import master_seconds, solve_ivp_seconds
 from itsense_cosim.benchmarks.loop import fused_run
 from itsense_cosim.benchmarks.mujoco_finger import finger_mjcf, mujoco_seconds
+from itsense_cosim.benchmarks.sweeps import throughput
 
 
 def test_scheme_study_and_baselines_report_json_ready_numbers():
@@ -29,8 +30,22 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
            "chosen": {"scheme": "rk4", "plant_step": 1e-3},
            "wall_s": {"fused": 1.0, "mujoco": None}, "ratio_to_fused": {"fused": 1.0},
            "compile_s": 1.0, "cache_hit_s": 0.1, "peak_memory_mb": 100.0,
-           "real_time_factor_fused": 1.0, "schemes": rows}
+           "real_time_factor_fused": 1.0, "schemes": rows,
+           "sweep": {"points": 4, "duration_s": 0.1, "workers": 2, "efficiency": 0.9,
+                     "workers_1": {"points_per_s": 1.0}, "workers_2": {"points_per_s": 1.8},
+                     "seconds_for_10000_points": 5555.0}}
     assert "absent" in _table(out) and "rk4" in _table(out)
+    assert "parallel efficiency 0.90" in _table(out)
+
+
+def test_sweep_throughput_runs_on_one_and_two_workers():
+    """Four points of 50 ms on one worker and on two: every point completes and the
+    efficiency is T1 / (2 T2), a ratio of the two measured wall times."""
+    out = throughput(points=4, duration=0.05, workers=2)
+    json.dumps(out)
+    assert out["workers_1"]["ok"] == out["workers_2"]["ok"] == 4
+    assert out["efficiency"] == (out["workers_1"]["wall_s"]
+                                 / (2 * out["workers_2"]["wall_s"]))
 
 
 def test_mujoco_finger_runs_or_is_absent():

@@ -3,8 +3,10 @@
 Measures, in one process, the fused closed loop of ``cylinder_38mm`` (compiled, one call per
 run) against the unit-by-unit master, the plant as an FMU, a SciPy ``solve_ivp`` loop and
 MuJoCo (when installed); the fixed-step schemes against the CVODES reference loop; compile
-time, the cost of a cache hit, peak memory, scaling with duration and control rate, and the
-IT-sensing benchmark. Writes the JSON atomically and prints a table of ratios.
+time, the cost of a cache hit, peak memory, scaling with duration and control rate, the
+IT-sensing benchmark and the sweep throughput on one and on every core
+(:mod:`~itsense_cosim.benchmarks.sweeps`). Writes the JSON atomically and prints a table of
+ratios.
 """
 
 import argparse
@@ -20,7 +22,7 @@ import numpy as np
 
 from ..scenarios.runner import CHUNK_PERIODS, Loop, plant_overrides
 from ..scenarios.scenario import load_scenario
-from . import sensing
+from . import sensing, sweeps
 from .baselines import fmu_seconds, master_seconds, solve_ivp_seconds
 from .loop import fused_run, noise_samples, reference_run, trajectory_errors
 from .mujoco_finger import mujoco_seconds
@@ -143,6 +145,7 @@ def run(quick: bool = False) -> dict:
     out["scaling_rate"] = _scaling_rate(scheme, step, 1.0 if quick else 2.0)
     out["sensing"] = sensing.run(count=20_000 if quick else 100_000,
                                  scalar_count=500 if quick else 2_000)
+    out["sweep"] = sweeps.throughput(points=8 if quick else 40, duration=duration)
     return out
 
 
@@ -186,6 +189,13 @@ def _table(out):
     lines.append(f"compile {out['compile_s']:.2f} s, cache hit {out['cache_hit_s']:.3f} s, "
                  f"peak memory {out['peak_memory_mb']:.0f} MB, "
                  f"{out['real_time_factor_fused']:.0f}x real time")
+    sw = out["sweep"]
+    parallel = sw[f"workers_{sw['workers']}"]
+    lines.append(f"sweep of {sw['points']} points of {sw['duration_s']:g} s: "
+                 f"{sw['workers_1']['points_per_s']:.2f} points/s on 1 worker, "
+                 f"{parallel['points_per_s']:.2f} on {sw['workers']}, "
+                 f"parallel efficiency {sw['efficiency']:.2f}, 10,000 points in "
+                 f"{sw['seconds_for_10000_points'] / 60:.1f} min")
     lines.append(f"{'scheme':<26}{'step (s)':>10}{'wall (s)':>10}{'err q':>10}"
                  f"{'err Fn':>10}{'err max':>10}")
     for r in out["schemes"]:
