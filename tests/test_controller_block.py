@@ -95,3 +95,32 @@ def test_friction_compensation_is_the_filtered_eq5_torque(setup):
     _, jac = s["model"].point_jacobian(s["theta"], c, s["p_plant"])
     want = 0.9 * np.asarray(jac).T @ np.array([-0.3, 0.0, 0.0])
     np.testing.assert_allclose(results[1.0], want, rtol=1e-6)
+
+
+def test_the_controllers_model_of_the_finger_is_run_time_parameters(setup):
+    """The controller's kinematics, fingertip and joint stiffnesses are its ``model_*``
+    parameters, set to the plant's values: a pure normal push through the tip centre is
+    located on the modelled fingertip, so a model radius 1 mm smaller reports the contact
+    1 mm further into the tip (along world +y), as the sphere geometry says; and loops that
+    differ only in plant numbers share one compiled chunk."""
+    s, b = setup, setup["block"]
+    values = s["model"].parameter_set.as_dict(s["p_plant"])
+    for name in ("link1_length", "link2_length", "joint1_stiffness", "tip_radius"):
+        assert s["p"][s["names"].index(f"model_{name}")] == values[name]
+    f, m = _wrench(s, 1.0)
+    args = dict(force=f, torque=m, theta=s["theta"])
+    exact = b.test_output(s["x0"], s["p"], **args)
+    smaller = _p(s, model_tip_radius=s["radius"] - 1e-3)
+    shifted = b.test_output(s["x0"], smaller, **args)["sensed_contact_point"]
+    # Located with the deflection-corrected link angles: 1 mm against the reported
+    # fingertip normal, which is world -y to within the springs' deflection.
+    np.testing.assert_allclose(shifted - exact["sensed_contact_point"],
+                               -1e-3 * exact["sensed_normal"], atol=1e-12)
+    np.testing.assert_allclose(exact["sensed_normal"], [0.0, -1.0, 0.0], atol=1e-3)
+
+    from itsense_cosim.scenarios.runner import Loop
+
+    stiff = Loop(load_scenario("cylinder_38mm", {"plant.joint1_stiffness": 45.0}))
+    assert stiff.chunk_function(500) is build_loop(load_scenario("cylinder_38mm")) \
+        .chunk_function(500)
+    assert stiff.p[-len(s["names"]):][s["names"].index("model_joint1_stiffness")] == 45.0

@@ -49,12 +49,13 @@ move the target along the surface at the tangential speed (or turn the tip at th
 rate) while holding the normal force.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
 
 from ..cosim.block import Block, Port
+from ..plant.contact import tip_surface
 from ..plant.parameters import Parameter
 from ..sensing import contact_expressions
 from .laws import (
@@ -67,7 +68,11 @@ from .laws import (
     tangent_projector,
 )
 
-__all__ = ["HybridController", "build_hybrid_controller", "controller_parameters", "PHASES"]
+__all__ = ["HybridController", "build_hybrid_controller", "controller_parameters",
+           "model_parameters", "sensor_frame_tip", "PHASES", "MODEL_PREFIX"]
+
+MODEL_PREFIX = "model_"
+"""Prefix of the controller parameters that hold its model of a plant parameter."""
 
 PHASES = ("approach", "press", "explore")
 _XYZ = ("x", "y", "z")
@@ -154,6 +159,33 @@ def controller_parameters() -> tuple:
     )
 
 
+def model_parameters(finger) -> tuple:
+    """The controller's model of ``finger``: one parameter ``model_<name>`` for each plant
+    parameter its kinematics, fingertip or joint stiffnesses depend on (same unit, range
+    and default as the plant's)."""
+    syms = finger.parameter_set.symbols()
+    q, point = ca.SX.sym("q", finger.n_joints), ca.SX.sym("point", 3)
+    used = ca.vertcat(*(ca.vec(e) for e in (*finger.point_jacobian(q, point, syms),
+                                             *finger.frame_jacobian(q, syms))))
+    tip_names = ("tip_offset", "tip_radius", *(f"tip_semi_axis_{a}" for a in _XYZ))
+    stiffness = tuple(f"joint{i}_stiffness" for i in range(1, finger.n_joints + 1))
+    out = []
+    for i, par in enumerate(finger.parameters):
+        if par.name in tip_names + stiffness or ca.depends_on(used, syms[i]):
+            out.append(replace(par, name=f"{MODEL_PREFIX}{par.name}",
+                               description=f"the controller's model of the plant's "
+                               f"{par.name}: {par.description}"))
+    return tuple(out)
+
+
+def sensor_frame_tip(finger, value):
+    """The fingertip surface in the sensor frame, as the IT sensing assumes it, with the
+    plant parameter ``name`` given by ``value(name)`` (a number or a symbol)."""
+    offset = value("tip_offset")
+    center = ca.vertcat(offset, 0.0, 0.0) if isinstance(offset, ca.SX) else (offset, 0.0, 0.0)
+    return tip_surface(finger.tip, value, center, None)
+
+
 @dataclass(frozen=True)
 class HybridController:
     """The controller block and what is needed to start it.
@@ -176,40 +208,46 @@ class HybridController:
         return np.asarray(self.initial_state(theta, tau, p)).ravel()
 
 
-def build_hybrid_controller(point_kinematics: ca.Function, frame_kinematics: ca.Function, tip,
-                            joint_stiffness, period: float,
+def build_hybrid_controller(finger, period: float,
                             sensing_options: dict | None = None) -> HybridController:
     """Build the hybrid controller.
 
     Parameters
     ----------
-    point_kinematics : casadi.Function
-        ``(q, point_sensor) -> (position, jacobian)``: the base-frame position (m) of a point
-        fixed in the sensor frame and its 3 x n Jacobian, for the controller's model of the
-        finger at joint angles ``q`` (rad).
-    frame_kinematics : casadi.Function
-        ``q -> (rotation, angular_jacobian)``: the world-from-sensor rotation and the 3 x n
-        angular-velocity Jacobian (world frame) of the same model (the plant's
-        :attr:`~itsense_cosim.plant.finger.FingerModel.frame_jacobian`).
-    tip : Surface
-        The fingertip surface in the sensor frame, as the IT sensing assumes it.
-    joint_stiffness : sequence of float
-        The controller's model of the series elasticity of each joint (N m/rad). The loop
-        itself runs on the actuator angles (collocated with the torques, so the elasticity
-        cannot destabilise it); the contact centroid and normal it reports in the base
-        frame, which the surface estimator uses, are located with the link angles estimated
-        as ``theta - tau / K`` from the previous command (the quasi-static deflection).
+    finger : FingerModel
+        The controller's model of the finger: its kinematics (the base-frame position and
+        Jacobian of points fixed in the sensor frame, the sensor rotation and angular-velocity
+        Jacobian), the fingertip surface the IT sensing assumes, and the series stiffness of
+        each joint. Every plant parameter these depend on becomes a controller parameter
+        ``model_<name>`` (:func:`model_parameters`), which the runner sets to the plant's
+        value: one compiled loop serves any finger geometry or stiffness, and a study of model
+        errors sets them apart. The loop itself runs on the actuator angles (collocated with
+        the torques, so the elasticity cannot destabilise it); the contact centroid and normal
+        it reports in the base frame, which the surface estimator uses, are located with the
+        link angles estimated as ``theta - tau / K`` from the previous command (the
+        quasi-static deflection).
     period : float
         Control period (s).
     sensing_options : dict, optional
         Passed to :func:`itsense_cosim.sensing.contact_expressions`.
     """
-    params = controller_parameters()
+    params = controller_parameters() + model_parameters(finger)
     names = [q.name for q in params]
     p = ca.SX.sym("p", len(params))
     P = {name: p[i] for i, name in enumerate(names)}
-    stiffness = ca.DM(np.asarray(joint_stiffness, dtype=float))
-    n = stiffness.numel()
+    plant_p = ca.vertcat(*(P.get(f"{MODEL_PREFIX}{name}", default)
+                           for name, default in zip(finger.parameter_names, finger.p_default(),
+                                                    strict=True)))
+    n = finger.n_joints
+    stiffness = ca.vertcat(*(P[f"{MODEL_PREFIX}joint{i}_stiffness"] for i in range(1, n + 1)))
+    tip = sensor_frame_tip(finger, lambda name: P[f"{MODEL_PREFIX}{name}"])
+
+    def point_kinematics(q, point):
+        return finger.point_jacobian(q, point, plant_p)
+
+    def frame_kinematics(q):
+        return finger.frame_jacobian(q, plant_p)
+
     layout = (("phase", 1, "1"), ("dwell", 1, "s"), ("force_mean", 1, "N"), ("target", 3, "m"),
               ("friction_mean", 3, "N"), ("spin_mean", 1, "N m"), ("roll_error", 3, "rad"),
               ("force_int", n, "N m s"), ("force_prev", n, "N m"), ("force_der", n, "N m/s"),

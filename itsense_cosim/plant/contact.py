@@ -37,6 +37,7 @@ import math
 import casadi as ca
 import numpy as np
 
+from .._checks import is_symbolic
 from ..errors import ParameterError
 from ..geometry import Cylinder, Ellipsoid, Plane, Quadric, Sphere
 from .parameters import Parameter
@@ -187,8 +188,8 @@ def tip_surface(kind: str, sym, center, rotation):
     if kind == "sphere":
         return Sphere(sym("tip_radius"), center)
     if kind == "ellipsoid":
-        axes = ca.vertcat(*(sym(f"tip_semi_axis_{a}") for a in "xyz"))
-        return Ellipsoid(axes, center, rotation)
+        axes = [sym(f"tip_semi_axis_{a}") for a in "xyz"]
+        return Ellipsoid(ca.vertcat(*axes) if is_symbolic(axes[0]) else axes, center, rotation)
     raise ParameterError(f"tip: expected a convex fingertip, one of {TIP_KINDS}, got {kind!r}")
 
 

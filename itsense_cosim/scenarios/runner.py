@@ -9,18 +9,24 @@ non-finite or physically impossible state, keeping what it had computed. With
 (:mod:`~itsense_cosim.scenarios.cosim_run`), recorded and summarised the same way.
 """
 
+import functools
 import sys
 import time
+from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 import pandas as pd
 
-from ..control.hybrid import build_hybrid_controller
-from ..cosim import Connection, compose
+from ..control.hybrid import (
+    MODEL_PREFIX,
+    HybridController,
+    build_hybrid_controller,
+    sensor_frame_tip,
+)
+from ..cosim import Block, Connection, compose
 from ..cosim.codegen import BufferedCall, compiled
 from ..errors import ScenarioError, SimulationError
-from ..geometry import Ellipsoid, Sphere
 from ..plant.block import plant_block
 from ..plant.chain import CHAINS
 from ..plant.finger import build_finger
@@ -93,27 +99,13 @@ class Loop:
             self.p_plant = place_below_fingertip(self.model, self.p_plant, q0, scenario)
         x0_plant = self.model.initial_state(q0, self.p_plant)
 
-        plant = plant_block(self.model, self.period, v["simulation"]["plant_step"],
-                            v["simulation"]["scheme"])
-        sensor = sensor_block(self.period, v["sensor"]["max_latency"])
-        p_sensor = sensor_parameters(sensor, sensor_from(scenario), v["sensor"]["latency"])
-        p_plant = ca.DM(self.p_plant)
-
-        # The controller's model of the finger: the plant's kinematics at its parameters.
-        q_sym, pt_sym = ca.SX.sym("q", self.model.n_joints), ca.SX.sym("point", 3)
-        kinematics = ca.Function("kinematics", [q_sym, pt_sym],
-                                 list(self.model.point_jacobian(q_sym, pt_sym, p_plant)))
-        frame = ca.Function("frame", [q_sym], list(self.model.frame_jacobian(q_sym, p_plant)))
-        values = self.model.parameter_set.as_dict(self.p_plant)
-        stiffness = [values[f"joint{i}_stiffness"] for i in range(1, self.model.n_joints + 1)]
         check_motion(scenario, self.model.chain)
-        self.controller = build_hybrid_controller(
-            kinematics, frame, controller_tip(self.model, self.p_plant), stiffness,
-            self.period)
-        ctrl = self.controller.block
-        p_ctrl = controller_vector(scenario, ctrl)
-        self.blocks = (plant, sensor, ctrl)
-        self.block = compose("loop", self.blocks, CONNECTIONS, external=["sensor.noise"])
+        built = _structure(self.model, self.period, v["simulation"]["plant_step"],
+                           v["simulation"]["scheme"], v["sensor"]["max_latency"])
+        self.blocks, self.block, self.controller = built.blocks, built.block, built.controller
+        _, sensor, ctrl = self.blocks
+        p_sensor = sensor_parameters(sensor, sensor_from(scenario), v["sensor"]["latency"])
+        p_ctrl = controller_vector(scenario, ctrl, self.model, self.p_plant)
         self.p = np.concatenate([self.p_plant, p_sensor, p_ctrl])
         theta0 = x0_plant[2 * self.model.n_joints:3 * self.model.n_joints]
         hold = self.model.holding_torque(q0, self.p_plant)
@@ -121,8 +113,8 @@ class Loop:
                                   self.controller.x0(theta0, hold, p_ctrl)])
         self.columns = columns_for(self.block.outputs)
         self.noise_std = 1.0 if v["sensor"]["noise"] else 0.0
-        self._chunks = {}
-        self._advance = {}
+        self._chunks = built.chunks
+        self._advance = built.advance
 
     def chunk_function(self, periods: int, flags=None) -> ca.Function:
         """The compiled Function advancing ``periods`` control periods per call:
@@ -137,10 +129,35 @@ class Loop:
     def advance(self, periods: int) -> BufferedCall:
         """:meth:`chunk_function` bound to numpy arrays: ``advance(x0, noise, p) -> (xs,
         ys)``, arrays of shapes ``(nx, periods)`` and ``(ny, periods)`` that the next call
-        overwrites."""
+        overwrites, for this loop and every other of the same structure."""
         if periods not in self._advance:
             self._advance[periods] = BufferedCall(self.chunk_function(periods))
         return self._advance[periods]
+
+
+@dataclass(frozen=True)
+class _Structure:
+    """What a loop's numbers do not change: its blocks, their composition and the compiled
+    chunks, shared by every loop of the same structure in a process."""
+
+    blocks: tuple
+    block: Block
+    controller: HybridController
+    chunks: dict = field(default_factory=dict)
+    advance: dict = field(default_factory=dict)
+
+
+@functools.lru_cache(maxsize=8)
+def _structure(model, period, plant_step, scheme, max_latency) -> _Structure:
+    """The blocks of a loop; every number of a scenario (plant, sensor and controller
+    parameters, the controller's model of the finger included) is a run-time parameter, so
+    a sweep builds and compiles this once per finger, object kind, rate and scheme."""
+    plant = plant_block(model, period, plant_step, scheme)
+    sensor = sensor_block(period, max_latency)
+    controller = build_hybrid_controller(model, period)
+    blocks = (plant, sensor, controller.block)
+    return _Structure(blocks, compose("loop", blocks, CONNECTIONS, external=["sensor.noise"]),
+                      controller)
 
 
 def _chunk(block, periods, flags):
@@ -195,8 +212,9 @@ def place_below_fingertip(model, p, q0, scenario: Scenario) -> np.ndarray:
     return model.parameter_set.vector(values)
 
 
-def controller_vector(scenario: Scenario, ctrl) -> np.ndarray:
-    """The controller's parameter vector from the ``[control]`` table."""
+def controller_vector(scenario: Scenario, ctrl, model, p_plant) -> np.ndarray:
+    """The controller's parameter vector: the ``[control]`` table, and its model of the
+    finger (``model_*``) equal to the plant's parameters ``p_plant`` of ``model``."""
     c = dict(scenario.values["control"])
     c.pop("rate")
     for key, names in CONTROL_KEYS.items():
@@ -204,6 +222,8 @@ def controller_vector(scenario: Scenario, ctrl) -> np.ndarray:
     for name in CONTROL_SWITCHES:
         c[name] = float(c[name])
     c["motion"] = float(MOTIONS.index(c["motion"]))
+    for name, value in model.parameter_set.as_dict(p_plant).items():
+        c[f"{MODEL_PREFIX}{name}"] = value
     return np.array([float(c[par.name]) for par in ctrl.parameters])
 
 
@@ -219,12 +239,9 @@ def sensor_from(scenario: Scenario) -> ForceTorqueSensor:
 
 
 def controller_tip(model, p):
-    """The fingertip surface in the sensor frame, as the IT sensing assumes it."""
-    values = model.parameter_set.as_dict(p)
-    center = (values["tip_offset"], 0.0, 0.0)
-    if model.tip == "sphere":
-        return Sphere(values["tip_radius"], center)
-    return Ellipsoid([values[f"tip_semi_axis_{a}"] for a in "xyz"], center)
+    """The fingertip surface in the sensor frame, as the IT sensing assumes it, for the
+    plant parameters ``p``."""
+    return sensor_frame_tip(model, model.parameter_set.as_dict(p).__getitem__)
 
 
 def columns_for(ports) -> list:

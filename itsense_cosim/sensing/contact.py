@@ -265,7 +265,8 @@ def contact_expressions(force, torque, tip, **options) -> dict:
     force, torque : casadi.SX or casadi.MX (3, 1)
         Force (N) and torque about the sensor origin (N m), sensor frame.
     tip : Sphere or Ellipsoid
-        Fingertip with numeric parameters; any fixed rotation is supported.
+        Fingertip; its size and centre may be CasADi symbols (run-time parameters of the
+        Function built on the result), any fixed numeric rotation is supported.
     **options
         ``min_force``, ``mu_max``, ``hard_finger_tol`` of :class:`ContactOptions`.
 
@@ -284,8 +285,8 @@ def contact_expressions(force, torque, tip, **options) -> dict:
     opts = ContactOptions(**options)
     if opts.method == "newton" or opts.seed_tip is not None:
         raise ParameterError("method/seed_tip: the CasADi form has the closed form only")
-    raw = ellipsoid_contact(force, torque, *_ellipsoid_params("tip", tip), ops_for(force),
-                            opts.hard_finger_tol)
+    raw = ellipsoid_contact(force, torque, *_ellipsoid_params("tip", tip, symbolic=True),
+                            ops_for(force), opts.hard_finger_tol)
     code = _reason_code(ca, force, raw, raw["axis_misses"], int(Reason.AXIS_MISSES), opts)
     valid = code == 0
     out = {name: ca.if_else(valid, raw[name], 0.0 * raw[name])
@@ -312,19 +313,27 @@ def _reason_code(lib, f, raw, failed, failed_code, opts):
                              where(outside, int(Reason.OUTSIDE_CONE), int(Reason.VALID)))))
 
 
-def _ellipsoid_params(name, tip):
-    """(semi_axes, center, rotation or None) of a numeric Sphere or Ellipsoid."""
+def _ellipsoid_params(name, tip, symbolic: bool = False):
+    """(semi_axes, center, rotation or None) of a Sphere or Ellipsoid; with ``symbolic``
+    its size and centre may be CasADi symbols (its rotation stays numeric)."""
     if isinstance(tip, Sphere):
-        axes, center, rotation = np.full(3, tip.radius), tip.center, None
+        radius = tip.radius
+        axes = ca.vertcat(radius, radius, radius) if is_symbolic(radius) else np.full(3, radius)
+        center, rotation = tip.center, None
     elif isinstance(tip, Ellipsoid):
         axes, center, rotation = tip.semi_axes, tip.center, tip.rotation
     else:
         raise ParameterError(f"{name}: expected a Sphere or Ellipsoid, got "
                              f"{type(tip).__name__}")
-    _numeric(name, tip)
+    if is_symbolic(rotation):
+        raise ParameterError(f"{name}: expected a numeric rotation, got CasADi symbols")
+    if not symbolic:
+        _numeric(name, tip)
     if rotation is not None and np.array_equal(rotation, np.eye(3)):
         rotation = None
     rotation = None if rotation is None else np.asarray(rotation, float)
+    if is_symbolic(axes) or is_symbolic(center):
+        return axes, center, rotation
     return np.asarray(axes, float), np.asarray(center, float), rotation
 
 
