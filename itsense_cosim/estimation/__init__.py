@@ -2,7 +2,8 @@
 
 A quadric ``r^T Q r + 2 p^T r = 1`` (eq. 6) in 3-D, or a conic in the plane of a planar
 exploration, estimated online (:class:`QuadricEstimator`: the paper's eqs. 10-15, the
-corrected gradient form, recursive and batch least squares) or in one batch
+corrected gradient form, recursive and batch least squares, and least squares compensated for
+the bias the noise of points and normals causes) or in one batch
 (:func:`fit_quadric`, including a fit with errors in both points and normals). Estimates
 give ``Q``, ``p``, principal radii, a classification and an equivalent radius.
 """

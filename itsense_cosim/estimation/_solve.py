@@ -2,7 +2,22 @@
 
 import numpy as np
 
-__all__ = ["guarded_solve"]
+__all__ = ["equilibrated", "guarded_solve"]
+
+
+def equilibrated(info: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Eigen-decomposition of ``info`` scaled to a unit diagonal.
+
+    Returns ``(lam, vec, inv)``: ascending eigenvalues and eigenvectors of
+    ``diag(inv) info diag(inv)``, with ``inv = 1 / sqrt(diag(info))``, 0 where a diagonal
+    entry is not positive (a parameter no row touches, or one that a compensation left
+    without information).
+    """
+    diag = np.diag(info)
+    inv = np.zeros(len(diag))
+    inv[diag > 0] = 1.0 / np.sqrt(diag[diag > 0])
+    lam, vec = np.linalg.eigh(info * np.outer(inv, inv))
+    return lam, vec, inv
 
 
 def guarded_solve(info: np.ndarray, rhs: np.ndarray, prior: np.ndarray,
@@ -30,11 +45,11 @@ def guarded_solve(info: np.ndarray, rhs: np.ndarray, prior: np.ndarray,
     excitation : float
         Smallest over largest eigenvalue of the equilibrated matrix (0 when nothing is known).
     """
-    diag = np.sqrt(np.diag(info))
-    if not np.any(diag > 0):
+    if not np.any(np.diag(info) > 0):
         return prior.copy(), 0.0
-    inv = np.where(diag > 0, 1.0 / np.where(diag > 0, diag, 1.0), 0.0)
-    lam, vec = np.linalg.eigh(info * np.outer(inv, inv))
+    lam, vec, inv = equilibrated(info)
+    if lam[-1] <= 0:
+        return prior.copy(), 0.0
     keep = lam > min_excitation * lam[-1]
     residual = inv * (rhs - info @ prior)
     basis = vec[:, keep]

@@ -19,6 +19,15 @@ point row of eq. 7 and the normal rows. Methods:
 ``"lsq"``
     Least squares on the same rows, solved on demand from the accumulated normal equations
     (``O(n^2)`` per update), guarded against ill-conditioning.
+``"bias_compensated"``
+    ``"lsq"`` with the expected contribution of the noise removed from the normal equations.
+    The rows are quadratic in the measured point and use the measured normal, so the noise
+    adds a systematic term to the sums, and ``"lsq"`` converges to a wrong surface: on a
+    12 mm patch of a 25 mm sphere with a Nano17's noise, radii several millimetres off
+    whatever the number of contacts. This method subtracts that term, to second order in
+    the noise, at the level the residuals show (see ``_bias``): consistent, with the rows,
+    weights and guard of ``"lsq"`` and two more running sums. :attr:`noise_scale` is the
+    estimated level.
 
 Every method also accumulates the normal equations, which give :attr:`excitation` and
 :meth:`fit`. Rows are weighted by the expected noise: the point row's residual is about
@@ -34,6 +43,7 @@ import numpy as np
 
 from .._checks import positive
 from ..errors import ITSenseError, ParameterError
+from ._bias import NoiseTerms, compensated_solve
 from ._frame import Frame
 from ._layout import Layout, check_options, tangent_basis
 from ._solve import guarded_solve
@@ -42,7 +52,7 @@ from .steps import projection_step, rls_step
 
 __all__ = ["METHODS", "QuadricEstimator", "UpdateStatus"]
 
-METHODS = ("paper", "gradient", "rls", "lsq")
+METHODS = ("paper", "gradient", "rls", "lsq", "bias_compensated")
 
 
 class UpdateStatus(enum.Enum):
@@ -76,16 +86,18 @@ class QuadricEstimator:
     dim : int
         3 for a surface, 2 for a conic in the plane of a planar exploration.
     method : str
-        ``"paper"``, ``"gradient"``, ``"rls"`` or ``"lsq"`` (see the module docstring).
+        ``"paper"``, ``"gradient"``, ``"rls"``, ``"lsq"`` or ``"bias_compensated"`` (see the
+        module docstring).
     shape : str
         ``"general"`` (any quadric) or ``"sphere"`` (``Q = q I``: a sphere, or a circle in 2-D).
     length_scale : float
         Characteristic size of the explored object (m): unit length of the estimation frame,
         whose origin is this far outside the first point along its normal.
     point_noise : float
-        Expected error of the contact points (m), for the row weights.
+        Expected error of the contact points (m, per axis), for the row weights; with
+        ``"bias_compensated"`` also the shape of its noise model, whose level is estimated.
     normal_noise : float
-        Expected error of the normals (rad), for the row weights.
+        Expected error of the normals (rad, per tangent axis), as ``point_noise``.
     mu : float
         Gain numerator of ``"gradient"``, in (0, 2). ``"paper"`` uses 2 (eq. 15).
     forgetting : float
@@ -118,6 +130,7 @@ class QuadricEstimator:
         self.length_scale = scale
         self._w_point = scale / (2.0 * point_noise)
         self._w_normal = 1.0 / normal_noise
+        self._noise_ratio = point_noise / scale / normal_noise
         self.mu, self.forgetting = float(mu), float(forgetting)
         self.min_spacing = positive("min_spacing", min_spacing, allow_zero=True)
         self.min_excitation = positive("min_excitation", min_excitation)
@@ -133,7 +146,9 @@ class QuadricEstimator:
         self._orient = np.zeros(n)
         self._cov = None
         self._last = None
-        self._cache = None
+        self._cache = {}
+        self._noise = (NoiseTerms(self.layout, self._noise_ratio)
+                       if self.method == "bias_compensated" else None)
         self._targets = np.zeros(self.dim)
         self._targets[0] = self._w_point
         self._paper_targets = np.zeros(self.dim + 1)
@@ -200,10 +215,13 @@ class QuadricEstimator:
                         + [[wn * a for a in layout.contract(u, t)] for t in tangent_basis(n)])
         self._info += rows.T @ rows
         self._rhs += wp * rows[0]
-        self._orient += layout.contract(u, n)
+        along = layout.contract(u, n)
+        self._orient += along
+        if self._noise is not None:
+            self._noise.add(along, n)
         self.n_samples += 1
         self._last = c
-        self._cache = None
+        self._cache = {}
         if self.method == "paper":
             eye = np.eye(self.dim).tolist()
             paper_rows = np.array([phi + [0.0]] + [layout.contract(u, e) + [ni]
@@ -240,21 +258,47 @@ class QuadricEstimator:
 
     # -- estimate -----------------------------------------------------------------------
 
-    def _solution(self):
-        if self._cache is None:
-            theta, excitation = guarded_solve(self._info, self._rhs, self._prior,
-                                              self.min_excitation)
-            self._cache = theta, excitation
-        return self._cache
+    def _solution(self, compensated=False):
+        """``(theta, excitation, noise scale)`` of the accumulated rows, with the noise terms
+        removed when ``compensated`` (scale None otherwise); cached until the next update."""
+        if self._frame is None:
+            raise ITSenseError("QuadricEstimator: no measurement accepted yet")
+        if compensated not in self._cache:
+            if compensated:
+                noise_info, noise_rhs = self._noise.expected(self._rhs / self._w_point**2)
+                self._cache[True] = compensated_solve(
+                    self._info, self._rhs, self._w_point**2 * self.n_samples, noise_info,
+                    noise_rhs, self._prior, self.min_excitation)
+            else:
+                self._cache[False] = (*guarded_solve(self._info, self._rhs, self._prior,
+                                                     self.min_excitation), None)
+        return self._cache[compensated]
 
     @property
     def excitation(self) -> float:
         """How well the data so far determine the parameters: smallest over largest
         eigenvalue of the equilibrated information matrix of the point and tangent rows
-        (dimensionless, 0 when a parameter is undetermined, at most 1)."""
+        (dimensionless, 0 when a parameter is undetermined, at most 1); for
+        ``"bias_compensated"``, of that matrix with the noise terms removed."""
         if self._frame is None:
             return 0.0
-        return self._solution()[1]
+        return self._solution(self._noise is not None)[1]
+
+    @property
+    def noise_scale(self) -> float:
+        """``"bias_compensated"`` only: the noise level the data show, as a factor on the
+        model's variances ``point_noise^2`` and ``normal_noise^2`` (dimensionless; 0 while
+        the residuals show no noise).
+
+        Raises
+        ------
+        ITSenseError
+            For another method, or before the first accepted measurement.
+        """
+        if self._noise is None:
+            raise ITSenseError(f"noise_scale: method {self.method!r} estimates no noise "
+                               "level; use method='bias_compensated'")
+        return self._solution(True)[2]
 
     @property
     def determined(self) -> bool:
@@ -278,16 +322,16 @@ class QuadricEstimator:
         ITSenseError
             Before the first accepted measurement (check :attr:`n_samples`).
         """
+        if self.method == "bias_compensated":
+            return self._make(*self._solution(True)[:2])
         if self.method == "lsq" or (self.method == "rls" and self._cov is None):
             return self.fit()
         return self._make(self._theta, self.excitation)
 
     def fit(self) -> QuadricEstimate:
         """Batch least squares over everything accepted so far (whatever the method),
-        from the accumulated normal equations."""
-        if self._frame is None:
-            raise ITSenseError("QuadricEstimator: no measurement accepted yet")
-        return self._make(*self._solution())
+        from the accumulated normal equations, without bias compensation."""
+        return self._make(*self._solution()[:2])
 
     @property
     def Q(self) -> np.ndarray:  # noqa: N802 (the paper's symbol)

@@ -6,6 +6,11 @@ updates the online estimators in order, exactly as if they ran inside the loop, 
 estimate does not act back on the control. A planar exploration fits a conic in the plane
 of motion, a spatial one the 10-parameter quadric. At the end the batch fits (least squares
 and the geometric fit) are made on all contacts, the baselines the paper compares with.
+
+The IT contacts carry the sensor's noise (about 0.07 mm and 0.5 degree per contact with a
+Nano17), which biases the least-squares forms; ``estimator.average`` feeds the mean of runs
+of consecutive contacts instead, dividing that bias. ``"bias_compensated"`` removes it and
+needs no averaging: every contact is one update.
 """
 
 import math
@@ -70,8 +75,8 @@ class Reconstruction:
             self._pending.append((point, normal))
             if len(self._pending) < self.average:
                 continue
-            # Averaging before the fit: the algebraic fits' bias grows with the noise
-            # variance, which the mean of `average` white samples divides by `average`.
+            # The algebraic fits' bias grows with the noise variance, which the mean of
+            # `average` white samples divides by `average` (bias_compensated has none).
             point, normal = (np.mean(v, axis=0) for v in zip(*self._pending, strict=True))
             self._pending = []
             for est in self.estimators.values():
