@@ -6,6 +6,7 @@ import pytest
 
 from itsense_cosim.errors import ITSenseError, ParameterError
 from itsense_cosim.estimation import (
+    METHODS,
     QuadricEstimator,
     UpdateStatus,
     fit_quadric,
@@ -126,8 +127,7 @@ def test_online_least_squares_forms_recover_noiseless_surface(name):
 
 def _run(est, pts, nrm, passes):
     for _ in range(passes):
-        for c, n in zip(pts, nrm, strict=True):
-            est.update(c, n)
+        est.update_many(pts, nrm)
     return est
 
 
@@ -350,3 +350,27 @@ def test_constructor_errors_name_the_argument(kwargs, name):
 def test_fit_quadric_errors_name_the_argument(args, kwargs, name):
     with pytest.raises(ParameterError, match=name):
         fit_quadric(*args, **kwargs)
+
+
+@pytest.mark.parametrize("method", METHODS)
+def test_batch_update_equals_one_measurement_at_a_time(method):
+    """Against the same measurements given to update() one by one: update_many() returns the
+    same statuses (bad shapes, NaN, a zero normal and a repeated point among them, and the
+    determined count reached mid-batch) and leaves the same estimate, rls's start from the
+    batch solution included."""
+    _, pts, nrm, dim = _case("sphere")
+    pts, nrm = pts[:40].copy(), nrm[:40].copy()
+    pts[5] = np.nan
+    nrm[9] = 0.0
+    pts[12] = pts[11] + 1e-9  # within min_spacing of its predecessor
+    one = QuadricEstimator(dim, method)
+    want = [one.update(c, n) for c, n in zip(pts, nrm, strict=True)]
+    many = QuadricEstimator(dim, method)
+    got = many.update_many(pts[:17], nrm[:17]) + many.update_many(pts[17:], nrm[17:])
+    assert got == want
+    assert UpdateStatus.UNDERDETERMINED in got and UpdateStatus.REPEATED in got
+    assert many.counts == one.counts and many.n_samples == one.n_samples
+    np.testing.assert_allclose(many.estimate().Q, one.estimate().Q, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(many.estimate().p, one.estimate().p, rtol=1e-9, atol=1e-9)
+    with pytest.raises(ParameterError, match="points, normals"):
+        many.update_many(np.zeros((3, dim + 1)), np.zeros((3, dim + 1)))

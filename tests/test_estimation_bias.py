@@ -86,8 +86,7 @@ def test_compensation_removes_the_bias(name):
     for _ in range(REPLICATES):
         points, normals, centre, radii = _patch(name, CONTACTS, rng)
         est = QuadricEstimator(3, "bias_compensated")
-        for c, n in zip(*_it_noise(points, normals, rng), strict=True):
-            est.update(c, n)
+        est.update_many(*_it_noise(points, normals, rng))
         curved = np.isfinite(radii)
         plain.append((est.fit().principal_radii(centre) - radii)[curved])
         compensated.append((est.estimate().principal_radii(centre) - radii)[curved])
@@ -114,8 +113,7 @@ def test_conic_bias_and_noise_level():
             scale=2e-4, size=(3000, 2))
         t_meas = t + rng.normal(scale=0.01, size=3000)
         est = QuadricEstimator(2, "bias_compensated", point_noise=1e-4, normal_noise=0.005)
-        for c, n in zip(points, np.c_[np.cos(t_meas), np.sin(t_meas)], strict=True):
-            est.update(c, n)
+        est.update_many(points, np.c_[np.cos(t_meas), np.sin(t_meas)])
         middle = centre + [0.0, radius]
         plain.append(est.fit().equivalent_radius(middle) - radius)
         compensated.append(est.estimate().equivalent_radius(middle) - radius)

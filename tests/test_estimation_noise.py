@@ -41,8 +41,7 @@ def _radius_errors():
                     worst[key] = max(worst.get(key, 0.0), err)
                 for method in ("lsq", "rls", "gradient", "paper"):
                     online = QuadricEstimator(2, method, shape=shape, **noise)
-                    for c, n in zip(pts, nrm, strict=True):
-                        online.update(c, n)
+                    online.update_many(pts, nrm)
                     key = (f"online {method}", shape)
                     err = abs(online.equivalent_radius(middle) - radius)
                     worst[key] = max(worst.get(key, 0.0), err)

@@ -85,8 +85,9 @@ def test_averaged_contacts_feed_their_mean():
     rows = np.column_stack([np.ones(8), 2 * np.ones(8), points,
                             np.tile([0.0, -1.0, 0.0], (8, 1))])
     tracker = Reconstruction(sc, dim=3)
-    tracker.update(rows, columns, np.arange(8) * 1e-3)
-    est = tracker.estimators["lsq"]
+    tracker.update(rows[:3], columns, np.arange(3) * 1e-3)  # a run split over two chunks
+    tracker.update(rows[3:], columns, np.arange(3, 8) * 1e-3)
+    est = tracker.estimators[tracker.primary]
     assert est.n_samples == 2
     np.testing.assert_allclose(est.estimate().anchor, points[4:].mean(axis=0), atol=1e-15)
 
@@ -158,15 +159,12 @@ def test_raster_reaches_the_goals(runs, name):
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_active_strategy(runs, name):
-    """Against the true object: the active strategy classifies every surface and gets the
-    radii within 1 mm in 10 s; within the 0.5 mm goal on the cylinder and the ellipsoid
-    (on the sphere its path covers less of the patch than the raster's: 0.7 mm with seed 1),
-    and the cylinder's axis within 1 degree."""
+    """Against the true object: the active strategy classifies every surface, gets the
+    principal radii within the 0.5 mm goal in 10 s with single-contact updates of the
+    scenario's estimator, and the cylinder's axis within 1 degree."""
     s = runs(name, "active")
     assert s["surface_kind"] == KINDS[name]
-    assert max(s["principal_radii_error_m"]) <= 1e-3
-    assert np.isfinite(s["contacts_to_1mm"])
-    if name != "sphere_3d":
-        assert max(s["principal_radii_error_m"]) <= 5e-4
+    assert max(s["principal_radii_error_m"]) <= 5e-4
+    assert np.isfinite(s["contacts_to_0.5mm"])
     if name == "cylinder_3d_tilted":
         assert s["cylinder_axis_error_deg"] <= 1.0

@@ -73,13 +73,13 @@ class NoiseTerms:
         self._gram_q = np.zeros((n, n))
         self.count = 0
 
-    def add(self, jn: list, n: list) -> None:
-        """One contact: ``jn`` is ``n^T J(u)``, ``n`` the unit normal (sequences of floats)."""
-        jn = np.asarray(jn)
-        jq = self.layout.gradient_map(np.asarray(n)) - self._zero
-        self._normal_gram += np.outer(jn, jn)
-        self._gram_q += jq.T @ jq
-        self.count += 1
+    def add(self, jn: np.ndarray, n: np.ndarray) -> None:
+        """Contacts: ``jn`` their ``n^T J(u)`` (shape ``(N, n_params)``), ``n`` their unit
+        normals (``(N, dim)``)."""
+        jq = self.layout.gradient_map(n) - self._zero
+        self._normal_gram += np.einsum("np,nq->pq", jn, jn)
+        self._gram_q += np.einsum("ndp,ndq->pq", jq, jq)
+        self.count += len(n)
 
     def expected(self, phi_sum: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The noise terms of the information matrix and right-hand side at the model's

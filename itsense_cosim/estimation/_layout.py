@@ -7,14 +7,13 @@ gradient) and the point row ``phi(u) theta = u^T Q u + 2 p^T u``, which is ``u^T
 the ``p`` part doubled, so both come from one table of index triples.
 """
 
-import math
 
 import numpy as np
 
 from .._checks import positive
 from ..errors import ParameterError
 
-__all__ = ["SHAPES", "Layout", "check_options", "tangent_basis"]
+__all__ = ["SHAPES", "Layout", "check_options", "tangent_bases"]
 
 SHAPES = ("general", "sphere")
 
@@ -41,7 +40,6 @@ class Layout:
         else:
             triples = [(i, i, 0) for i in range(dim)]
             self.n_q = 1
-        self._triples = tuple(triples)
         rows, comps, cols = (np.array(t, dtype=int) for t in zip(*triples, strict=True))
         self._rows, self._comps, self._cols = rows, comps, cols
         self.n_params = self.n_q + dim
@@ -54,19 +52,6 @@ class Layout:
         jac[..., self._rows, self._cols] = u[..., self._comps]
         jac[..., self._diag, self.n_q + self._diag] = 1.0
         return jac
-
-    def contract(self, u: list, v: list) -> list:
-        """``v^T J(u)`` for one point, on Python floats: the per-sample path of the online
-        estimator, where numpy's call overhead would dominate for vectors of 2-10 entries."""
-        out = [0.0] * self.n_q + list(v)
-        for i, k, j in self._triples:
-            out[j] += v[i] * u[k]
-        return out
-
-    def point_row_list(self, u: list) -> list:
-        """``phi(u)`` for one point, on Python floats (see :meth:`contract`)."""
-        phi = self.contract(u, u)
-        return phi[:self.n_q] + [2.0 * a for a in u]
 
     def point_row(self, u: np.ndarray, jac: np.ndarray) -> np.ndarray:
         """``phi(u)`` from ``J(u)``: ``phi theta = u^T Q u + 2 p^T u``."""
@@ -103,20 +88,20 @@ def check_options(dim, method, methods, shape, length_scale, point_noise, normal
             positive("normal_noise", normal_noise))
 
 
-def tangent_basis(n) -> list:
-    """Orthonormal basis of the tangent line or plane of the unit vector ``n`` (a sequence
-    of floats): a list of ``dim - 1`` lists."""
-    if len(n) == 2:
-        return [[-n[1], n[0]]]
-    x, y, z = n
-    ax, ay, az = abs(x), abs(y), abs(z)
-    # Cross n with the axis least aligned with it, which is never parallel to n.
-    if ax <= ay and ax <= az:
-        t = [0.0, z, -y]
-    elif ay <= az:
-        t = [-z, 0.0, x]
-    else:
-        t = [y, -x, 0.0]
-    size = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2])
-    t = [a / size for a in t]
-    return [t, [y * t[2] - z * t[1], z * t[0] - x * t[2], x * t[1] - y * t[0]]]
+def tangent_bases(normals: np.ndarray) -> np.ndarray:
+    """Orthonormal bases of the tangent lines or planes of unit vectors ``normals`` (shape
+    ``(N, dim)``), shape ``(N, dim, dim - 1)``: in 3-D the first tangent is ``n`` crossed with
+    the axis least aligned with it (never parallel to it), the second ``n`` crossed with the
+    first."""
+    if normals.shape[1] == 2:
+        return np.stack([-normals[:, 1], normals[:, 0]], 1)[:, :, None]
+    k = np.argmin(np.abs(normals), axis=1)
+    t1 = _cross(normals, np.eye(3)[k])
+    t1 /= np.sqrt(np.einsum("ij,ij->i", t1, t1))[:, None]
+    return np.stack([t1, _cross(normals, t1)], 2)
+
+
+def _cross(a, b):
+    # Row-wise a x b; numpy.cross costs ten times as much on the few rows of one update.
+    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], 1)

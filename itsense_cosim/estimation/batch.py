@@ -23,7 +23,7 @@ from scipy.optimize import least_squares
 from .._checks import finite_array
 from ..errors import ParameterError
 from ._frame import Frame
-from ._layout import Layout, check_options
+from ._layout import Layout, check_options, tangent_bases
 from ._solve import guarded_solve
 from .estimate import QuadricEstimate
 
@@ -94,7 +94,7 @@ def fit_quadric(points, normals, method: str = "geometric", *, shape: str = "gen
                                           np.append(prior, 0.5), min_excitation)
         theta = theta[:-1]
     else:
-        bases = _tangent_bases(nrm)
+        bases = tangent_bases(nrm)
         tangent_rows = np.einsum("nik,nij->nkj", bases, jac)
         # |Q c + p| taken as 1 at every sample: exact for circles and spheres.
         wp, wt = 1.0 / (2.0 * rel_point) ** 2, 1.0 / normal_noise**2
@@ -127,13 +127,3 @@ def _refine(layout, u, bases, theta, rel_point, normal_noise):
 
     return least_squares(residuals, theta, method="lm", x_scale="jac", xtol=1e-14,
                          ftol=1e-14, gtol=1e-14).x
-
-
-def _tangent_bases(nrm: np.ndarray) -> np.ndarray:
-    """Tangent bases of unit normals, shape ``(N, dim, dim - 1)``; see ``tangent_basis``."""
-    if nrm.shape[1] == 2:
-        return np.stack([-nrm[:, 1], nrm[:, 0]], 1)[:, :, None]
-    k = np.argmin(np.abs(nrm), axis=1)
-    t1 = np.cross(nrm, np.eye(3)[k])
-    t1 /= np.linalg.norm(t1, axis=1, keepdims=True)
-    return np.stack([t1, np.cross(nrm, t1)], 2)

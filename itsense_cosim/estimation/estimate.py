@@ -7,7 +7,7 @@ import numpy as np
 
 from ..errors import ITSenseError, ParameterError
 from ._frame import Frame
-from ._layout import Layout, tangent_basis
+from ._layout import Layout, tangent_bases
 
 __all__ = ["QuadricEstimate", "QuadricShape"]
 
@@ -187,7 +187,7 @@ class QuadricEstimate:
         u = self._foot(self._internal_point("point", self.anchor if point is None else point))
         g = self._q @ u + self._p
         n = g / np.linalg.norm(g)
-        tangents = np.array(tangent_basis(n.tolist())).T
+        tangents = tangent_bases(n[None])[0]
         # Shape operator: Hessian 2Q over |grad S| = 2|g|, projected on the tangent plane.
         curv = np.linalg.eigvalsh(tangents.T @ self._q @ tangents) * (
             self._orientation / np.linalg.norm(g))

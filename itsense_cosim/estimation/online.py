@@ -37,7 +37,6 @@ a normal error ``alpha``, so the weights are ``(scale / (2 point_noise))^2`` and
 """
 
 import enum
-import math
 
 import numpy as np
 
@@ -45,7 +44,7 @@ from .._checks import positive
 from ..errors import ITSenseError, ParameterError
 from ._bias import NoiseTerms, compensated_solve
 from ._frame import Frame
-from ._layout import Layout, check_options, tangent_basis
+from ._layout import Layout, check_options, tangent_bases
 from ._solve import guarded_solve
 from .estimate import QuadricEstimate
 from .steps import projection_step, rls_step
@@ -159,25 +158,40 @@ class QuadricEstimator:
 
     # -- data ---------------------------------------------------------------------------
 
-    def _checked(self, point, normal):
+    def _checked(self, points, normals):
+        """``(points, unit normals, statuses)`` of a batch, shapes ``(N, dim)`` twice and a
+        list of N (None when the arrays are not numbers of shape ``(N, dim)``); the ones not
+        ``OK`` are not used."""
         try:
-            c = np.asarray(point, dtype=float)
-            n = np.asarray(normal, dtype=float)
+            c = np.array(points, dtype=float, ndmin=2)
+            n = np.array(normals, dtype=float, ndmin=2)
         except (TypeError, ValueError):
-            return None, None, UpdateStatus.NOT_FINITE
-        if c.shape != (self.dim,) or n.shape != (self.dim,):
-            return None, None, UpdateStatus.BAD_SHAPE
-        c, n = c.tolist(), n.tolist()
-        if not all(map(math.isfinite, c + n)):
-            return None, None, UpdateStatus.NOT_FINITE
-        size = math.sqrt(sum(a * a for a in n))
-        if size < 1e-12:
-            return None, None, UpdateStatus.ZERO_NORMAL
-        if self._last is not None:
-            if sum((a - b) ** 2 for a, b in zip(c, self._last, strict=True)) <= \
-                    self.min_spacing**2:
-                return None, None, UpdateStatus.REPEATED
-        return c, [a / size for a in n], UpdateStatus.OK
+            return None, None, None
+        if c.ndim != 2 or c.shape[1] != self.dim or n.shape != c.shape:
+            return None, None, None
+        finite = np.isfinite(c).all(axis=1) & np.isfinite(n).all(axis=1)
+        n = np.where(finite[:, None], n, 1.0)
+        size = np.sqrt(np.einsum("ij,ij->i", n, n))
+        ok = finite & (size >= 1e-12)
+        n = n / np.where(ok, size, 1.0)[:, None]
+        status = [UpdateStatus.OK if good else UpdateStatus.NOT_FINITE if not fin
+                  else UpdateStatus.ZERO_NORMAL for good, fin in zip(ok, finite, strict=True)]
+        # Repeated: within min_spacing of the previous accepted point. Where a candidate is
+        # within reach of its predecessor, which one was accepted before it depends on the
+        # order, so those are settled one by one.
+        index = np.flatnonzero(ok)
+        if index.size:
+            previous = c[index[:-1]] if self._last is None else np.vstack(
+                [self._last, c[index[:-1]]])
+            later = index[index.size - len(previous):]
+            if np.any(np.sum((c[later] - previous) ** 2, axis=1) <= self.min_spacing**2):
+                last = self._last
+                for k in index:
+                    if last is not None and np.sum((c[k] - last) ** 2) <= self.min_spacing**2:
+                        status[k] = UpdateStatus.REPEATED
+                    else:
+                        last = c[k]
+        return c, n, status
 
     def update(self, point, normal) -> UpdateStatus:
         """Add one measurement; never raises on bad data.
@@ -194,47 +208,91 @@ class QuadricEstimator:
         UpdateStatus
             Also recorded in :attr:`last_status` and counted in :attr:`counts`.
         """
-        c, n, status = self._checked(point, normal)
-        if status is UpdateStatus.OK:
-            self._accept(c, n)
-            status = (UpdateStatus.OK if self.n_samples * self.dim >= self.layout.n_params
-                      else UpdateStatus.UNDERDETERMINED)
+        c = np.asarray(point, dtype=float) if _numeric(point) else None
+        n = np.asarray(normal, dtype=float) if _numeric(normal) else None
+        if c is None or n is None:
+            status = UpdateStatus.NOT_FINITE
+        elif c.shape != (self.dim,) or n.shape != (self.dim,):
+            status = UpdateStatus.BAD_SHAPE
+        else:
+            return self.update_many(c[None], n[None])[0]
         self.last_status = status
         self.counts[status] += 1
         return status
 
+    def update_many(self, points, normals) -> list:
+        """Add measurements in order, as :meth:`update` one after the other would, with the
+        rows of the whole batch built and summed at once.
+
+        Parameters
+        ----------
+        points, normals : array_like
+            Shapes ``(N, dim)``: contact points (m) and outward normals.
+
+        Returns
+        -------
+        list of UpdateStatus
+            One per measurement; :attr:`last_status` is the last one.
+        """
+        c, n, status = self._checked(points, normals)
+        if status is None:
+            raise ParameterError(f"points, normals: expected two arrays of shape (N, "
+                                 f"{self.dim}), got {np.shape(points)} and "
+                                 f"{np.shape(normals)}")
+        use = [k for k, st in enumerate(status) if st is UpdateStatus.OK]
+        if use:
+            self._accept(c[use], n[use])
+            first = self.n_samples - len(use)
+            for i, k in enumerate(use, start=first + 1):
+                if i * self.dim < self.layout.n_params:
+                    status[k] = UpdateStatus.UNDERDETERMINED
+        for st in status:
+            self.counts[st] += 1
+        if status:
+            self.last_status = status[-1]
+        return status
+
     def _accept(self, c, n):
+        """Accepted measurements ``c``, unit normals ``n`` (shapes ``(N, dim)``)."""
         if self._frame is None:
-            self._start(c, n)
-        centre, scale, layout = self._center, self.length_scale, self.layout
-        u = [(a - b) / scale for a, b in zip(c, centre, strict=True)]
-        phi = layout.point_row_list(u)
-        wp, wn = self._w_point, self._w_normal
+            self._start(c[0], n[0])
+        layout, wp, wn = self.layout, self._w_point, self._w_normal
+        u = (c - self._frame.center) / self.length_scale
+        jac = layout.gradient_map(u)                       # J(u), (N, dim, n_params)
+        phi = layout.point_row(u, jac)
         # Point row and dim - 1 tangent rows t . (Q u + p) = 0, weighted by the noise.
-        rows = np.array([[wp * a for a in phi]]
-                        + [[wn * a for a in layout.contract(u, t)] for t in tangent_basis(n)])
-        self._info += rows.T @ rows
-        self._rhs += wp * rows[0]
-        along = layout.contract(u, n)
-        self._orient += along
+        tangent = np.einsum("ndk,ndp->nkp", tangent_bases(n), jac)
+        rows = np.concatenate([wp * phi[:, None], wn * tangent], axis=1)
+        self._info += np.einsum("nkp,nkq->pq", rows, rows)
+        self._rhs += wp * rows[:, 0].sum(axis=0)
+        along = np.einsum("nd,ndp->np", n, jac)
+        self._orient += along.sum(axis=0)
         if self._noise is not None:
             self._noise.add(along, n)
-        self.n_samples += 1
-        self._last = c
+        first = self.n_samples
+        self.n_samples += len(c)
+        self._last = c[-1].copy()
         self._cache = {}
         if self.method == "paper":
-            eye = np.eye(self.dim).tolist()
-            paper_rows = np.array([phi + [0.0]] + [layout.contract(u, e) + [ni]
-                                                   for e, ni in zip(eye, n, strict=True)])
-            self._theta = projection_step(self._theta, paper_rows, self._paper_targets, 2.0)
+            paper_rows = np.concatenate(
+                [np.concatenate([phi[:, None], np.zeros((len(c), 1, 1))], axis=2),
+                 np.concatenate([jac, n[:, :, None]], axis=2)], axis=1)
+            for r in paper_rows:
+                self._theta = projection_step(self._theta, r, self._paper_targets, 2.0)
         elif self.method == "gradient":
-            self._theta = projection_step(self._theta, rows, self._targets, self.mu)
+            for r in rows:
+                self._theta = projection_step(self._theta, r, self._targets, self.mu)
         elif self.method == "rls":
-            if self._cov is not None:
-                self._theta, self._cov = rls_step(self._theta, self._cov, rows, self._targets,
-                                                  self.forgetting, self._max_trace)
-            elif self.n_samples * self.dim >= self.layout.n_params:
-                self._start_rls()
+            for k, r in enumerate(rows):
+                if self._cov is not None:
+                    self._theta, self._cov = rls_step(self._theta, self._cov, r, self._targets,
+                                                      self.forgetting, self._max_trace)
+                elif (first + k + 1) * self.dim >= self.layout.n_params:
+                    # The batch solution of the rows up to this one (those after it are
+                    # already in the sums: take them out again for the start).
+                    later = rows[k + 1:]
+                    self._start_rls(self._info - np.einsum("nkp,nkq->pq", later, later),
+                                    self._rhs - wp * later[:, 0].sum(axis=0))
 
     def _start(self, c, n):
         """Frame from the first contact; prior: the tangent plane there, ``-n . u = 1``."""
@@ -246,14 +304,14 @@ class QuadricEstimator:
             self._theta[-1] = 0.5  # J(u1) theta + k n = -n / 2 + k n = 0
         self._prior = self._theta[:self.layout.n_params].copy()
 
-    def _start_rls(self):
-        """Exact initialisation: the batch solution and the inverse information, once
-        every parameter is determined (no prior bias, unlike a large initial covariance)."""
-        theta, excitation = guarded_solve(self._info, self._rhs, self._prior,
-                                          self.min_excitation)
+    def _start_rls(self, info, rhs):
+        """Exact initialisation: the batch solution of ``info``, ``rhs`` and the inverse
+        information, once every parameter is determined (no prior bias, unlike a large
+        initial covariance)."""
+        theta, excitation = guarded_solve(info, rhs, self._prior, self.min_excitation)
         if excitation >= self.min_excitation:
             self._theta = theta
-            self._cov = np.linalg.inv(self._info)
+            self._cov = np.linalg.inv(info)
             self._max_trace = float(np.trace(self._cov))
 
     # -- estimate -----------------------------------------------------------------------
@@ -352,3 +410,11 @@ class QuadricEstimator:
         """Radius (m) of the most curved direction at ``point`` (default: the last accepted
         point); see :meth:`QuadricEstimate.equivalent_radius`."""
         return self.estimate().equivalent_radius(point)
+
+
+def _numeric(value) -> bool:
+    try:
+        np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return False
+    return True

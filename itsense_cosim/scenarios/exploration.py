@@ -44,6 +44,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ITSenseError, ScenarioError
+from ..estimation import QuadricEstimator
 from ..geometry import Cylinder
 from ..plant.contact import DEFAULT_QUADRIC_SIGN, object_surface
 
@@ -442,10 +443,31 @@ class ActiveStrategy(ExplorationStrategy):
     name = "active"
 
     def __init__(self, loop, tracker):
+        from .reconstruction import ContactMeans  # it builds on the estimators, as runner does
+
         super().__init__(loop, tracker)
         self._chosen_at, self._chosen = None, None
+        # The plan weighs the path ahead against the contacts so far on a least-squares fit
+        # of its own, fed with contacts at the spacing of its predictions: one mean per
+        # LOOK_AHEAD / _PREDICTED of travel (about 100 contacts at 5 mm/s and 1 kHz). Fed
+        # every contact, the few predicted ones would weigh nothing against thousands.
+        travel = loop.scenario.values["control"]["tangential_speed"] * loop.period
+        self._means = ContactMeans(3, max(1, round(LOOK_AHEAD / _PREDICTED
+                                                   / max(travel, 1e-12))))
+        self._planner = QuadricEstimator(3, "lsq", shape=tracker.shape)
+        where = {name: i for i, (name, _, _) in enumerate(loop.columns)}
+        self._point = [where[f"sensed_contact_point_{a}"] for a in "xyz"]
+
+    def steer(self, p, rows):
+        use = (rows[:, self._valid] > 0.5) & (rows[:, self._phase] >= 1)
+        points, normals, _ = self._means.add(rows[use][:, self._point],
+                                             -rows[use][:, self._normal], np.zeros(use.sum()))
+        self._planner.update_many(points, normals)
+        return super().steer(p, rows)
 
     def direction(self, point, normal):
+        if self._planner.n_samples == 0:
+            return None
         # Keep a direction for COMMIT_LENGTH: re-chosen every chunk, the target zigzags
         # while the estimate is undetermined and the tip, millimetres behind, barely moves.
         if self._chosen_at is not None and \
@@ -455,7 +477,7 @@ class ActiveStrategy(ExplorationStrategy):
         return self._chosen
 
     def _choose(self, point, normal):
-        form = self.estimator.estimate().homogeneous()
+        form = self._planner.estimate().homogeneous()
         t1, t2 = _tangent_plane(normal).T
         angles = 2.0 * math.pi * np.arange(CANDIDATES) / CANDIDATES
         steps = LOOK_AHEAD * np.arange(1, _PREDICTED + 1) / _PREDICTED
@@ -464,15 +486,15 @@ class ActiveStrategy(ExplorationStrategy):
             t = math.cos(angle) * t1 + math.sin(angle) * t2
             if np.linalg.norm(point + LOOK_AHEAD * t - self.origin) > 0.5 * self.span:
                 continue
-            trial = copy.deepcopy(self.estimator)
+            points, normals = [], []
             for s in steps:
                 guess = point + s * t
                 # On the estimate when it is near (a prediction), else on the tangent plane.
                 foot = project_on(form, guess, max_move=LOOK_AHEAD)
-                if foot is None:
-                    trial.update(guess, normal)
-                else:
-                    trial.update(foot, _unit(form[0] @ foot + form[1]))
+                points.append(guess if foot is None else foot)
+                normals.append(normal if foot is None else _unit(form[0] @ foot + form[1]))
+            trial = copy.deepcopy(self._planner)
+            trial.update_many(points, normals)
             score = trial.excitation
             if score > best_score:
                 best, best_score = t, score

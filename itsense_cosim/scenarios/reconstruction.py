@@ -21,10 +21,36 @@ import pandas as pd
 from ..errors import ITSenseError
 from ..estimation import METHODS, QuadricEstimator, fit_quadric
 
-__all__ = ["Reconstruction", "CONVERGED_WITHIN"]
+__all__ = ["Reconstruction", "ContactMeans", "CONVERGED_WITHIN"]
 
 CONVERGED_WITHIN = 1e-3
 """Radius error (m) under which the estimate counts as converged."""
+
+
+class ContactMeans:
+    """Consecutive contacts in runs of ``size``, each run replaced by its mean, a run carried
+    over from one chunk of the loop to the next.
+
+    The algebraic fits' bias grows with the noise variance, which the mean of ``size`` white
+    samples divides by ``size`` (``bias_compensated`` has none); and a mean stands for the
+    contacts along its share of the path, as an exploration plan predicts them.
+    """
+
+    def __init__(self, dim: int, size: int):
+        self.size = int(size)
+        self._pending = (np.empty((0, dim)), np.empty((0, dim)), np.empty(0))
+
+    def add(self, points, normals, times):
+        """``(points, normals, times)`` of the runs completed by these contacts, shapes
+        ``(M, dim)``, ``(M, dim)`` and ``(M,)`` (the time of each run's last contact)."""
+        points, normals, times = (np.concatenate([old, new]) for old, new in
+                                  zip(self._pending, (points, normals, times), strict=True))
+        whole = len(points) // self.size * self.size
+        self._pending = (points[whole:], normals[whole:], times[whole:])
+        shape = (-1, self.size, points.shape[1])
+        return (points[:whole].reshape(shape).mean(axis=1),
+                normals[:whole].reshape(shape).mean(axis=1),
+                times[self.size - 1:whole:self.size])
 
 
 class Reconstruction:
@@ -51,7 +77,7 @@ class Reconstruction:
         obj = scenario.values["object"]
         self.true_radius = obj.get("radius") if obj["kind"] in ("cylinder", "sphere") else None
         self._points, self._normals, self._times = [], [], []
-        self._pending = []
+        self._means = ContactMeans(dim, self.average)
         self._records = []
         self._index = None
 
@@ -66,28 +92,32 @@ class Reconstruction:
 
     def update(self, rows: np.ndarray, columns, times: np.ndarray) -> None:
         """Feed the valid contacts among ``rows`` (one per control period) at ``times`` (s),
-        each run of ``estimator.average`` consecutive ones as their mean."""
+        each run of ``estimator.average`` consecutive ones as their mean, in order: the
+        estimators take them a record interval at a time (:meth:`QuadricEstimator.update_many`)
+        and the estimate is recorded every ``estimator.record_every`` updates."""
         ix = self._columns(columns)
         use = (rows[:, ix["contact_valid"]] > 0.5) & (rows[:, ix["phase"]] >= 1)
-        points = rows[use][:, [ix[f"sensed_contact_point_{a}"] for a in self._axes]]
-        normals = -rows[use][:, [ix[f"sensed_normal_{a}"] for a in self._axes]]
-        for point, normal, t in zip(points, normals, times[use], strict=True):
-            self._pending.append((point, normal))
-            if len(self._pending) < self.average:
-                continue
-            # The algebraic fits' bias grows with the noise variance, which the mean of
-            # `average` white samples divides by `average` (bias_compensated has none).
-            point, normal = (np.mean(v, axis=0) for v in zip(*self._pending, strict=True))
-            self._pending = []
-            for est in self.estimators.values():
-                est.update(point, normal)
-            self._points.append(point)
-            self._normals.append(normal)
-            self._times.append(t)
-            step = len(self._points)
-            if step % self.record_every == 0:
+        points, normals, ends = self._means.add(
+            rows[use][:, [ix[f"sensed_contact_point_{a}"] for a in self._axes]],
+            -rows[use][:, [ix[f"sensed_normal_{a}"] for a in self._axes]], times[use])
+        if not len(points):
+            return
+        done = len(self._points)
+        cuts = [k - done for k in range(done + self.record_every
+                                        - done % self.record_every, done + len(points) + 1,
+                                        self.record_every)]
+        start = 0
+        for stop in [*cuts, len(points)]:
+            if stop > start:
+                for est in self.estimators.values():
+                    est.update_many(points[start:stop], normals[start:stop])
+            if stop in cuts:
                 for method, est in self.estimators.items():
-                    self._records.append((step, t, method, _radius(est)))
+                    self._records.append((done + stop, ends[stop - 1], method, _radius(est)))
+            start = stop
+        self._points.extend(points)
+        self._normals.extend(normals)
+        self._times.extend(ends)
 
     def history(self) -> pd.DataFrame:
         """Estimated radius (m) against exploration step for each method."""
