@@ -145,7 +145,7 @@ def run(quick: bool = False) -> dict:
     out["scaling_rate"] = _scaling_rate(scheme, step, 1.0 if quick else 2.0)
     out["sensing"] = sensing.run(count=20_000 if quick else 100_000,
                                  scalar_count=500 if quick else 2_000)
-    out["sweep"] = sweeps.throughput(points=8 if quick else 40, duration=duration)
+    out["sweep"] = sweeps.throughput(points=16 if quick else 200, duration=duration)
     return out
 
 

@@ -4,7 +4,9 @@ A random design over the stick-slip map's keys (link stiffness, exploration spee
 friction, compensation on or off) runs through :func:`~itsense_cosim.sweep.run_sweep` with
 the local process pool, first with one worker, then with every core. Reported: wall time,
 points per second, the time 10,000 such points would take on this machine (extrapolated
-from the measured rate) and the parallel efficiency ``T1 / (workers T_workers)``.
+from the measured rate) and the parallel efficiency ``T1 / (workers T_workers)``. Each
+worker process starts once (about a second: imports, the loop's build and the compiled
+library from the cache), so a few points understate the efficiency a long sweep has.
 """
 
 import os
