@@ -250,20 +250,10 @@ def sweep_from_dict(raw: dict, source: str = "<sweep>", base_dir=".") -> SweepSp
 
 
 def _plot(table, varied, source, problems) -> dict:
-    if not isinstance(table, dict):
-        problems.append(f"{source}: plot: expected a table")
-        return {}
+    table = _figure_table(table, "plot", _PLOT_KEYS, ("x",), ("hue",), varied, source,
+                          problems)
     if not table:
         return {}
-    for key in table:
-        if key not in _PLOT_KEYS:
-            problems.append(f"{source}: plot.{key}: unknown key (known keys: "
-                            f"{', '.join(_PLOT_KEYS)})")
-    for key in ("x", "hue"):
-        value = table.get(key)
-        if (key == "x" or value is not None) and value not in varied:
-            problems.append(f"{source}: plot.{key}: expected one of the varied keys "
-                            f"({', '.join(varied)}), got {value!r}")
     y = table.get("y")
     y = [y] if isinstance(y, str) else y
     if not isinstance(y, list) or not y or not all(isinstance(m, str) for m in y):
@@ -276,24 +266,32 @@ def _plot(table, varied, source, problems) -> dict:
 
 
 def _map(table, varied, source, problems) -> dict:
-    if not isinstance(table, dict):
-        problems.append(f"{source}: map: expected a table")
-        return {}
+    table = _figure_table(table, "map", _MAP_KEYS, ("x", "y"), ("rows", "columns"), varied,
+                          source, problems)
     if not table:
         return {}
-    for key in table:
-        if key not in _MAP_KEYS:
-            problems.append(f"{source}: map.{key}: unknown key (known keys: "
-                            f"{', '.join(_MAP_KEYS)})")
-    for key in ("x", "y", "rows", "columns"):
-        value = table.get(key)
-        if (key in ("x", "y") or value is not None) and value not in varied:
-            problems.append(f"{source}: map.{key}: expected one of the varied keys "
-                            f"({', '.join(varied)}), got {value!r}")
     if not isinstance(table.get("z"), str):
         problems.append(f"{source}: map.z: expected a summary metric name, got "
                         f"{table.get('z')!r}")
     return {key: table.get(key) for key in _MAP_KEYS}
+
+
+def _figure_table(table, name, known, required, optional, varied, source, problems) -> dict:
+    """The ``[name]`` table of a figure with its keys checked: only ``known`` ones, the
+    ``required`` and any ``optional`` given ones naming varied keys; empty when absent."""
+    if not isinstance(table, dict):
+        problems.append(f"{source}: {name}: expected a table")
+        return {}
+    for key in table:
+        if key not in known:
+            problems.append(f"{source}: {name}.{key}: unknown key (known keys: "
+                            f"{', '.join(known)})")
+    for key in required + optional:
+        value = table.get(key)
+        if table and (key in required or value is not None) and value not in varied:
+            problems.append(f"{source}: {name}.{key}: expected one of the varied keys "
+                            f"({', '.join(varied)}), got {value!r}")
+    return table
 
 
 def _resolve(scenario: str, base_dir: Path) -> str:
