@@ -172,3 +172,33 @@ def test_object_pose_is_a_parameter():
     n = _out(model, _x(model, NOMINAL_Q), p, "contact_normal").ravel()
     np.testing.assert_allclose(n, rotation_matrix((0, 0, 1), 0.2) @ [0, 1, 0], atol=1e-15)
     assert math.isclose(np.linalg.norm(n), 1.0)
+
+
+@pytest.mark.parametrize("tip, obj", [("sphere", "cylinder"), ("ellipsoid", "cylinder"),
+                                      ("sphere", "sphere")])
+def test_damping_rate_is_the_time_derivative_of_the_penetration(tip, obj):
+    """Against a central difference of the penetration along the motion: the Hunt-Crossley
+    force k d^1.5 (1 + c d') uses d' = -n . v_c, the approach speed of the tip's material
+    point at the contact, which is the time derivative of d (the deepest point is stationary
+    on the tip; the ellipsoid tip's deepest point comes from a fixed number of iterations,
+    hence its looser tolerance)."""
+    model = build_finger(tip=tip, obj=obj)
+    p = model.p_default()
+    d = model.parameter_set.as_dict(p)
+    for q in POSTURES[1:]:
+        x = _x(model, q)
+        if _out(model, x, p, "penetration").item() <= 0:
+            continue
+        dq = np.array([0.3, -0.7])
+        x[model.n_joints:2 * model.n_joints] = dq
+        h = 1e-6
+        pens = [_out(model, _x(model, np.asarray(q) + s * h * dq), p, "penetration").item()
+                for s in (1, -1)]
+        rate = (pens[0] - pens[1]) / (2 * h)
+        depth = _out(model, x, p, "penetration").item()
+        want = d["contact_stiffness"] * depth**1.5 * (1 + d["contact_damping"] * rate)
+        tolerance = 1e-5 if tip == "ellipsoid" else 1e-7
+        assert _out(model, x, p, "normal_force").item() == pytest.approx(want, rel=tolerance)
+        break
+    else:
+        pytest.fail("no posture in contact")

@@ -11,6 +11,7 @@ ratios.
 
 import argparse
 import json
+import math
 import os
 import subprocess
 import sys
@@ -168,10 +169,12 @@ def _scaling_duration(loop, duration):
 
 
 def _scaling_rate(scheme, step, duration):
-    """Wall time against the control rate at the chosen plant step (rates it divides)."""
+    """Wall time against the control rate, the plant step at most the chosen one and a whole
+    fraction of the control period."""
     rows = []
     for rate in (1000.0, 2000.0, 4000.0):
-        loop = _loop(scheme, min(step, 1.0 / rate), **{"control.rate": rate})
+        substeps = math.ceil(1.0 / rate / step - 1e-9)
+        loop = _loop(scheme, 1.0 / rate / substeps, **{"control.rate": rate})
         rows.append({"rate_hz": rate, "duration_s": duration,
                      "wall_s": _best(lambda lp=loop: fused_run(lp, duration), 3)})
     return rows

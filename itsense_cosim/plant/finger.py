@@ -310,7 +310,11 @@ def _build(chain, tip, obj, friction, quadric_sign) -> FingerModel:
     jac_omega = ca.jacobian(ce.sensor_angular_velocity, dq)
     v_c = ca.mtimes(jac_origin, dq) + ca.cross(ce.sensor_angular_velocity, lever)
     slip = v_c - ca.dot(v_c, normal) * normal
-    fn = normal_force(pen, ca.jtimes(pen, q, dq), sym("contact_stiffness"),
+    # The Hunt-Crossley rate is the approach speed of the tip's material point along the
+    # normal: the time derivative of the penetration wherever the distance is exact (the
+    # deepest point is stationary on the tip), at a tenth of the operations of
+    # differentiating the contact geometry.
+    fn = normal_force(pen, -ca.dot(normal, v_c), sym("contact_stiffness"),
                       sym("contact_damping"))
     coeffs = FrictionCoefficients(*(sym(par.name) for par in fric))
     in_contact = pen > 0
