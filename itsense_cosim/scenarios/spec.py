@@ -189,7 +189,7 @@ def scenario_schema(raw: dict | None = None) -> Section:
                            "exploration), for objects known to be round"),
             "compare": Field("bool", False, description="also run every other online "
                              "method, for the comparison plot"),
-            "record_every": Field("int", 25, lower=1, description="estimator updates "
+            "record_every": Field("int", 100, lower=1, description="estimator updates "
                                   "between two records of the estimate history"),
             "average": Field("int", 1, lower=1, description="consecutive valid contacts "
                              "averaged into one estimator update: the least-squares fits' "

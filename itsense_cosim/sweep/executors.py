@@ -131,12 +131,31 @@ def execute(scenario, points, executor="local", scheduler=None, max_workers=None
 def _local(scenario, points, workers):
     method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() \
         else "spawn"
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(method))
-    futures = {pool.submit(run_point, scenario, point): point for point in points}
+    with _one_thread_per_worker():
+        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(method))
+        futures = {pool.submit(run_point, scenario, point): point for point in points}
+        try:
+            yield (_outcome(future, futures[future]) for future in as_completed(futures))
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+@contextmanager
+def _one_thread_per_worker():
+    """Worker processes started meanwhile run their numerical libraries on one thread (unless
+    the user set these variables): one process per core already fills the machine, and
+    OpenBLAS threads on the estimators' small matrices made two workers 40 % slower each.
+    Dask's nanny sets the same for its workers."""
+    added = [name for name in _THREAD_VARIABLES if name not in os.environ]
+    os.environ.update({name: "1" for name in added})
     try:
-        yield (_outcome(future, futures[future]) for future in as_completed(futures))
+        yield
     finally:
-        pool.shutdown(wait=True, cancel_futures=True)
+        for name in added:
+            os.environ.pop(name, None)
 
 
 @contextmanager
