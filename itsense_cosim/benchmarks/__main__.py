@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..scenarios.runner import CHUNK_PERIODS, Loop, plant_overrides
+from ..scenarios.runner import CHUNK_PERIODS, Loop, forget_structures, plant_overrides
 from ..scenarios.scenario import load_scenario
 from . import sensing, sweeps
 from .baselines import fmu_seconds, master_seconds, solve_ivp_seconds
@@ -73,15 +73,18 @@ def scheme_study(duration: float, candidates=CANDIDATES, noise: bool = False,
 
 
 def _compile_and_cache_hit(scheme, step, n):
-    """(first compile s, cache-hit s) in a fresh cache folder."""
+    """(first compile s, cache-hit s) in a fresh cache folder, each loop built anew in this
+    process (the hit is the build, the code generation that gives the key and the load)."""
     old = os.environ.get("ITSENSE_CACHE")
     with tempfile.TemporaryDirectory(prefix="itsense-bench-cache-") as tmp:
         os.environ["ITSENSE_CACHE"] = tmp
         try:
+            forget_structures()
             loop = _loop(scheme, step)
             started = time.perf_counter()
             loop.chunk_function(n)
             first = time.perf_counter() - started
+            forget_structures()
             started = time.perf_counter()
             _loop(scheme, step).chunk_function(n)
             return first, time.perf_counter() - started
@@ -96,10 +99,13 @@ def _peak_memory_mb(scheme, step, duration):
     """Peak resident memory (MB) of a fresh process building and running the fused loop
     (the compiled library comes from the cache)."""
     # The process reports its own peak: RUSAGE_CHILDREN here would include the compilers.
+    # Only what the loop needs is imported: this driver's baselines (SciPy, MuJoCo) are not.
+    keys = {"simulation.scheme": scheme, "simulation.plant_step": step}
     code = ("import resource;"
-            "from itsense_cosim.benchmarks.__main__ import _loop;"
+            "from itsense_cosim.scenarios.runner import Loop;"
+            "from itsense_cosim.scenarios.scenario import load_scenario;"
             "from itsense_cosim.benchmarks.loop import fused_run;"
-            f"fused_run(_loop({scheme!r}, {step!r}), {duration!r});"
+            f"fused_run(Loop(load_scenario({SCENARIO!r}, {keys!r})), {duration!r});"
             "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
     proc = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                           text=True)

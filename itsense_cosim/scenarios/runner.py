@@ -41,6 +41,7 @@ from .spec import CONTROL_KEYS, CONTROL_SWITCHES, MOTIONS, OBJECT_KEYS
 
 __all__ = ["simulate", "build_loop", "run_loop", "Loop", "CHUNK_PERIODS", "MAX_PENETRATION",
            "CONNECTIONS", "columns_for", "sensor_noise", "progress_bar", "penetration_failure",
+           "forget_structures",
            "make_result"]
 
 CHUNK_PERIODS = 500
@@ -158,6 +159,12 @@ def _structure(model, period, plant_step, scheme, max_latency) -> _Structure:
     blocks = (plant, sensor, controller.block)
     return _Structure(blocks, compose("loop", blocks, CONNECTIONS, external=["sensor.noise"]),
                       controller)
+
+
+def forget_structures() -> None:
+    """Drop the blocks and compiled chunks this process keeps for the loops it has built
+    (the compiled libraries stay in the cache folder): the next loop builds anew."""
+    _structure.cache_clear()
 
 
 def _chunk(block, periods, flags):
