@@ -98,15 +98,16 @@ def _compile_and_cache_hit(scheme, step, n):
 def _peak_memory_mb(scheme, step, duration):
     """Peak resident memory (MB) of a fresh process building and running the fused loop
     (the compiled library comes from the cache)."""
-    # The process reports its own peak: RUSAGE_CHILDREN here would include the compilers.
-    # Only what the loop needs is imported: this driver's baselines (SciPy, MuJoCo) are not.
+    # The process reports its own peak, VmHWM: RUSAGE_CHILDREN here would include the
+    # compilers, and its ru_maxrss the peak of this forking process (Linux keeps it across
+    # exec). It imports only what the loop needs, not this driver's baselines.
     keys = {"simulation.scheme": scheme, "simulation.plant_step": step}
-    code = ("import resource;"
-            "from itsense_cosim.scenarios.runner import Loop;"
+    code = ("from itsense_cosim.scenarios.runner import Loop;"
             "from itsense_cosim.scenarios.scenario import load_scenario;"
             "from itsense_cosim.benchmarks.loop import fused_run;"
             f"fused_run(Loop(load_scenario({SCENARIO!r}, {keys!r})), {duration!r});"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
+            "print(next(line.split()[1] for line in open('/proc/self/status')"
+            " if line.startswith('VmHWM')))")
     proc = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                           text=True)
     return int(proc.stdout.split()[-1]) / 1024.0
