@@ -1,32 +1,38 @@
-"""Fixed-step schemes for the stiff plant, and a tight-tolerance CVODES reference.
+"""Fixed-step schemes for the plant, and a tight-tolerance CVODES reference.
 
-The plant is stiff: the LuGre bristle pole is about ``sigma0 |v| / g(v)`` and the contact
-and presliding springs are much stiffer than the joint dynamics. An explicit scheme is stable
-only for ``h |lambda|`` below about 2.8 (RK4), which the friction of a sliding finger already
-exceeds at 1e-4 s. The default scheme is therefore ROS2, the two-stage linearly implicit
-Rosenbrock method of Verwer, Spee, Blom & Hundsdorfer (SIAM J. Sci. Comput. 20(4), 1999):
+The plant can be stiff: the LuGre bristle pole is about ``sigma0 |v| / g(v)`` and the
+contact and presliding springs are much stiffer than the joint dynamics. Three schemes:
 
-    gamma = 1 + 1/sqrt(2),  W = I - gamma h J,  J = df/dx at x_n
-    W k1 = f(x_n)
-    W k2 = f(x_n + h k1) - 2 k1
-    x_{n+1} = x_n + h (3 k1 + k2) / 2
+``"rk4"``
+    Classical Runge-Kutta, explicit, stable for ``h |lambda|`` below about 2.8. The
+    scenarios' default: with the finger's default parameters ``h max|lambda|`` is about 0.07
+    at 1e-4 s pressing the cylinder (:func:`stiffness_index`), and its fourth order gives
+    1e-4 relative error in the link angles and normal force against CVODES over the 10 s
+    ``cylinder_38mm`` run, where ROS2 at the same step is off by 0.1 (``make bench``).
+``"ros2"``
+    The two-stage linearly implicit Rosenbrock method of Verwer, Spee, Blom & Hundsdorfer
+    (SIAM J. Sci. Comput. 20(4), 1999)::
 
-It is second order with the exact Jacobian (CasADi gives it symbolically) and L-stable: its
-stability function tends to zero as ``h lambda -> -inf``, so stiff modes far beyond the step
-(bristles, contact spring) are damped in one step instead of ringing as with the trapezoidal
-rule, and it needs no Newton iteration, so its cost per step is fixed. The Jacobian is
-re-evaluated every step, which also handles the switches of the model (contact onset,
-elasto-plastic regime) without event location. The linear solve is ``ca.solve`` on SX,
-expanded symbolically, so the step codegens to plain C without a solver plugin.
+        gamma = 1 + 1/sqrt(2),  W = I - gamma h J,  J = df/dx at x_n
+        W k1 = f(x_n)
+        W k2 = f(x_n + h k1) - 2 k1
+        x_{n+1} = x_n + h (3 k1 + k2) / 2
 
-Recommended step for the finger: 1e-4 s (ten substeps of a 1 kHz control period). With the
-default parameters the finger is in fact mildly stiff at that step (``h max|lambda|`` about
-0.07 pressing the cylinder, see :func:`stiffness_index`), where RK4 (stable up to about 2.8)
-is stable and more accurate; ROS2 stays the default because scenarios may pick stiff objects
-or bristles: with ``contact_stiffness`` 1e8 and ``friction_sigma0`` 1e6, ``h max|lambda|``
-is about 84, RK4 diverges in five steps and ROS2 stays within 4e-9 rad of CVODES
-(``tests/test_plant_integration.py``). Check :func:`stiffness_index` before choosing RK4.
-The linearly implicit Euler scheme (first order, L-stable) is a cheaper fallback.
+    Second order with the exact Jacobian (CasADi gives it symbolically) and L-stable: stiff
+    modes far beyond the step (bristles, contact spring) are damped in one step instead of
+    ringing, with no Newton iteration, so its cost per step is fixed; the Jacobian is
+    re-evaluated every step, which handles the switches of the model (contact onset,
+    elasto-plastic regime) without event location. The linear solve is ``ca.solve`` on SX,
+    expanded symbolically, so the step codegens to plain C without a solver plugin. For stiff
+    objects or bristles: with ``contact_stiffness`` 1e8 and ``friction_sigma0`` 1e6,
+    ``h max|lambda|`` is about 84, RK4 diverges in five steps and ROS2 stays within 4e-9 rad
+    of CVODES (``tests/test_plant_integration.py``). It is the default of the functions here,
+    which take any model.
+``"linearly_implicit_euler"``
+    First order, L-stable: a cheaper fallback.
+
+Recommended step for the finger: 1e-4 s (ten substeps of a 1 kHz control period). Check
+:func:`stiffness_index` before choosing RK4 for other parameters.
 """
 
 import math
@@ -41,7 +47,7 @@ __all__ = ["SCHEMES", "RECOMMENDED_STEP", "fixed_step", "period_function", "simu
 
 SCHEMES = ("ros2", "linearly_implicit_euler", "rk4")
 RECOMMENDED_STEP = 1e-4
-"""Plant step (s) recommended for the finger with ROS2."""
+"""Plant step (s) recommended for the finger (the scenarios' default, with RK4)."""
 
 _GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 
