@@ -2,6 +2,8 @@
 weighted pseudo-inverse of the stacked contact-frame Jacobian, and rolls of the spatial
 finger on a sphere against the plant's true contact kinematics."""
 
+import math
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -188,6 +190,9 @@ def test_roll_moves_the_contact_over_the_fingertip(axis):
     slide_on_tip, _, slide_slip, _ = _contact_on_tip(slide)
     slide_ratio = slide_slip[-1] / np.linalg.norm(slide_on_tip[-1] - slide_on_tip[0])
     assert slip[-1] / chord < slide_ratio / 3
+    # A roll commands no slip: the stick metrics, relative to a sliding speed, are undefined.
+    assert math.isnan(result.summary["stick_fraction"])
+    assert 0.0 <= slide.summary["stick_fraction"] <= 1.0
 
 
 def test_roll_needs_the_spatial_finger():

@@ -10,7 +10,7 @@ STICK_SPEED_RATIO = 0.1
 commanded tangential speed."""
 
 
-def summarise(ts: pd.DataFrame, normal_force: float, tangential_speed: float,
+def summarise(ts: pd.DataFrame, normal_force: float, tangential_speed: float | None,
               wall_time: float) -> dict:
     """Scalar metrics of a run.
 
@@ -21,8 +21,9 @@ def summarise(ts: pd.DataFrame, normal_force: float, tangential_speed: float,
         ``true_slip_speed`` ...).
     normal_force : float
         Desired normal force f_d (N).
-    tangential_speed : float
-        Commanded exploration speed (m/s).
+    tangential_speed : float or None
+        Commanded exploration speed (m/s); None for a rolling exploration, which commands no
+        slip, so that the stick metrics are NaN.
     wall_time : float
         Wall-clock time the run took (s).
 
@@ -45,9 +46,10 @@ def summarise(ts: pd.DataFrame, normal_force: float, tangential_speed: float,
         "wall_time_s": float(wall_time),
         "real_time_factor": sim_time / wall_time if wall_time > 0 else float("inf"),
         "exploration_time_s": float(exploring.sum() * period),
-        "stick_speed_threshold_m_per_s": STICK_SPEED_RATIO * tangential_speed,
     }
     nan = float("nan")
+    threshold = nan if tangential_speed is None else STICK_SPEED_RATIO * tangential_speed
+    summary["stick_speed_threshold_m_per_s"] = threshold
     if exploring.any():
         err = ts["true_normal_force"].to_numpy()[exploring] - normal_force
         speed = ts["true_slip_speed"].to_numpy()[exploring]
@@ -55,7 +57,7 @@ def summarise(ts: pd.DataFrame, normal_force: float, tangential_speed: float,
         summary.update(
             normal_force_rms_error_N=float(np.sqrt(np.mean(err**2))),
             normal_force_max_error_N=float(np.max(np.abs(err))),
-            stick_fraction=float(np.mean(speed < STICK_SPEED_RATIO * tangential_speed)),
+            stick_fraction=nan if tangential_speed is None else float(np.mean(speed < threshold)),
             slip_speed_mean_m_per_s=mean,
             slip_speed_cv=float(np.std(speed) / mean) if mean > 0 else nan,
         )

@@ -440,7 +440,9 @@ def make_result(loop: Loop, data: np.ndarray, wall: float, tracker: Reconstructi
     speed = np.sqrt(sum(ts[f"true_slip_velocity_{a}"] ** 2 for a in "xyz"))
     ts["true_slip_speed"] = speed
     units = {"time": "s", "true_slip_speed": "m/s", **{c[0]: c[2] for c in loop.columns}}
-    summary = summarise(ts, sc.get("control.normal_force"), sc.get("control.tangential_speed"),
+    rolling = sc.get("control.motion") == "roll"
+    summary = summarise(ts, sc.get("control.normal_force"),
+                        None if rolling else sc.get("control.tangential_speed"),
                         wall)
     summary.update(tracker.summary())
     summary["scenario"] = sc.name
