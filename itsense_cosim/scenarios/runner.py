@@ -41,8 +41,7 @@ from .spec import CONTROL_KEYS, CONTROL_SWITCHES, MOTIONS, OBJECT_KEYS
 
 __all__ = ["simulate", "build_loop", "run_loop", "Loop", "CHUNK_PERIODS", "MAX_PENETRATION",
            "CONNECTIONS", "columns_for", "sensor_noise", "progress_bar", "penetration_failure",
-           "forget_structures",
-           "make_result"]
+           "make_result", "forget_structures"]
 
 CHUNK_PERIODS = 500
 """Control periods advanced per call of the compiled loop (0.5 s at 1 kHz)."""
