@@ -37,6 +37,7 @@ a normal error ``alpha``, so the weights are ``(scale / (2 point_noise))^2`` and
 """
 
 import enum
+from collections import Counter
 
 import numpy as np
 
@@ -174,8 +175,9 @@ class QuadricEstimator:
         size = np.sqrt(np.einsum("ij,ij->i", n, n))
         ok = finite & (size >= 1e-12)
         n = n / np.where(ok, size, 1.0)[:, None]
-        status = [UpdateStatus.OK if good else UpdateStatus.NOT_FINITE if not fin
-                  else UpdateStatus.ZERO_NORMAL for good, fin in zip(ok, finite, strict=True)]
+        status = [UpdateStatus.OK] * len(c)
+        for k in np.flatnonzero(~ok):
+            status[k] = UpdateStatus.ZERO_NORMAL if finite[k] else UpdateStatus.NOT_FINITE
         # Repeated: within min_spacing of the previous accepted point. Where a candidate is
         # within reach of its predecessor, which one was accepted before it depends on the
         # order, so those are settled one by one.
@@ -241,13 +243,14 @@ class QuadricEstimator:
                                  f"{np.shape(normals)}")
         use = [k for k, st in enumerate(status) if st is UpdateStatus.OK]
         if use:
+            first = self.n_samples
             self._accept(c[use], n[use])
-            first = self.n_samples - len(use)
-            for i, k in enumerate(use, start=first + 1):
-                if i * self.dim < self.layout.n_params:
-                    status[k] = UpdateStatus.UNDERDETERMINED
-        for st in status:
-            self.counts[st] += 1
+            # Until dim * n_samples reaches the parameter count the data cannot determine them.
+            short = max(0, -(-self.layout.n_params // self.dim) - 1 - first)
+            for k in use[:short]:
+                status[k] = UpdateStatus.UNDERDETERMINED
+        for st, count in Counter(status).items():
+            self.counts[st] += count
         if status:
             self.last_status = status[-1]
         return status
