@@ -76,7 +76,8 @@ def test_classify_radii(radii, kind):
 def test_averaged_contacts_feed_their_mean():
     """Against the arithmetic mean: with estimator.average = 4, eight valid contacts make two
     estimator updates, at the means of each run of four."""
-    sc = load_scenario("sphere_3d", {"estimator.average": 4})
+    sc = load_scenario("sphere_3d", {"estimator.average": 4,
+                                     "estimator.penetration_correction": False})
     names = ["contact_valid", "phase", *(f"sensed_contact_point_{a}" for a in "xyz"),
              *(f"sensed_normal_{a}" for a in "xyz")]
     columns = [(n, i, "") for i, n in enumerate(names)]
@@ -90,6 +91,25 @@ def test_averaged_contacts_feed_their_mean():
     est = tracker.estimators[tracker.primary]
     assert est.n_samples == 2
     np.testing.assert_allclose(est.estimate().anchor, points[4:].mean(axis=0), atol=1e-15)
+
+
+def test_penetration_correction_moves_the_contacts_out_by_the_static_depth():
+    """Against the Hunt-Crossley static depth d = (f_n / k)^(2/3): with the correction each
+    IT contact enters the estimator d further out along the object's normal (here world +y,
+    the sensed fingertip normal being -y), 0.1 mm at 1 N with k = 1e6 N/m^1.5."""
+    sc = load_scenario("sphere_3d", {"estimator.average": 1})
+    names = ["contact_valid", "phase", "sensed_normal_force",
+             *(f"sensed_contact_point_{a}" for a in "xyz"),
+             *(f"sensed_normal_{a}" for a in "xyz")]
+    columns = [(n, i, "") for i, n in enumerate(names)]
+    point = np.array([0.05, -0.073, 0.0])
+    rows = np.column_stack([np.ones(1), 2 * np.ones(1), [1.0], point[None], [[0.0, -1.0, 0.0]]])
+    tracker = Reconstruction(sc, dim=3, contact_stiffness=1e6)
+    tracker.update(rows, columns, np.zeros(1))
+    anchor = tracker.estimators[tracker.primary].estimate().anchor
+    np.testing.assert_allclose(anchor, point + [0.0, 1e-4, 0.0], atol=1e-15)
+    with pytest.raises(ScenarioError, match="estimator.penetration_correction"):
+        Reconstruction(sc, dim=3)
 
 
 def test_strategies_need_the_spatial_finger():

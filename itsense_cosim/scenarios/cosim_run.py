@@ -236,7 +236,7 @@ def run_cosim(loop: Loop, progress: bool | None = None) -> SimulationResult:
         wall = time.perf_counter() - started
         fmi_version = plant.fmi_version
     data = frame.to_numpy()[:, 1:][:, order]
-    tracker = Reconstruction(sc, dim=2 if loop.model.chain.is_planar else 3)
+    tracker = Reconstruction.for_loop(loop)
     tracker.update(data, loop.columns, frame["time"].to_numpy())
     result = make_result(loop, data, wall, tracker, failure, plant="fmu", fmu=str(path),
                          fmi_version=fmi_version, algorithm=sim["algorithm"])

@@ -18,7 +18,7 @@ import math
 import numpy as np
 import pandas as pd
 
-from ..errors import ITSenseError
+from ..errors import ITSenseError, ScenarioError
 from ..estimation import METHODS, QuadricEstimator, fit_quadric
 
 __all__ = ["Reconstruction", "ContactMeans", "CONVERGED_WITHIN"]
@@ -59,12 +59,21 @@ class Reconstruction:
     Parameters
     ----------
     scenario : Scenario
-        Reads ``[estimator]`` (method, shape, compare, record_every, average) and the true
-        object.
+        Reads ``[estimator]`` (method, shape, compare, record_every, average,
+        penetration_correction) and the true object.
+    dim : int
+        2 for a planar exploration (a conic in the plane of motion), 3 for a spatial one.
+    contact_stiffness : float, optional
+        The fingertip pad's Hunt-Crossley stiffness (N/m^1.5) for
+        ``estimator.penetration_correction``; the loop's plant value by :meth:`for_loop`.
     """
 
-    def __init__(self, scenario, dim: int = 2):
+    def __init__(self, scenario, dim: int = 2, contact_stiffness: float | None = None):
         est = scenario.values["estimator"]
+        if est["penetration_correction"] and not (contact_stiffness or 0) > 0:
+            raise ScenarioError(f"{scenario.source}: estimator.penetration_correction needs "
+                                f"the contact stiffness (N/m^1.5), got {contact_stiffness!r}")
+        self.contact_stiffness = contact_stiffness if est["penetration_correction"] else None
         self.dim = dim
         self._axes = ("x", "y", "z")[:dim]
         self.primary = est["method"]
@@ -81,10 +90,19 @@ class Reconstruction:
         self._records = []
         self._index = None
 
+    @classmethod
+    def for_loop(cls, loop) -> "Reconstruction":
+        """The estimators of a built loop's scenario, with its plant's contact stiffness."""
+        values = loop.model.parameter_set.as_dict(loop.p_plant)
+        return cls(loop.scenario, dim=2 if loop.model.chain.is_planar else 3,
+                   contact_stiffness=values["contact_stiffness"])
+
     def _columns(self, columns):
         if self._index is None:
             where = {name: i for i, (name, _, _) in enumerate(columns)}
             keys = ["contact_valid", "phase"]
+            if self.contact_stiffness is not None:
+                keys.append("sensed_normal_force")
             keys += [f"sensed_contact_point_{a}" for a in self._axes]
             keys += [f"sensed_normal_{a}" for a in self._axes]
             self._index = {k: where[k] for k in keys}
@@ -97,9 +115,15 @@ class Reconstruction:
         and the estimate is recorded every ``estimator.record_every`` updates."""
         ix = self._columns(columns)
         use = (rows[:, ix["contact_valid"]] > 0.5) & (rows[:, ix["phase"]] >= 1)
-        points, normals, ends = self._means.add(
-            rows[use][:, [ix[f"sensed_contact_point_{a}"] for a in self._axes]],
-            -rows[use][:, [ix[f"sensed_normal_{a}"] for a in self._axes]], times[use])
+        points = rows[use][:, [ix[f"sensed_contact_point_{a}"] for a in self._axes]]
+        normals = -rows[use][:, [ix[f"sensed_normal_{a}"] for a in self._axes]]
+        if self.contact_stiffness is not None:
+            # IT sensing locates the contact on the undeformed fingertip, which sinks into the
+            # object by the pad's static Hunt-Crossley depth (f_n / k)^(2/3) (0.1 mm at 1 N
+            # here): the object's surface lies that far out along its normal.
+            force = np.maximum(rows[use][:, ix["sensed_normal_force"]], 0.0)
+            points = points + (force / self.contact_stiffness)[:, None] ** (2.0 / 3.0) * normals
+        points, normals, ends = self._means.add(points, normals, times[use])
         if not len(points):
             return
         done = len(self._points)

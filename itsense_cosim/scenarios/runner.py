@@ -330,7 +330,7 @@ def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:
     sc = loop.scenario
     v = sc.values
     n_periods = int(round(v["duration"] / loop.period))
-    tracker = Reconstruction(sc, dim=2 if loop.model.chain.is_planar else 3)
+    tracker = Reconstruction.for_loop(loop)
     strategy = exploration_strategy(loop, tracker)
     periods = strategy.chunk_periods
     advance = loop.advance(periods)

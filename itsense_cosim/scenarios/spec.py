@@ -194,6 +194,14 @@ def scenario_schema(raw: dict | None = None) -> Section:
             "average": Field("int", 1, lower=1, description="consecutive valid contacts "
                              "averaged into one estimator update: the least-squares fits' "
                              "bias grows with the noise variance, which this divides"),
+            "penetration_correction": Field("bool", True, description="move each IT contact "
+                                            "point out along the normal by the pad's static "
+                                            "penetration (f_n / k)^(2/3), k the plant's "
+                                            "contact_stiffness (a calibrated pad): IT sensing "
+                                            "locates the contact on the undeformed fingertip, "
+                                            "which lies inside the object (0.1 mm at 1 N with "
+                                            "the default pad, most of the radius error "
+                                            "without it)"),
         }),
         "simulation": Section({
             # RK4 at 1e-4 s: at the default parameters h max|lambda| is about 0.07 (stable to
