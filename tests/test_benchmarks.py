@@ -31,11 +31,14 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
            "wall_s": {"fused": 1.0, "mujoco": None}, "ratio_to_fused": {"fused": 1.0},
            "compile_s": 1.0, "cache_hit_s": 0.1, "peak_memory_mb": 100.0,
            "real_time_factor_fused": 1.0, "schemes": rows,
+           "scaling_duration": [{"duration_s": 1.0, "wall_s": 0.01}],
+           "scaling_rate": [{"rate_hz": 2000.0, "duration_s": 1.0, "wall_s": 0.02}],
            "sweep": {"points": 4, "duration_s": 0.1, "workers": 2, "efficiency": 0.9,
                      "workers_1": {"points_per_s": 1.0}, "workers_2": {"points_per_s": 1.8},
                      "seconds_for_10000_points": 5555.0}}
     assert "absent" in _table(out) and "rk4" in _table(out)
     assert "parallel efficiency 0.90" in _table(out)
+    assert "1 s in 0.01 s" in _table(out) and "2 kHz 0.02 s" in _table(out)
 
 
 def test_sweep_throughput_runs_on_one_and_two_workers():

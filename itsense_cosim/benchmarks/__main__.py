@@ -199,12 +199,11 @@ def _table(out):
     lines.append(f"compile {out['compile_s']:.2f} s, cache hit {out['cache_hit_s']:.3f} s, "
                  f"peak memory {out['peak_memory_mb']:.0f} MB, "
                  f"{out['real_time_factor_fused']:.0f}x real time")
-    if "scaling_duration" in out:
-        lines.append("scaling: " + ", ".join(f"{r['duration_s']:g} s in {r['wall_s']:.3g} s"
-                                             for r in out["scaling_duration"])
-                     + "; at " + ", ".join(f"{r['rate_hz'] / 1e3:g} kHz {r['wall_s']:.3g} s"
-                                           for r in out["scaling_rate"])
-                     + f" ({out['scaling_rate'][0]['duration_s']:g} s simulated)")
+    lines.append("scaling: " + ", ".join(f"{r['duration_s']:g} s in {r['wall_s']:.3g} s"
+                                         for r in out["scaling_duration"])
+                 + "; at " + ", ".join(f"{r['rate_hz'] / 1e3:g} kHz {r['wall_s']:.3g} s"
+                                       for r in out["scaling_rate"])
+                 + f" ({out['scaling_rate'][0]['duration_s']:g} s simulated)")
     sw = out["sweep"]
     parallel = sw[f"workers_{sw['workers']}"]
     lines.append(f"sweep of {sw['points']} points of {sw['duration_s']:g} s: "

@@ -210,14 +210,14 @@ class QuadricEstimator:
         UpdateStatus
             Also recorded in :attr:`last_status` and counted in :attr:`counts`.
         """
-        c = np.asarray(point, dtype=float) if _numeric(point) else None
-        n = np.asarray(normal, dtype=float) if _numeric(normal) else None
-        if c is None or n is None:
+        try:
+            c, n = np.asarray(point, dtype=float), np.asarray(normal, dtype=float)
+        except (TypeError, ValueError):
             status = UpdateStatus.NOT_FINITE
-        elif c.shape != (self.dim,) or n.shape != (self.dim,):
-            status = UpdateStatus.BAD_SHAPE
         else:
-            return self.update_many(c[None], n[None])[0]
+            if c.shape == n.shape == (self.dim,):
+                return self.update_many(c[None], n[None])[0]
+            status = UpdateStatus.BAD_SHAPE
         self.last_status = status
         self.counts[status] += 1
         return status
@@ -300,7 +300,6 @@ class QuadricEstimator:
     def _start(self, c, n):
         """Frame from the first contact; prior: the tangent plane there, ``-n . u = 1``."""
         self._frame = Frame.from_contact(np.array(c), np.array(n), self.length_scale)
-        self._center = self._frame.center.tolist()
         q, p = np.zeros((self.dim, self.dim)), -0.5 * np.array(n)
         self._theta[:self.layout.n_params] = self.layout.pack(q, p)
         if self.method == "paper":
@@ -413,11 +412,3 @@ class QuadricEstimator:
         """Radius (m) of the most curved direction at ``point`` (default: the last accepted
         point); see :meth:`QuadricEstimate.equivalent_radius`."""
         return self.estimate().equivalent_radius(point)
-
-
-def _numeric(value) -> bool:
-    try:
-        np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        return False
-    return True

@@ -448,20 +448,20 @@ class ActiveStrategy(ExplorationStrategy):
         super().__init__(loop, tracker)
         self._chosen_at, self._chosen = None, None
         # The plan weighs the path ahead against the contacts so far on a least-squares fit
-        # of its own, fed with contacts at the spacing of its predictions: one mean per
-        # LOOK_AHEAD / _PREDICTED of travel (about 100 contacts at 5 mm/s and 1 kHz). Fed
-        # every contact, the few predicted ones would weigh nothing against thousands.
+        # of its own, fed with the tracker's contacts at the spacing of its predictions: one
+        # mean per LOOK_AHEAD / _PREDICTED of travel (about 100 contacts at 5 mm/s and
+        # 1 kHz). Fed every contact, the few predicted ones would weigh nothing against
+        # thousands.
         travel = loop.scenario.values["control"]["tangential_speed"] * loop.period
-        self._means = ContactMeans(3, max(1, round(LOOK_AHEAD / _PREDICTED
-                                                   / max(travel, 1e-12))))
+        per_mean = LOOK_AHEAD / _PREDICTED / max(travel, 1e-12) / tracker.average
+        self._means = ContactMeans(3, max(1, round(per_mean)))
         self._planner = QuadricEstimator(3, "lsq", shape=tracker.shape)
-        where = {name: i for i, (name, _, _) in enumerate(loop.columns)}
-        self._point = [where[f"sensed_contact_point_{a}"] for a in "xyz"]
+        self._fed = 0
 
     def steer(self, p, rows):
-        use = (rows[:, self._valid] > 0.5) & (rows[:, self._phase] >= 1)
-        points, normals, _ = self._means.add(rows[use][:, self._point],
-                                             -rows[use][:, self._normal], np.zeros(use.sum()))
+        points, normals = self.tracker.contacts(self._fed)
+        self._fed += len(points)
+        points, normals, _ = self._means.add(points, normals, np.zeros(len(points)))
         self._planner.update_many(points, normals)
         return super().steer(p, rows)
 

@@ -143,6 +143,13 @@ class Reconstruction:
         self._normals.extend(normals)
         self._times.extend(ends)
 
+    def contacts(self, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
+        """``(points, normals)`` the estimators have been given from update ``start`` on,
+        shapes ``(M, dim)``: the contacts as fitted (corrected, averaged)."""
+        dim = self.dim
+        return (np.reshape(self._points[start:], (-1, dim)),
+                np.reshape(self._normals[start:], (-1, dim)))
+
     def history(self) -> pd.DataFrame:
         """Estimated radius (m) against exploration step for each method."""
         return pd.DataFrame(self._records, columns=["step", "time", "method", "radius"])
