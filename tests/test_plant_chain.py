@@ -73,6 +73,74 @@ def test_holding_torque_matches_textbook_gravity(model):
     np.testing.assert_allclose(model.holding_torque(q, p), [tau1, tau2], rtol=1e-12)
 
 
+def test_mass_matrix_and_coriolis_match_the_textbook_two_link(model):
+    """Compared with the planar two-link dynamics of a textbook (Spong, Robot Modeling and
+    Control, Sect. 7.4): M11 = m1 c1^2 + m2 (a^2 + c2^2 + 2 a c2 C2) + I1 + I2,
+    M12 = m2 (c2^2 + a c2 C2) + I2, M22 = m2 c2^2 + I2, and with h = -m2 a c2 S2 the
+    Coriolis torques h (2 dq1 dq2 + dq2^2) and -h dq1^2: the Newton-Euler recursion must give
+    the accelerations of M ddq = tau - C - G."""
+    p = model.param_vector(joint1_damping=0.0, joint2_damping=0.0, **AWAY)
+    a, _, m1, m2, c1, c2, i1, i2, g = _numbers(model, p)
+    q, dq = np.array([0.4, -0.9]), np.array([1.3, -2.1])
+    cos2, sin2 = math.cos(q[1]), math.sin(q[1])
+    mass = np.array([[m1 * c1**2 + m2 * (a**2 + c2**2 + 2 * a * c2 * cos2) + i1 + i2,
+                      m2 * (c2**2 + a * c2 * cos2) + i2],
+                     [m2 * (c2**2 + a * c2 * cos2) + i2, m2 * c2**2 + i2]])
+    h = -m2 * a * c2 * sin2
+    coriolis = np.array([h * (2 * dq[0] * dq[1] + dq[1] ** 2), -h * dq[0] ** 2])
+    tau2 = m2 * g * c2 * math.cos(q.sum())
+    gravity = np.array([(m1 * c1 + m2 * a) * g * math.cos(q[0]) + tau2, tau2])
+    theta = q + np.array([0.02, -0.01])
+    spring = np.array([30.0, 30.0]) * (theta - q)
+    x = np.concatenate([q, dq, theta, np.zeros(2), [0.0]])
+    xdot = np.asarray(model.rhs(x, [0.0, 0.0], p)).ravel()
+    expected = np.linalg.solve(mass, spring - coriolis - gravity)
+    np.testing.assert_allclose(xdot[2:4], expected, rtol=1e-12)
+
+
+def test_spatial_dynamics_match_lagranges_equations():
+    """Compared with Lagrange's equations differentiated by CasADi: the kinetic energy of the
+    spatial three-joint finger from world-frame centre-of-mass and angular-velocity
+    Jacobians, ``M = d2T/ddq2``, ``C + G = d(dT/ddq)/dq dq - dT/dq + dV/dq``; the
+    link-frame Newton-Euler recursion must give the same mass matrix and bias torques."""
+    import casadi as ca
+
+    from itsense_cosim.geometry import rotation_matrix
+    from itsense_cosim.plant.chain import chain_expressions, chain_parameters, spatial_three_joint
+    from itsense_cosim.plant.parameters import ParameterSet
+
+    chain = spatial_three_joint()
+    params = ParameterSet(chain_parameters(chain))
+    sym = params.symbol
+    q, dq = ca.SX.sym("q", 3), ca.SX.sym("dq", 3)
+    gravity = ca.DM([0.0, -9.81, 0.0])
+    ce = chain_expressions(chain, params, q, dq, gravity)
+    rot, origin, axes = ca.SX.eye(3), ca.SX.zeros(3, 1), []
+    kinetic, potential = 0, 0
+    for i, (joint, link) in enumerate(zip(chain.joints, chain.links, strict=True)):
+        axes.append(ca.mtimes(rot, ca.DM(joint.axis)))
+        rot = ca.mtimes(rot, rotation_matrix(np.array(joint.axis), q[i]))
+        com = origin + sym(f"link{i + 1}_com") * rot[:, 0]
+        omega_link = ca.mtimes(rot.T, ca.mtimes(ca.horzcat(*axes), dq[:i + 1]))
+        v_com = ca.mtimes(ca.jacobian(com, q), dq)
+        kinetic += 0.5 * sym(f"link{i + 1}_mass") * ca.dot(v_com, v_com)
+        kinetic += 0.5 * ca.dot(omega_link, ca.mtimes(ca.DM(link.inertia), omega_link))
+        potential -= sym(f"link{i + 1}_mass") * ca.dot(gravity, com)
+        origin = origin + sym(f"link{i + 1}_length") * rot[:, 0]
+    mass = ca.hessian(kinetic, dq)[0]
+    dt_ddq = ca.gradient(kinetic, dq)
+    bias = (ca.mtimes(ca.jacobian(dt_ddq, q), dq) - ca.gradient(kinetic, q)
+            + ca.gradient(potential, q))
+    check = ca.Function("check", [q, dq, params.symbols()],
+                        [ce.mass_matrix - mass, ce.bias - bias, mass, bias])
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        dm, db, m, b = (np.asarray(v) for v in check(rng.normal(size=3), rng.normal(size=3),
+                                                     params.defaults()))
+        assert np.abs(dm).max() < 1e-12 * np.abs(m).max()
+        assert np.abs(db).max() < 1e-12 * np.abs(b).max()
+
+
 def test_static_equilibrium_under_gravity(model):
     """Compared with rest: started by initial_state (spring pre-deflected by gravity) and
     driven by the holding torque, the finger stays still (CVODES, 0.2 s: |q - q0| < 1e-9)."""

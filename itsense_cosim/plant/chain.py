@@ -10,10 +10,14 @@ its z axis is the last joint axis for a planar finger, so the paper's contact co
 
 Dynamics. Each link's centre of mass lies ``com`` along its x axis; its inertia about the
 centre of mass is a symmetric 3 x 3 matrix in the link frame (principal moments, or a full
-matrix with products of inertia). The mass matrix comes from the
-centre-of-mass and angular-velocity Jacobians (``ca.jacobian``), the Coriolis, centrifugal
-and gravity terms from Lagrange's equations ``d/dt dL/ddq - dL/dq`` differentiated by
-CasADi, so a planar two-link and a spatial three-joint finger come from the same code.
+matrix with products of inertia). The Coriolis, centrifugal and gravity torques and the
+columns of the mass matrix come from the recursive Newton-Euler algorithm (Luh, Walker &
+Paul, ASME J. Dyn. Syst. Meas. Control 102, 1980; Featherstone, Rigid Body Dynamics
+Algorithms, 2008, ch. 5) with every quantity in its link's frame: the expressions then hold
+only the relative joint angles, where world-frame Jacobians carry ``sin^2 + cos^2`` terms
+that CasADi cannot cancel. For the planar finger that is 80 operations instead of 324 for
+Lagrange's equations differentiated by CasADi, 332 instead of 2131 for the spatial one; a
+planar two-link and a spatial three-joint finger come from the same code.
 Joint parameters (series elasticity) are described here too and used by the finger model.
 """
 
@@ -293,37 +297,68 @@ def chain_expressions(chain: Chain, params: ParameterSet, q: ca.SX, dq: ca.SX,
     origin = ca.SX.zeros(3, 1)
     joints = []
     axes = ca.SX.zeros(3, n)
-    mass_matrix = ca.SX.zeros(n, n)
     potential = 0
     for i, joint in enumerate(chain.joints):
         axes[:, i] = ca.mtimes(rot, ca.DM(joint.axis))
         rot = ca.mtimes(rot, rotation_matrix(np.array(joint.axis), q[i]))
         joints.append(origin)
         x_axis = rot[:, 0]
-        com = origin + sym(f"link{i + 1}_com") * x_axis
+        potential -= sym(f"link{i + 1}_mass") * ca.dot(gravity, origin + sym(f"link{i + 1}_com")
+                                                       * x_axis)
         origin = origin + sym(f"link{i + 1}_length") * x_axis
-        mass = sym(f"link{i + 1}_mass")
+    zeros = ca.SX.zeros(n, 1)
+    bias = _newton_euler(chain, sym, q, dq, zeros, gravity)
+    no_gravity = ca.SX.zeros(3, 1)
+    mass_matrix = ca.horzcat(*(_newton_euler(chain, sym, q, zeros, ca.DM.eye(n)[:, j],
+                                             no_gravity) for j in range(n)))
+    kinetic = 0.5 * ca.dot(dq, ca.mtimes(mass_matrix, dq))
+    return ChainExpressions(joints, origin, rot, ca.mtimes(axes, dq), mass_matrix, bias,
+                            kinetic, potential)
+
+
+def _newton_euler(chain: Chain, sym, q, dq, ddq, gravity) -> ca.SX:
+    """Joint torques (N m) giving accelerations ``ddq`` at ``(q, dq)`` under ``gravity``.
+
+    Velocities and accelerations are propagated out from the base and the link forces back
+    in, each in its link's frame; gravity enters as an upward acceleration of the base.
+    """
+    x_hat = ca.DM([1.0, 0.0, 0.0])
+    omega, alpha, accel = ca.SX.zeros(3, 1), ca.SX.zeros(3, 1), -gravity
+    joint_offset = 0.0
+    rotations, forces, moments = [], [], []
+    for i, joint in enumerate(chain.joints):
+        axis = ca.DM(joint.axis)
+        rot = rotation_matrix(np.array(joint.axis), q[i])
+        r = joint_offset * x_hat
+        accel = ca.mtimes(rot.T, accel + ca.cross(alpha, r)
+                          + ca.cross(omega, ca.cross(omega, r)))
+        carried = ca.mtimes(rot.T, omega)
+        omega = carried + axis * dq[i]
+        alpha = ca.mtimes(rot.T, alpha) + axis * ddq[i] + ca.cross(carried, axis * dq[i])
+        com = sym(f"link{i + 1}_com") * x_hat
         inertia = ca.SX(3, 3)
         for name, row, col in _INERTIA_ENTRIES:
             inertia[row, col] = sym(f"link{i + 1}_inertia_{name}")
             inertia[col, row] = inertia[row, col]
-        # M = sum of m J_v^T J_v + J_w^T I J_w (link frame), from the link Jacobians: half
-        # the operations of the Hessian of the kinetic energy, which CasADi cannot simplify.
-        jac_v = ca.jacobian(com, q)
-        jac_w = ca.mtimes(rot.T, axes)
-        mass_matrix += mass * ca.mtimes(jac_v.T, jac_v) + ca.mtimes([jac_w.T, inertia, jac_w])
-        potential -= mass * ca.dot(gravity, com)
-    omega = ca.mtimes(axes, dq)
-    kinetic = 0.5 * ca.dot(dq, ca.mtimes(mass_matrix, dq))
-    # Coriolis and centrifugal torques from the Christoffel symbols of M:
-    # c_i = sum_jk (dM_ij/dq_k - dM_jk/dq_i / 2) dq_j dq_k.
-    coriolis = ca.SX.zeros(n, 1)
-    for j in range(n):
-        dm_j = ca.jacobian(mass_matrix[:, j], q)
-        for k in range(n):
-            coriolis += (dm_j[:, k] - 0.5 * ca.gradient(mass_matrix[j, k], q)) * dq[j] * dq[k]
-    bias = coriolis + ca.gradient(potential, q)
-    return ChainExpressions(joints, origin, rot, omega, mass_matrix, bias, kinetic, potential)
+        force = sym(f"link{i + 1}_mass") * (accel + ca.cross(alpha, com)
+                                            + ca.cross(omega, ca.cross(omega, com)))
+        moments.append(ca.mtimes(inertia, alpha) + ca.cross(omega, ca.mtimes(inertia, omega))
+                       + ca.cross(com, force))
+        rotations.append(rot)
+        forces.append(force)
+        joint_offset = sym(f"link{i + 1}_length")
+    torques = [None] * chain.n_joints
+    force, moment = ca.SX.zeros(3, 1), ca.SX.zeros(3, 1)
+    for i in reversed(range(chain.n_joints)):
+        if i + 1 < chain.n_joints:
+            outward = ca.mtimes(rotations[i + 1], force)
+            moment = (moments[i] + ca.mtimes(rotations[i + 1], moment)
+                      + ca.cross(sym(f"link{i + 1}_length") * x_hat, outward))
+            force = forces[i] + outward
+        else:
+            force, moment = forces[i], moments[i]
+        torques[i] = ca.dot(ca.DM(chain.joints[i].axis), moment)
+    return ca.vertcat(*torques)
 
 
 CHAINS = {"planar_two_link": planar_two_link, "spatial_three_joint": spatial_three_joint}
