@@ -374,3 +374,28 @@ def test_batch_update_equals_one_measurement_at_a_time(method):
     np.testing.assert_allclose(many.estimate().p, one.estimate().p, rtol=1e-9, atol=1e-9)
     with pytest.raises(ParameterError, match="points, normals"):
         many.update_many(np.zeros((3, dim + 1)), np.zeros((3, dim + 1)))
+
+
+@pytest.mark.parametrize("name,shape", [("ellipse", "general"), ("circle", "sphere"),
+                                        ("ellipsoid", "general"), ("sphere", "sphere")])
+def test_geometric_fit_jacobian_matches_finite_differences(name, shape):
+    """Compared with central finite differences (scipy's approx_derivative) of the residuals:
+    the geometric fit's exact Jacobian, at a random parameter vector."""
+    from scipy.optimize._numdiff import approx_derivative
+
+    from itsense_cosim.estimation._frame import Frame
+    from itsense_cosim.estimation._layout import Layout, tangent_bases
+    from itsense_cosim.estimation.batch import geometric_residuals
+
+    _, pts, nrm, dim = _case(name, n=40)
+    rng = np.random.default_rng(5)
+    pts = pts + rng.normal(scale=2e-4, size=pts.shape)
+    frame = Frame.from_contact(pts[0], nrm[0], 0.03)
+    layout = Layout(dim, shape)
+    evaluate = geometric_residuals(layout, frame.to_internal(pts), tangent_bases(nrm),
+                                   1e-4 / 0.03, 0.005)
+    theta = layout.pack(np.eye(dim) + 0.1 * rng.normal(size=(dim, dim)) * (shape == "general"),
+                        rng.normal(size=dim))
+    numeric = approx_derivative(lambda th: evaluate(th)[0], theta, method="3-point")
+    np.testing.assert_allclose(evaluate(theta)[1], numeric, rtol=1e-5,
+                               atol=1e-6 * np.abs(numeric).max())

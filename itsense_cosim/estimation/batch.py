@@ -111,19 +111,58 @@ def _refine(layout, u, bases, theta, rel_point, normal_noise):
     """Minimise the first-order geometric errors, each over its standard deviation.
 
     Unlike reweighting the algebraic rows, this cost does not depend on the scale of the
-    parameters or on the frame; Levenberg-Marquardt from the least-squares solution.
+    parameters or on the frame; Levenberg-Marquardt from the least-squares solution, with
+    the residuals' exact Jacobian: finite differences cost one residual evaluation per
+    parameter.
     """
+    evaluate = geometric_residuals(layout, u, bases, rel_point, normal_noise)
+    last = {}
 
-    def residuals(th):
-        q, p = layout.unpack(th)
-        half_grad = u @ q + p
+    def cached(th):
+        key = th.tobytes()
+        if key not in last:
+            last.clear()
+            last[key] = evaluate(th)
+        return last[key]
+
+    return least_squares(lambda th: cached(th)[0], theta, jac=lambda th: cached(th)[1],
+                         method="lm", x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-14).x
+
+
+def geometric_residuals(layout, u, bases, rel_point, normal_noise):
+    """``evaluate(theta) -> (residuals, jacobian)`` of the geometric fit.
+
+    Point rows ``S(u) / (2 rel_point |h|)`` and tangent rows ``t_k . h / spread_k`` with
+    ``h = Q u + p``, the half gradient; both are ratios of functions linear or quadratic in
+    the parameters, so the Jacobian is exact.
+    """
+    jac_h = layout.gradient_map(u)                     # h = Q u + p = jac_h theta
+    phi = layout.point_row(u, jac_h)                   # S(u) + 1 = phi theta
+    unit_q = np.stack([layout.unpack(e)[0] for e in np.eye(layout.n_params)])
+    moved_by = np.einsum("nik,mij->nkjm", bases, unit_q)  # d(B_k^T Q)/d theta
+
+    def evaluate(th):
+        q, _ = layout.unpack(th)
+        half_grad = jac_h @ th
         grad2 = np.sum(half_grad**2, axis=1)
-        point = (np.sum(u * (half_grad + p), axis=1) - 1.0) / (2.0 * rel_point * np.sqrt(grad2))
+        norm = np.sqrt(grad2)
+        level = phi @ th - 1.0
+        d_grad2 = 2.0 * np.einsum("ni,nim->nm", half_grad, jac_h)
+        point = level / (2.0 * rel_point * norm)
+        d_point = (phi / norm[:, None] - (level / (2.0 * grad2 * norm))[:, None] * d_grad2) \
+            / (2.0 * rel_point)
         # A point error delta moves t . (Q c + p) by t . Q delta.
         moved = np.einsum("nik,ij->nkj", bases, q)
-        spread = np.sqrt(grad2[:, None] * normal_noise**2 + rel_point**2 * np.sum(moved**2, 2))
-        tangent = np.einsum("nik,ni->nk", bases, half_grad) / spread
-        return np.concatenate([point, tangent.ravel()])
+        spread2 = grad2[:, None] * normal_noise**2 + rel_point**2 * np.sum(moved**2, 2)
+        spread = np.sqrt(spread2)
+        along = np.einsum("nik,ni->nk", bases, half_grad)
+        d_along = np.einsum("nik,nim->nkm", bases, jac_h)
+        d_spread2 = (normal_noise**2 * d_grad2[:, None, :]
+                     + 2.0 * rel_point**2 * np.einsum("nkj,nkjm->nkm", moved, moved_by))
+        tangent = along / spread
+        d_tangent = (d_along / spread[..., None]
+                     - (along / (2.0 * spread2 * spread))[..., None] * d_spread2)
+        return (np.concatenate([point, tangent.ravel()]),
+                np.concatenate([d_point, d_tangent.reshape(-1, th.size)]))
 
-    return least_squares(residuals, theta, method="lm", x_scale="jac", xtol=1e-14,
-                         ftol=1e-14, gtol=1e-14).x
+    return evaluate
