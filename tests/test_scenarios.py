@@ -104,14 +104,28 @@ def test_stick_slip_without_compensation(stick_slip):
     assert stick_slip["stick_slip_uncompensated"].summary["stick_fraction"] >= 0.2
 
 
-def test_compensation_removes_stick_slip(stick_slip):
-    """Compensated against uncompensated (same physics): slip-speed CV at least 5 times
-    lower, stick fraction <= 0.02, normal-force RMS error <= 5 % of f_d."""
-    off = stick_slip["stick_slip_uncompensated"].summary
-    on = stick_slip["stick_slip_compensated"].summary
-    assert on["slip_speed_cv"] * 5 <= off["slip_speed_cv"]
-    assert on["stick_fraction"] <= 0.02
-    assert on["normal_force_rms_error_N"] <= 0.05 * 1.0
+@pytest.fixture(scope="module")
+def stick_slip_seeds():
+    """Summaries of both stick-slip scenarios over sensor seeds 1-8: the same finger and
+    controller, eight realisations of the sensor noise."""
+    return {name: [simulate(name, **{"sensor.seed": seed}).summary for seed in range(1, 9)]
+            for name in ("stick_slip_uncompensated", "stick_slip_compensated")}
+
+
+def test_compensation_removes_stick_slip(stick_slip_seeds):
+    """Compensated against uncompensated (same physics), over eight noise realisations:
+    slip-speed CV at least 5 times lower and stick fraction <= 0.02 on average, normal-force
+    RMS error <= 5 % of f_d in every run. One realisation is not enough: the compensated
+    stick fraction spreads over 0.003-0.021 and the CV ratio over 4.7-7 across seeds, and a
+    change of round-off alone moved seed 1 from 6.2 to 5.0 times."""
+    off = stick_slip_seeds["stick_slip_uncompensated"]
+    on = stick_slip_seeds["stick_slip_compensated"]
+    ratios = [a["slip_speed_cv"] / b["slip_speed_cv"] for a, b in zip(off, on, strict=True)]
+    assert np.mean(ratios) >= 5
+    assert min(ratios) >= 4  # every realisation well below the uncompensated CV
+    assert np.mean([b["stick_fraction"] for b in on]) <= 0.02
+    assert min(a["stick_fraction"] for a in off) >= 0.2
+    assert max(b["normal_force_rms_error_N"] for b in on) <= 0.05 * 1.0
 
 
 def test_exploration_follows_the_cylinder(stick_slip):
