@@ -56,16 +56,22 @@ def _rotation(name, value):
 
 
 def rotation_matrix(axis, angle):
-    """Rotation by ``angle`` (rad) about ``axis`` (Rodrigues' formula), numpy or CasADi."""
+    """Rotation by ``angle`` (rad) about ``axis`` (Rodrigues' formula), numpy or CasADi.
+
+    Written ``u u^T + cos (I - u u^T) + sin [u]x``: about a coordinate axis every entry is
+    then exactly ``cos``, ``sin``, 0 or 1 (``I + sin K + (1 - cos) K^2`` gives
+    ``1 - (1 - cos)``, two more operations per entry and a rounding error).
+    """
     ops = ops_for(axis, angle)
     if ops.symbolic:
         u = ca.vec(ca.DM(axis)) if not is_symbolic(axis) else axis
         u = u / ca.norm_2(u)
-        k = ca.skew(u)
-        return ca.DM.eye(3) + ca.sin(angle) * k + (1 - ca.cos(angle)) * ca.mtimes(k, k)
+        along = ca.mtimes(u, u.T)
+        return along + ca.cos(angle) * (ca.DM.eye(3) - along) + ca.sin(angle) * ca.skew(u)
     u = _unit("axis", axis)
     k = np.array([[0, -u[2], u[1]], [u[2], 0, -u[0]], [-u[1], u[0], 0]])
-    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+    along = np.outer(u, u)
+    return along + np.cos(angle) * (np.eye(3) - along) + np.sin(angle) * k
 
 
 class Surface(ABC):
