@@ -37,7 +37,6 @@ a normal error ``alpha``, so the weights are ``(scale / (2 point_noise))^2`` and
 """
 
 import enum
-from collections import Counter
 
 import numpy as np
 
@@ -76,6 +75,12 @@ class UpdateStatus(enum.Enum):
     def accepted(self) -> bool:
         """Whether the measurement entered the estimate."""
         return self in (UpdateStatus.OK, UpdateStatus.UNDERDETERMINED)
+
+
+# A batch's statuses are integer codes until they are returned: a Python list of enum members
+# per contact had cost more than building the contacts' rows.
+_STATUSES = tuple(UpdateStatus)
+_CODE = {status: code for code, status in enumerate(_STATUSES)}
 
 
 class QuadricEstimator:
@@ -160,9 +165,9 @@ class QuadricEstimator:
     # -- data ---------------------------------------------------------------------------
 
     def _checked(self, points, normals):
-        """``(points, unit normals, statuses)`` of a batch, shapes ``(N, dim)`` twice and a
-        list of N (None when the arrays are not numbers of shape ``(N, dim)``); the ones not
-        ``OK`` are not used."""
+        """``(points, unit normals, status codes)`` of a batch: shapes ``(N, dim)`` twice and
+        ``(N,)`` indices into :data:`_STATUSES` (all None when the arrays are not numbers of
+        shape ``(N, dim)``); the ones not ``OK`` are not used."""
         try:
             c = np.array(points, dtype=float, ndmin=2)
             n = np.array(normals, dtype=float, ndmin=2)
@@ -175,9 +180,9 @@ class QuadricEstimator:
         size = np.sqrt(np.einsum("ij,ij->i", n, n))
         ok = finite & (size >= 1e-12)
         n = n / np.where(ok, size, 1.0)[:, None]
-        status = [UpdateStatus.OK] * len(c)
-        for k in np.flatnonzero(~ok):
-            status[k] = UpdateStatus.ZERO_NORMAL if finite[k] else UpdateStatus.NOT_FINITE
+        codes = np.where(ok, _CODE[UpdateStatus.OK],
+                         np.where(finite, _CODE[UpdateStatus.ZERO_NORMAL],
+                                  _CODE[UpdateStatus.NOT_FINITE]))
         # Repeated: within min_spacing of the previous accepted point. Where a candidate is
         # within reach of its predecessor, which one was accepted before it depends on the
         # order, so those are settled one by one.
@@ -190,10 +195,10 @@ class QuadricEstimator:
                 last = self._last
                 for k in index:
                     if last is not None and np.sum((c[k] - last) ** 2) <= self.min_spacing**2:
-                        status[k] = UpdateStatus.REPEATED
+                        codes[k] = _CODE[UpdateStatus.REPEATED]
                     else:
                         last = c[k]
-        return c, n, status
+        return c, n, codes
 
     def update(self, point, normal) -> UpdateStatus:
         """Add one measurement; never raises on bad data.
@@ -236,21 +241,21 @@ class QuadricEstimator:
         list of UpdateStatus
             One per measurement; :attr:`last_status` is the last one.
         """
-        c, n, status = self._checked(points, normals)
-        if status is None:
+        c, n, codes = self._checked(points, normals)
+        if codes is None:
             raise ParameterError(f"points, normals: expected two arrays of shape (N, "
                                  f"{self.dim}), got {np.shape(points)} and "
                                  f"{np.shape(normals)}")
-        use = [k for k, st in enumerate(status) if st is UpdateStatus.OK]
-        if use:
+        use = np.flatnonzero(codes == _CODE[UpdateStatus.OK])
+        if use.size:
             first = self.n_samples
             self._accept(c[use], n[use])
             # Until dim * n_samples reaches the parameter count the data cannot determine them.
             short = max(0, -(-self.layout.n_params // self.dim) - 1 - first)
-            for k in use[:short]:
-                status[k] = UpdateStatus.UNDERDETERMINED
-        for st, count in Counter(status).items():
-            self.counts[st] += count
+            codes[use[:short]] = _CODE[UpdateStatus.UNDERDETERMINED]
+        for code, count in enumerate(np.bincount(codes, minlength=len(_STATUSES))):
+            self.counts[_STATUSES[code]] += int(count)
+        status = [_STATUSES[code] for code in codes.tolist()]
         if status:
             self.last_status = status[-1]
         return status
