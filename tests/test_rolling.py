@@ -138,6 +138,31 @@ def test_roll_error_integrates_the_commanded_turn_less_the_measured_one():
     np.testing.assert_allclose(x[start:start + 3], want, atol=1e-12)
 
 
+def test_roll_error_stops_at_the_lag_limit():
+    """The same block with the joints held for 400 periods: the commanded turn, 0.3 rad/s,
+    would reach 0.1 rad after 333 explored periods; the rotation error stops at
+    roll_lag_limit (0.05 rad) about +z, where the command waits for the finger."""
+    loop = build_loop(load_scenario("sphere_3d", {"control.motion": "roll"}))
+    block = loop.controller.block
+    names = [par.name for par in block.parameters]
+    p = loop.p[-len(names):].copy()
+    p[names.index("press_dwell")] = 0.0
+    limit = p[names.index("roll_lag_limit")]
+    n = loop.model.n_joints
+    theta = loop.x0[2 * n:3 * n]
+    tip = controller_tip(loop.model, loop.p_plant)
+    rot = np.asarray(loop.model.frame_jacobian(theta, loop.p_plant)[0])
+    point = np.asarray(tip.support_point(rot.T @ np.array([0.0, -1.0, 0.0]))).ravel()
+    force = rot.T @ np.array([0.0, 1.0, 0.0])
+    inputs = dict(force=force, torque=np.cross(point, force), theta=theta)
+    layout = [state.name for state in block.states]
+    start = sum(state.size for state in block.states[:layout.index("roll_error")])
+    x = loop.x0[-block.nx:]
+    for _ in range(400):
+        x = block.test_update(x, p, **inputs)
+    np.testing.assert_allclose(x[start:start + 3], [0.0, 0.0, limit], atol=1e-15)
+
+
 def _contact_on_tip(result):
     """Per explored period: the true contact point in the sensor frame (m), the rotation of
     the fingertip since the start of the exploration (rad) and the slip distance so far (m)."""

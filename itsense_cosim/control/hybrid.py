@@ -123,6 +123,10 @@ def controller_parameters() -> tuple:
           "perpendicular to it at roll_rate"),
         P("roll_rate", "rad/s", 0.3, 0.0, 10.0, "rotation rate of the fingertip about the "
           "tangent axis through the contact while rolling (motion = 1)"),
+        P("roll_lag_limit", "rad", 0.05, 0.0, 10.0, "largest rotation error of a roll: the "
+          "commanded turn waits while the fingertip lags it by this much (170 ms of "
+          "roll_rate's default), so a roll the finger cannot follow holds its torque instead "
+          "of winding the position loop up", lower_inclusive=False),
         P("roll_length", "m", 0.02, 0.0, 1.0, "weight of the rotation rows of the stacked "
           "Jacobian against its translation rows while rolling: a rotation error of 1 rad "
           "counts as much as a slip of roll_length. Where the roll must slip s per radian "
@@ -324,6 +328,8 @@ def build_hybrid_controller(finger, period: float,
     roll_error = rolling * ca.mtimes(
         proj, X["roll_error"] + P["roll_rate"] * period * roll_axis
         - ca.mtimes(jac_w, theta - X["theta_prev"]))
+    roll_error = roll_error * ca.fmin(1.0, P["roll_lag_limit"]
+                                      / ca.fmax(ca.norm_2(roll_error), 1e-300))
     weights = ca.vertcat(ca.DM.ones(3), rolling * P["roll_length"] * ca.DM.ones(3))
     inverse = damped_pseudo_inverse(ca.vertcat(jac, jac_w), P["jacobian_damping"], weights)
     delta_q = ca.mtimes(inverse, ca.vertcat(delta, roll_error))
