@@ -82,7 +82,7 @@ fmi2Status fmi2SetupExperiment(fmi2Component c, fmi2Boolean toleranceDefined,
 
 fmi2Status fmi2EnterInitializationMode(fmi2Component c) {
     CHECK(c, "fmi2EnterInitializationMode", MODE_INSTANTIATED, IFACE_ANY);
-    return (fmi2Status)core_enter_init(CORE(c));
+    return (fmi2Status)core_enter_mode(CORE(c), MODE_INIT);
 }
 
 fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
@@ -92,7 +92,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) {
 
 fmi2Status fmi2Terminate(fmi2Component c) {
     CHECK(c, "fmi2Terminate", MODE_EVENT | MODE_CONTINUOUS | MODE_STEP, IFACE_ANY);
-    return (fmi2Status)core_terminate(CORE(c));
+    return (fmi2Status)core_enter_mode(CORE(c), MODE_TERMINATED);
 }
 
 fmi2Status fmi2Reset(fmi2Component c) {
@@ -100,59 +100,24 @@ fmi2Status fmi2Reset(fmi2Component c) {
     return (fmi2Status)core_reset(CORE(c));
 }
 
-fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       fmi2Real value[]) {
-    CHECK(c, "fmi2GetReal", MODE_AFTER_INIT, IFACE_ANY);
-    return (fmi2Status)core_get_real(CORE(c), "fmi2GetReal", vr, nvr, value);
-}
+/* fmi2Get<TYPE> and fmi2Set<TYPE>; the core accessor checks references and values. */
+#define GET_SET(TYPE, GET, SET)                                                           \
+    fmi2Status fmi2Get##TYPE(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,  \
+                             fmi2##TYPE value[]) {                                        \
+        CHECK(c, "fmi2Get" #TYPE, MODE_AFTER_INIT, IFACE_ANY);                            \
+        return (fmi2Status)GET(CORE(c), "fmi2Get" #TYPE, vr, nvr, value, nvr);            \
+    }                                                                                     \
+    fmi2Status fmi2Set##TYPE(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,  \
+                             const fmi2##TYPE value[]) {                                  \
+        CHECK(c, "fmi2Set" #TYPE, MODE_ANY, IFACE_ANY);                                   \
+        return (fmi2Status)SET(CORE(c), "fmi2Set" #TYPE, vr, nvr, value, nvr);            \
+    }
 
-fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Integer value[]) {
-    (void)value;
-    CHECK(c, "fmi2GetInteger", MODE_AFTER_INIT, IFACE_ANY);
-    return (fmi2Status)core_no_variables(CORE(c), "fmi2GetInteger", vr, nvr);
-}
-
-fmi2Status fmi2GetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          fmi2Boolean value[]) {
-    (void)value;
-    CHECK(c, "fmi2GetBoolean", MODE_AFTER_INIT, IFACE_ANY);
-    return (fmi2Status)core_no_variables(CORE(c), "fmi2GetBoolean", vr, nvr);
-}
-
-fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         fmi2String value[]) {
-    (void)value;
-    CHECK(c, "fmi2GetString", MODE_AFTER_INIT, IFACE_ANY);
-    return (fmi2Status)core_no_variables(CORE(c), "fmi2GetString", vr, nvr);
-}
-
-fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                       const fmi2Real value[]) {
-    CHECK(c, "fmi2SetReal", MODE_ANY, IFACE_ANY);
-    return (fmi2Status)core_set_real(CORE(c), "fmi2SetReal", vr, nvr, value);
-}
-
-fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Integer value[]) {
-    (void)value;
-    CHECK(c, "fmi2SetInteger", MODE_ANY, IFACE_ANY);
-    return (fmi2Status)core_no_variables(CORE(c), "fmi2SetInteger", vr, nvr);
-}
-
-fmi2Status fmi2SetBoolean(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                          const fmi2Boolean value[]) {
-    (void)value;
-    CHECK(c, "fmi2SetBoolean", MODE_ANY, IFACE_ANY);
-    return (fmi2Status)core_no_variables(CORE(c), "fmi2SetBoolean", vr, nvr);
-}
-
-fmi2Status fmi2SetString(fmi2Component c, const fmi2ValueReference vr[], size_t nvr,
-                         const fmi2String value[]) {
-    (void)value;
-    CHECK(c, "fmi2SetString", MODE_ANY, IFACE_ANY);
-    return (fmi2Status)core_no_variables(CORE(c), "fmi2SetString", vr, nvr);
-}
+/* The model has Real variables only: every other type has no valid value reference. */
+GET_SET(Real, core_get_real, core_set_real)
+GET_SET(Integer, core_no_variables, core_no_variables)
+GET_SET(Boolean, core_no_variables, core_no_variables)
+GET_SET(String, core_no_variables, core_no_variables)
 
 fmi2Status fmi2GetFMUstate(fmi2Component c, fmi2FMUstate *FMUstate) {
     CHECK(c, "fmi2GetFMUstate", MODE_ANY, IFACE_ANY);
@@ -201,7 +166,7 @@ fmi2Status fmi2GetDirectionalDerivative(fmi2Component c, const fmi2ValueReferenc
 
 fmi2Status fmi2EnterEventMode(fmi2Component c) {
     CHECK(c, "fmi2EnterEventMode", MODE_EVENT | MODE_CONTINUOUS, IFACE_ME);
-    return (fmi2Status)core_enter_event_mode(CORE(c));
+    return (fmi2Status)core_enter_mode(CORE(c), MODE_EVENT);
 }
 
 fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
@@ -221,7 +186,7 @@ fmi2Status fmi2NewDiscreteStates(fmi2Component c, fmi2EventInfo *eventInfo) {
 
 fmi2Status fmi2EnterContinuousTimeMode(fmi2Component c) {
     CHECK(c, "fmi2EnterContinuousTimeMode", MODE_EVENT, IFACE_ME);
-    return (fmi2Status)core_enter_continuous_mode(CORE(c));
+    return (fmi2Status)core_enter_mode(CORE(c), MODE_CONTINUOUS);
 }
 
 fmi2Status fmi2CompletedIntegratorStep(fmi2Component c,
@@ -308,50 +273,30 @@ fmi2Status fmi2CancelStep(fmi2Component c) {
     return (fmi2Status)core_unsupported(CORE(c), "fmi2CancelStep (doStep never returns Pending)");
 }
 
-/* doStep always completes synchronously, so the status queries have fixed answers. */
-fmi2Status fmi2GetStatus(fmi2Component c, const fmi2StatusKind s, fmi2Status *value) {
-    CHECK(c, "fmi2GetStatus", MODE_ANY, IFACE_CS);
-    if (s != fmi2DoStepStatus || value == NULL) {
-        core_log(CORE(c), CORE_DISCARD, "fmi2GetStatus: only fmi2DoStepStatus is available");
-        return fmi2Discard;
+/* doStep always completes synchronously, so the status queries have fixed answers: VALUE
+ * for the one status kind AVAILABLE, none for the others. */
+#define STATUS(NAME, TYPE, AVAILABLE, VALUE)                                              \
+    fmi2Status NAME(fmi2Component c, const fmi2StatusKind s, TYPE *value) {               \
+        CHECK(c, #NAME, MODE_ANY, IFACE_CS);                                              \
+        if (s != AVAILABLE || value == NULL) {                                            \
+            core_log(CORE(c), CORE_DISCARD, #NAME ": only " #AVAILABLE " is available");  \
+            return fmi2Discard;                                                           \
+        }                                                                                 \
+        *value = VALUE;                                                                   \
+        return fmi2OK;                                                                    \
     }
-    *value = fmi2OK;
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetRealStatus(fmi2Component c, const fmi2StatusKind s, fmi2Real *value) {
-    CHECK(c, "fmi2GetRealStatus", MODE_ANY, IFACE_CS);
-    if (s != fmi2LastSuccessfulTime || value == NULL) {
-        core_log(CORE(c), CORE_DISCARD,
-                 "fmi2GetRealStatus: only fmi2LastSuccessfulTime is available");
-        return fmi2Discard;
+/* FMI 2 defines no status kind of these types. */
+#define NO_STATUS(NAME, TYPE, WHAT)                                                       \
+    fmi2Status NAME(fmi2Component c, const fmi2StatusKind s, TYPE *value) {               \
+        (void)s;                                                                          \
+        (void)value;                                                                      \
+        CHECK(c, #NAME, MODE_ANY, IFACE_CS);                                              \
+        core_log(CORE(c), CORE_DISCARD, #NAME ": no " WHAT " status is available");       \
+        return fmi2Discard;                                                               \
     }
-    *value = CORE(c)->s.r[VR_TIME];
-    return fmi2OK;
-}
 
-fmi2Status fmi2GetIntegerStatus(fmi2Component c, const fmi2StatusKind s, fmi2Integer *value) {
-    (void)s;
-    (void)value;
-    CHECK(c, "fmi2GetIntegerStatus", MODE_ANY, IFACE_CS);
-    core_log(CORE(c), CORE_DISCARD, "fmi2GetIntegerStatus: no integer status is available");
-    return fmi2Discard;
-}
-
-fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *value) {
-    CHECK(c, "fmi2GetBooleanStatus", MODE_ANY, IFACE_CS);
-    if (s != fmi2Terminated || value == NULL) {
-        core_log(CORE(c), CORE_DISCARD, "fmi2GetBooleanStatus: only fmi2Terminated is available");
-        return fmi2Discard;
-    }
-    *value = fmi2False;
-    return fmi2OK;
-}
-
-fmi2Status fmi2GetStringStatus(fmi2Component c, const fmi2StatusKind s, fmi2String *value) {
-    (void)s;
-    (void)value;
-    CHECK(c, "fmi2GetStringStatus", MODE_ANY, IFACE_CS);
-    core_log(CORE(c), CORE_DISCARD, "fmi2GetStringStatus: no string status is available");
-    return fmi2Discard;
-}
+STATUS(fmi2GetStatus, fmi2Status, fmi2DoStepStatus, fmi2OK)
+STATUS(fmi2GetRealStatus, fmi2Real, fmi2LastSuccessfulTime, CORE(c)->s.r[VR_TIME])
+STATUS(fmi2GetBooleanStatus, fmi2Boolean, fmi2Terminated, fmi2False)
+NO_STATUS(fmi2GetIntegerStatus, fmi2Integer, "integer")
+NO_STATUS(fmi2GetStringStatus, fmi2String, "string")

@@ -122,7 +122,7 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance c, fmi3Boolean toleranceDefi
     CHECK(c, "fmi3EnterInitializationMode", MODE_INSTANTIATED, IFACE_ANY);
     status = core_setup(CORE(c), startTime);
     if (status != CORE_OK) return (fmi3Status)status;
-    return (fmi3Status)core_enter_init(CORE(c));
+    return (fmi3Status)core_enter_mode(CORE(c), MODE_INIT);
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
@@ -132,12 +132,12 @@ fmi3Status fmi3ExitInitializationMode(fmi3Instance c) {
 
 fmi3Status fmi3EnterEventMode(fmi3Instance c) {
     CHECK(c, "fmi3EnterEventMode", MODE_EVENT | MODE_CONTINUOUS, IFACE_ME);
-    return (fmi3Status)core_enter_event_mode(CORE(c));
+    return (fmi3Status)core_enter_mode(CORE(c), MODE_EVENT);
 }
 
 fmi3Status fmi3Terminate(fmi3Instance c) {
     CHECK(c, "fmi3Terminate", MODE_EVENT | MODE_CONTINUOUS | MODE_STEP, IFACE_ANY);
-    return (fmi3Status)core_terminate(CORE(c));
+    return (fmi3Status)core_enter_mode(CORE(c), MODE_TERMINATED);
 }
 
 fmi3Status fmi3Reset(fmi3Instance c) {
@@ -145,110 +145,64 @@ fmi3Status fmi3Reset(fmi3Instance c) {
     return (fmi3Status)core_reset(CORE(c));
 }
 
-fmi3Status fmi3GetFloat64(fmi3Instance c, const fmi3ValueReference valueReferences[],
-                          size_t nValueReferences, fmi3Float64 values[], size_t nValues) {
-    CHECK(c, "fmi3GetFloat64", MODE_AFTER_INIT, IFACE_ANY);
-    if (nValues != nValueReferences) {
-        core_log(CORE(c), CORE_ERROR, "fmi3GetFloat64: %zu values for %zu scalar variables",
-                 nValues, nValueReferences);
-        return fmi3Error;
+/* fmi3Get<TYPE> and fmi3Set<TYPE>; the core accessor checks references and values. */
+#define GET_SET(TYPE, GET, SET)                                                              \
+    fmi3Status fmi3Get##TYPE(fmi3Instance c, const fmi3ValueReference valueReferences[],     \
+                             size_t nValueReferences, fmi3##TYPE values[], size_t nValues) { \
+        CHECK(c, "fmi3Get" #TYPE, MODE_AFTER_INIT, IFACE_ANY);                               \
+        return (fmi3Status)GET(CORE(c), "fmi3Get" #TYPE, valueReferences, nValueReferences,  \
+                               values, nValues);                                             \
+    }                                                                                        \
+    fmi3Status fmi3Set##TYPE(fmi3Instance c, const fmi3ValueReference valueReferences[],     \
+                             size_t nValueReferences, const fmi3##TYPE values[],             \
+                             size_t nValues) {                                               \
+        CHECK(c, "fmi3Set" #TYPE, MODE_ANY, IFACE_ANY);                                      \
+        return (fmi3Status)SET(CORE(c), "fmi3Set" #TYPE, valueReferences, nValueReferences,  \
+                               values, nValues);                                             \
     }
-    return (fmi3Status)core_get_real(CORE(c), "fmi3GetFloat64", valueReferences,
-                                     nValueReferences, values);
-}
-
-fmi3Status fmi3SetFloat64(fmi3Instance c, const fmi3ValueReference valueReferences[],
-                          size_t nValueReferences, const fmi3Float64 values[], size_t nValues) {
-    CHECK(c, "fmi3SetFloat64", MODE_ANY, IFACE_ANY);
-    if (nValues != nValueReferences) {
-        core_log(CORE(c), CORE_ERROR, "fmi3SetFloat64: %zu values for %zu scalar variables",
-                 nValues, nValueReferences);
-        return fmi3Error;
-    }
-    return (fmi3Status)core_set_real(CORE(c), "fmi3SetFloat64", valueReferences,
-                                     nValueReferences, values);
-}
 
 /* The model has Float64 variables only: every other type has no valid value reference. */
-#define NO_VARIABLES_GET(NAME, TYPE)                                                      \
+GET_SET(Float64, core_get_real, core_set_real)
+GET_SET(Float32, core_no_variables, core_no_variables)
+GET_SET(Int8, core_no_variables, core_no_variables)
+GET_SET(UInt8, core_no_variables, core_no_variables)
+GET_SET(Int16, core_no_variables, core_no_variables)
+GET_SET(UInt16, core_no_variables, core_no_variables)
+GET_SET(Int32, core_no_variables, core_no_variables)
+GET_SET(UInt32, core_no_variables, core_no_variables)
+GET_SET(Int64, core_no_variables, core_no_variables)
+GET_SET(UInt64, core_no_variables, core_no_variables)
+GET_SET(Boolean, core_no_variables, core_no_variables)
+GET_SET(String, core_no_variables, core_no_variables)
+
+/* The entry points of Binary variables and of clocks have signatures of their own; the model
+ * has neither. The arguments after the value references are never read. */
+#define NO_VARIABLES(NAME, MODES, ...)                                                    \
     fmi3Status NAME(fmi3Instance c, const fmi3ValueReference valueReferences[],           \
-                    size_t nValueReferences, TYPE values[], size_t nValues) {             \
-        (void)values;                                                                     \
-        (void)nValues;                                                                    \
-        CHECK(c, #NAME, MODE_AFTER_INIT, IFACE_ANY);                                      \
+                    size_t nValueReferences, __VA_ARGS__) {                               \
+        CHECK(c, #NAME, MODES, IFACE_ANY);                                                \
         return (fmi3Status)core_no_variables(CORE(c), #NAME, valueReferences,             \
-                                             nValueReferences);                           \
-    }
-#define NO_VARIABLES_SET(NAME, TYPE)                                                      \
-    fmi3Status NAME(fmi3Instance c, const fmi3ValueReference valueReferences[],           \
-                    size_t nValueReferences, const TYPE values[], size_t nValues) {       \
-        (void)values;                                                                     \
-        (void)nValues;                                                                    \
-        CHECK(c, #NAME, MODE_ANY, IFACE_ANY);                                             \
-        return (fmi3Status)core_no_variables(CORE(c), #NAME, valueReferences,             \
-                                             nValueReferences);                           \
+                                             nValueReferences, NULL, nValueReferences);   \
     }
 
-NO_VARIABLES_GET(fmi3GetFloat32, fmi3Float32)
-NO_VARIABLES_GET(fmi3GetInt8, fmi3Int8)
-NO_VARIABLES_GET(fmi3GetUInt8, fmi3UInt8)
-NO_VARIABLES_GET(fmi3GetInt16, fmi3Int16)
-NO_VARIABLES_GET(fmi3GetUInt16, fmi3UInt16)
-NO_VARIABLES_GET(fmi3GetInt32, fmi3Int32)
-NO_VARIABLES_GET(fmi3GetUInt32, fmi3UInt32)
-NO_VARIABLES_GET(fmi3GetInt64, fmi3Int64)
-NO_VARIABLES_GET(fmi3GetUInt64, fmi3UInt64)
-NO_VARIABLES_GET(fmi3GetBoolean, fmi3Boolean)
-NO_VARIABLES_GET(fmi3GetString, fmi3String)
-NO_VARIABLES_SET(fmi3SetFloat32, fmi3Float32)
-NO_VARIABLES_SET(fmi3SetInt8, fmi3Int8)
-NO_VARIABLES_SET(fmi3SetUInt8, fmi3UInt8)
-NO_VARIABLES_SET(fmi3SetInt16, fmi3Int16)
-NO_VARIABLES_SET(fmi3SetUInt16, fmi3UInt16)
-NO_VARIABLES_SET(fmi3SetInt32, fmi3Int32)
-NO_VARIABLES_SET(fmi3SetUInt32, fmi3UInt32)
-NO_VARIABLES_SET(fmi3SetInt64, fmi3Int64)
-NO_VARIABLES_SET(fmi3SetUInt64, fmi3UInt64)
-NO_VARIABLES_SET(fmi3SetBoolean, fmi3Boolean)
-NO_VARIABLES_SET(fmi3SetString, fmi3String)
-
-fmi3Status fmi3GetBinary(fmi3Instance c, const fmi3ValueReference valueReferences[],
-                         size_t nValueReferences, size_t valueSizes[], fmi3Binary values[],
-                         size_t nValues) {
-    (void)valueSizes;
-    (void)values;
-    (void)nValues;
-    CHECK(c, "fmi3GetBinary", MODE_AFTER_INIT, IFACE_ANY);
-    return (fmi3Status)core_no_variables(CORE(c), "fmi3GetBinary", valueReferences,
-                                         nValueReferences);
-}
-
-fmi3Status fmi3SetBinary(fmi3Instance c, const fmi3ValueReference valueReferences[],
-                         size_t nValueReferences, const size_t valueSizes[],
-                         const fmi3Binary values[], size_t nValues) {
-    (void)valueSizes;
-    (void)values;
-    (void)nValues;
-    CHECK(c, "fmi3SetBinary", MODE_ANY, IFACE_ANY);
-    return (fmi3Status)core_no_variables(CORE(c), "fmi3SetBinary", valueReferences,
-                                         nValueReferences);
-}
-
-fmi3Status fmi3GetClock(fmi3Instance c, const fmi3ValueReference valueReferences[],
-                        size_t nValueReferences, fmi3Clock values[]) {
-    (void)values;
-    CHECK(c, "fmi3GetClock", MODE_ANY, IFACE_ANY);
-    return (fmi3Status)core_no_variables(CORE(c), "fmi3GetClock", valueReferences,
-                                         nValueReferences);
-}
-
-fmi3Status fmi3SetClock(fmi3Instance c, const fmi3ValueReference valueReferences[],
-                        size_t nValueReferences, const fmi3Clock values[]) {
-    (void)values;
-    CHECK(c, "fmi3SetClock", MODE_ANY, IFACE_ANY);
-    return (fmi3Status)core_no_variables(CORE(c), "fmi3SetClock", valueReferences,
-                                         nValueReferences);
-}
+NO_VARIABLES(fmi3GetBinary, MODE_AFTER_INIT, size_t valueSizes[], fmi3Binary values[],
+             size_t nValues)
+NO_VARIABLES(fmi3SetBinary, MODE_ANY, const size_t valueSizes[], const fmi3Binary values[],
+             size_t nValues)
+NO_VARIABLES(fmi3GetClock, MODE_ANY, fmi3Clock values[])
+NO_VARIABLES(fmi3SetClock, MODE_ANY, const fmi3Clock values[])
+NO_VARIABLES(fmi3GetIntervalDecimal, MODE_ANY, fmi3Float64 intervals[],
+             fmi3IntervalQualifier qualifiers[])
+NO_VARIABLES(fmi3GetIntervalFraction, MODE_ANY, fmi3UInt64 counters[], fmi3UInt64 resolutions[],
+             fmi3IntervalQualifier qualifiers[])
+NO_VARIABLES(fmi3GetShiftDecimal, MODE_ANY, fmi3Float64 shifts[])
+NO_VARIABLES(fmi3GetShiftFraction, MODE_ANY, fmi3UInt64 counters[], fmi3UInt64 resolutions[])
+NO_VARIABLES(fmi3SetIntervalDecimal, MODE_ANY, const fmi3Float64 intervals[])
+NO_VARIABLES(fmi3SetIntervalFraction, MODE_ANY, const fmi3UInt64 counters[],
+             const fmi3UInt64 resolutions[])
+NO_VARIABLES(fmi3SetShiftDecimal, MODE_ANY, const fmi3Float64 shifts[])
+NO_VARIABLES(fmi3SetShiftFraction, MODE_ANY, const fmi3UInt64 counters[],
+             const fmi3UInt64 resolutions[])
 
 fmi3Status fmi3GetNumberOfVariableDependencies(fmi3Instance c, fmi3ValueReference valueReference,
                                                size_t *nDependencies) {
@@ -348,25 +302,6 @@ fmi3Status fmi3ExitConfigurationMode(fmi3Instance c) {
                                         "fmi3ExitConfigurationMode (no structural parameters)");
 }
 
-/* The model has no clocks. */
-#define NO_CLOCKS(NAME, ...)                                                              \
-    fmi3Status NAME(fmi3Instance c, const fmi3ValueReference valueReferences[],           \
-                    size_t nValueReferences, __VA_ARGS__) {                               \
-        CHECK(c, #NAME, MODE_ANY, IFACE_ANY);                                             \
-        return (fmi3Status)core_no_variables(CORE(c), #NAME, valueReferences,             \
-                                             nValueReferences);                           \
-    }
-
-NO_CLOCKS(fmi3GetIntervalDecimal, fmi3Float64 intervals[], fmi3IntervalQualifier qualifiers[])
-NO_CLOCKS(fmi3GetIntervalFraction, fmi3UInt64 counters[], fmi3UInt64 resolutions[],
-          fmi3IntervalQualifier qualifiers[])
-NO_CLOCKS(fmi3GetShiftDecimal, fmi3Float64 shifts[])
-NO_CLOCKS(fmi3GetShiftFraction, fmi3UInt64 counters[], fmi3UInt64 resolutions[])
-NO_CLOCKS(fmi3SetIntervalDecimal, const fmi3Float64 intervals[])
-NO_CLOCKS(fmi3SetIntervalFraction, const fmi3UInt64 counters[], const fmi3UInt64 resolutions[])
-NO_CLOCKS(fmi3SetShiftDecimal, const fmi3Float64 shifts[])
-NO_CLOCKS(fmi3SetShiftFraction, const fmi3UInt64 counters[], const fmi3UInt64 resolutions[])
-
 fmi3Status fmi3EvaluateDiscreteStates(fmi3Instance c) {
     CHECK(c, "fmi3EvaluateDiscreteStates", MODE_ANY, IFACE_ANY);
     return (fmi3Status)core_unsupported(CORE(c), "fmi3EvaluateDiscreteStates");
@@ -398,7 +333,7 @@ fmi3Status fmi3UpdateDiscreteStates(fmi3Instance c, fmi3Boolean *discreteStatesN
 
 fmi3Status fmi3EnterContinuousTimeMode(fmi3Instance c) {
     CHECK(c, "fmi3EnterContinuousTimeMode", MODE_EVENT, IFACE_ME);
-    return (fmi3Status)core_enter_continuous_mode(CORE(c));
+    return (fmi3Status)core_enter_mode(CORE(c), MODE_CONTINUOUS);
 }
 
 fmi3Status fmi3CompletedIntegratorStep(fmi3Instance c,
@@ -457,24 +392,23 @@ fmi3Status fmi3GetNominalsOfContinuousStates(fmi3Instance c, fmi3Float64 nominal
                                          nominals, nContinuousStates);
 }
 
-fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance c, size_t *nEventIndicators) {
-    CHECK(c, "fmi3GetNumberOfEventIndicators", MODE_ANY, IFACE_ANY);
-    if (nEventIndicators == NULL) {
-        core_log(CORE(c), CORE_ERROR, "fmi3GetNumberOfEventIndicators: NULL pointer");
+/* The model's sizes are fixed: only the pointer can be wrong. */
+static fmi3Status number_of(fmi3Instance c, const char *fname, size_t *n, size_t value) {
+    CHECK(c, fname, MODE_ANY, IFACE_ANY);
+    if (n == NULL) {
+        core_log(CORE(c), CORE_ERROR, "%s: NULL pointer", fname);
         return fmi3Error;
     }
-    *nEventIndicators = 0;
+    *n = value;
     return fmi3OK;
 }
 
+fmi3Status fmi3GetNumberOfEventIndicators(fmi3Instance c, size_t *nEventIndicators) {
+    return number_of(c, "fmi3GetNumberOfEventIndicators", nEventIndicators, 0);
+}
+
 fmi3Status fmi3GetNumberOfContinuousStates(fmi3Instance c, size_t *nContinuousStates) {
-    CHECK(c, "fmi3GetNumberOfContinuousStates", MODE_ANY, IFACE_ANY);
-    if (nContinuousStates == NULL) {
-        core_log(CORE(c), CORE_ERROR, "fmi3GetNumberOfContinuousStates: NULL pointer");
-        return fmi3Error;
-    }
-    *nContinuousStates = NX;
-    return fmi3OK;
+    return number_of(c, "fmi3GetNumberOfContinuousStates", nContinuousStates, NX);
 }
 
 /* ---- Co-Simulation ------------------------------------------------------------------- */

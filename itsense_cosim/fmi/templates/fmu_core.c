@@ -177,18 +177,24 @@ static int evaluate(Core *c, const char *fname) {
 
 /* ---- life cycle --------------------------------------------------------------------- */
 
-int core_setup(Core *c, double start_time) {
-    if (!isfinite(start_time)) {
-        core_log(c, CORE_ERROR, "setup: start time %g is not finite", start_time);
+/* `what` completes the message: setup and setTime name the time differently. */
+static int set_time(Core *c, const char *what, double t) {
+    if (!isfinite(t)) {
+        core_log(c, CORE_ERROR, "%s %g is not finite", what, t);
         return CORE_ERROR;
     }
-    c->s.r[VR_TIME] = start_time;
+    c->s.r[VR_TIME] = t;
     c->s.dirty = 1;
     return CORE_OK;
 }
 
-int core_enter_init(Core *c) {
-    c->s.mode = MODE_INIT;
+int core_setup(Core *c, double start_time) {
+    return set_time(c, "setup: start time", start_time);
+}
+
+/* For the transitions that change nothing but the mode. */
+int core_enter_mode(Core *c, int mode) {
+    c->s.mode = mode;
     return CORE_OK;
 }
 
@@ -196,11 +202,6 @@ int core_exit_init(Core *c) {
     int status = evaluate(c, "exitInitializationMode");
     if (status != CORE_OK) return status;
     c->s.mode = c->s.is_cs ? MODE_STEP : MODE_EVENT;
-    return CORE_OK;
-}
-
-int core_terminate(Core *c) {
-    c->s.mode = MODE_TERMINATED;
     return CORE_OK;
 }
 
@@ -222,7 +223,12 @@ static int settable_modes(int kind) {
     }
 }
 
-static int check_refs(Core *c, const char *fname, const void *vr, size_t n, const void *v) {
+static int check_refs(Core *c, const char *fname, const void *vr, size_t n, const void *v,
+                      size_t n_values) {
+    if (n_values != n) {
+        core_log(c, CORE_ERROR, "%s: %zu values for %zu scalar variables", fname, n_values, n);
+        return CORE_ERROR;
+    }
     if (n > 0 && (vr == NULL || v == NULL)) {
         core_log(c, CORE_ERROR, "%s: NULL array for %zu values", fname, n);
         return CORE_ERROR;
@@ -230,9 +236,10 @@ static int check_refs(Core *c, const char *fname, const void *vr, size_t n, cons
     return CORE_OK;
 }
 
-int core_get_real(Core *c, const char *fname, const unsigned int vr[], size_t n, double v[]) {
+int core_get_real(Core *c, const char *fname, const unsigned int vr[], size_t n, double v[],
+                  size_t n_values) {
     size_t i;
-    int status = check_refs(c, fname, vr, n, v);
+    int status = check_refs(c, fname, vr, n, v, n_values);
     if (status != CORE_OK) return status;
     for (i = 0; i < n; i++) {
         if (kind_of(vr[i]) == KIND_UNKNOWN) {
@@ -254,9 +261,9 @@ int core_get_real(Core *c, const char *fname, const unsigned int vr[], size_t n,
 
 /* All values are checked before any is written, so a refused call changes nothing. */
 int core_set_real(Core *c, const char *fname, const unsigned int vr[], size_t n,
-                  const double v[]) {
+                  const double v[], size_t n_values) {
     size_t i;
-    int status = check_refs(c, fname, vr, n, v);
+    int status = check_refs(c, fname, vr, n, v, n_values);
     if (status != CORE_OK) return status;
     for (i = 0; i < n; i++) {
         int kind = kind_of(vr[i]);
@@ -285,8 +292,12 @@ int core_set_real(Core *c, const char *fname, const unsigned int vr[], size_t n,
     return CORE_OK;
 }
 
-/* For the variable types this FMU has none of: any value reference is unknown. */
-int core_no_variables(Core *c, const char *fname, const unsigned int vr[], size_t n) {
+/* For the variable types this FMU has none of: any value reference is unknown, and the
+ * values are never read. */
+int core_no_variables(Core *c, const char *fname, const unsigned int vr[], size_t n,
+                      const void *v, size_t n_values) {
+    (void)v;
+    (void)n_values;
     if (n == 0) return CORE_OK;
     if (vr == NULL) {
         core_log(c, CORE_ERROR, "%s: NULL value reference array", fname);
@@ -300,13 +311,7 @@ int core_no_variables(Core *c, const char *fname, const unsigned int vr[], size_
 /* ---- Model Exchange ------------------------------------------------------------------ */
 
 int core_set_time(Core *c, double t) {
-    if (!isfinite(t)) {
-        core_log(c, CORE_ERROR, "setTime: time %g is not finite", t);
-        return CORE_ERROR;
-    }
-    c->s.r[VR_TIME] = t;
-    c->s.dirty = 1;
-    return CORE_OK;
+    return set_time(c, "setTime: time", t);
 }
 
 static int check_state_array(Core *c, const char *fname, const void *x, size_t n) {
@@ -330,27 +335,27 @@ int core_set_states(Core *c, const char *fname, const double x[], size_t n) {
     return CORE_OK;
 }
 
-int core_get_states(Core *c, const char *fname, double x[], size_t n) {
-    int status = check_state_array(c, fname, x, n);
-    if (status != CORE_OK) return status;
-    memcpy(x, c->s.r + VR_X, n * sizeof(double));
-    return CORE_OK;
+static int copy_state_vector(Core *c, const char *fname, double out[], size_t n,
+                             const double *from) {
+    int status = check_state_array(c, fname, out, n);
+    if (status == CORE_OK) memcpy(out, from, n * sizeof(double));
+    return status;
 }
 
+int core_get_states(Core *c, const char *fname, double x[], size_t n) {
+    return copy_state_vector(c, fname, x, n, c->s.r + VR_X);
+}
+
+/* Not copy_state_vector: the model is evaluated between the array check and the copy. */
 int core_get_derivatives(Core *c, const char *fname, double dx[], size_t n) {
     int status = check_state_array(c, fname, dx, n);
-    if (status != CORE_OK) return status;
-    status = evaluate(c, fname);
-    if (status != CORE_OK) return status;
-    memcpy(dx, c->s.r + VR_DX, n * sizeof(double));
-    return CORE_OK;
+    if (status == CORE_OK) status = evaluate(c, fname);
+    if (status == CORE_OK) memcpy(dx, c->s.r + VR_DX, n * sizeof(double));
+    return status;
 }
 
 int core_get_nominals(Core *c, const char *fname, double nominal[], size_t n) {
-    int status = check_state_array(c, fname, nominal, n);
-    if (status != CORE_OK) return status;
-    memcpy(nominal, model_nominal, n * sizeof(double));
-    return CORE_OK;
+    return copy_state_vector(c, fname, nominal, n, model_nominal);
 }
 
 int core_get_event_indicators(Core *c, const char *fname, size_t n) {
@@ -359,16 +364,6 @@ int core_get_event_indicators(Core *c, const char *fname, size_t n) {
         core_log(c, CORE_ERROR, "%s: the model has 0 event indicators, %zu requested", fname, n);
         return CORE_ERROR;
     }
-    return CORE_OK;
-}
-
-int core_enter_event_mode(Core *c) {
-    c->s.mode = MODE_EVENT;
-    return CORE_OK;
-}
-
-int core_enter_continuous_mode(Core *c) {
-    c->s.mode = MODE_CONTINUOUS;
     return CORE_OK;
 }
 
@@ -438,20 +433,25 @@ static int valid_snapshot(const Core *c, const char *fname, const CoreSnapshot *
     return 1;
 }
 
+/* An importer may pass a state it got before, to be overwritten, or none, to get a new one. */
+static int state_storage(const Core *c, const char *fname, void **state) {
+    if (*state == NULL) {
+        *state = malloc(sizeof(CoreSnapshot));
+        if (*state == NULL) {
+            core_log(c, CORE_ERROR, "%s: out of memory", fname);
+            return 0;
+        }
+        return 1;
+    }
+    return valid_snapshot(c, fname, (const CoreSnapshot *)*state);
+}
+
 int core_get_fmu_state(Core *c, void **state) {
     if (state == NULL) {
         core_log(c, CORE_ERROR, "getFMUState: NULL pointer");
         return CORE_ERROR;
     }
-    if (*state == NULL) {
-        *state = malloc(sizeof(CoreSnapshot));
-        if (*state == NULL) {
-            core_log(c, CORE_ERROR, "getFMUState: out of memory");
-            return CORE_ERROR;
-        }
-    } else if (!valid_snapshot(c, "getFMUState", (const CoreSnapshot *)*state)) {
-        return CORE_ERROR;
-    }
+    if (!state_storage(c, "getFMUState", state)) return CORE_ERROR;
     memcpy(*state, &c->s, sizeof(CoreSnapshot));
     return CORE_OK;
 }
@@ -502,15 +502,7 @@ int core_deserialize(Core *c, const unsigned char *bytes, size_t size, void **st
     }
     memcpy(&s, bytes, sizeof s);
     if (!valid_snapshot(c, "deserializeFMUState", &s)) return CORE_ERROR;
-    if (*state == NULL) {
-        *state = malloc(sizeof(CoreSnapshot));
-        if (*state == NULL) {
-            core_log(c, CORE_ERROR, "deserializeFMUState: out of memory");
-            return CORE_ERROR;
-        }
-    } else if (!valid_snapshot(c, "deserializeFMUState", (const CoreSnapshot *)*state)) {
-        return CORE_ERROR;
-    }
+    if (!state_storage(c, "deserializeFMUState", state)) return CORE_ERROR;
     memcpy(*state, &s, sizeof s);
     return CORE_OK;
 }

@@ -70,15 +70,19 @@ int core_check(Core *c, const char *fname, int modes, int iface);
 int core_set_debug_logging(Core *c, int on, size_t n, const char *const categories[]);
 
 int core_setup(Core *c, double start_time);
-int core_enter_init(Core *c);
+int core_enter_mode(Core *c, int mode);
 int core_exit_init(Core *c);
-int core_terminate(Core *c);
 int core_reset(Core *c);
 
-int core_get_real(Core *c, const char *fname, const unsigned int vr[], size_t n, double v[]);
+/* The accessors of all variable types share one signature, so that a wrapper defines its
+ * get and set functions from a table of types. n_values is the length of v: FMI 3 passes
+ * it, FMI 2 (one value per reference) passes n. */
+int core_get_real(Core *c, const char *fname, const unsigned int vr[], size_t n, double v[],
+                  size_t n_values);
 int core_set_real(Core *c, const char *fname, const unsigned int vr[], size_t n,
-                  const double v[]);
-int core_no_variables(Core *c, const char *fname, const unsigned int vr[], size_t n);
+                  const double v[], size_t n_values);
+int core_no_variables(Core *c, const char *fname, const unsigned int vr[], size_t n,
+                      const void *v, size_t n_values);
 
 int core_set_time(Core *c, double t);
 int core_set_states(Core *c, const char *fname, const double x[], size_t n);
@@ -86,8 +90,6 @@ int core_get_states(Core *c, const char *fname, double x[], size_t n);
 int core_get_derivatives(Core *c, const char *fname, double dx[], size_t n);
 int core_get_nominals(Core *c, const char *fname, double nominal[], size_t n);
 int core_get_event_indicators(Core *c, const char *fname, size_t n);
-int core_enter_event_mode(Core *c);
-int core_enter_continuous_mode(Core *c);
 int core_update_discrete(Core *c, const char *fname);
 int core_completed_step(Core *c);
 
