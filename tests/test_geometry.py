@@ -42,7 +42,8 @@ def test_numpy_and_casadi_agree(name):
     rng = np.random.default_rng(1)
     pts = _near_surface_points(surface, rng)
     r = ca.SX.sym("r", 3)
-    for method in ("implicit", "gradient", "normal", "signed_distance", "closest_point"):
+    for method in ("implicit", "gradient", "normal", "signed_distance", "closest_point",
+                   "closest_normal"):
         fun = ca.Function(method, [r], [getattr(surface, method)(r)])
         numpy_batch = np.atleast_2d(getattr(surface, method)(pts))
         for i, p in enumerate(pts):
@@ -67,6 +68,17 @@ def test_closest_point_is_on_surface_and_along_normal(name):
     assert np.max(np.linalg.norm(residual, axis=-1)) < 1e-12
     np.testing.assert_allclose(np.linalg.norm(pts - foot, axis=-1),
                                np.abs(surface.signed_distance(pts)), atol=1e-12)
+
+
+@pytest.mark.parametrize("name", sorted(SURFACES))
+def test_closest_normal_is_the_normal_at_the_closest_point(name):
+    """Compared with the normal of the level set through the closest point, for points on
+    both sides of the surface: the closed forms of sphere, cylinder and plane (the direction
+    their distance is measured along) and the general definition agree."""
+    surface = SURFACES[name]
+    pts = _near_surface_points(surface, np.random.default_rng(4))
+    np.testing.assert_allclose(surface.closest_normal(pts),
+                               surface.normal(surface.closest_point(pts)), atol=1e-12)
 
 
 def test_ellipsoid_distance_against_brute_force():

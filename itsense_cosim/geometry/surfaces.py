@@ -101,6 +101,15 @@ class Surface(ABC):
         g = self.gradient(r)
         return ops.scale(1.0 / ops.sqrt(ops.dot(g, g)), g)
 
+    def closest_normal(self, r):
+        """Unit outward normal of the surface at the point closest to ``r``.
+
+        Spheres, cylinders and planes give it from ``r`` directly, the direction along which
+        their distance is measured; the contact model evaluates it at every step, and
+        written so it shares its operations with :meth:`signed_distance`.
+        """
+        return self.normal(self.closest_point(r))
+
     def as_quadric(self) -> "Quadric":
         """The same surface as ``r^T Q r + 2 p^T r = 1`` with the outward side kept."""
         raise NotImplementedError(f"{type(self).__name__} has no quadric form")
@@ -137,6 +146,9 @@ class Plane(Surface):
 
     def signed_distance(self, r):
         return self.implicit(r)
+
+    def closest_normal(self, r):
+        return self.gradient(r)
 
     def closest_point(self, r):
         r = as_point(r)
@@ -187,6 +199,12 @@ class Sphere(Surface):
         ops = ops_for(r, *self._params())
         d = self._local(r, ops)
         return ops.asvec(self.center) + ops.scale(self.radius / ops.sqrt(ops.dot(d, d)), d)
+
+    def closest_normal(self, r):
+        r = as_point(r)
+        ops = ops_for(r, *self._params())
+        d = self._local(r, ops)
+        return ops.scale(1.0 / ops.sqrt(ops.dot(d, d)), d)
 
     def support_point(self, direction):
         """The surface point farthest along ``direction`` (where the outward normal is it)."""
@@ -328,6 +346,12 @@ class Cylinder(Surface):
         ops = ops_for(r, *self._params())
         d = self._radial(r, ops)
         return r - d + ops.scale(self.radius / ops.sqrt(ops.dot(d, d)), d)
+
+    def closest_normal(self, r):
+        r = as_point(r)
+        ops = ops_for(r, *self._params())
+        d = self._radial(r, ops)
+        return ops.scale(1.0 / ops.sqrt(ops.dot(d, d)), d)
 
     def as_quadric(self):
         u = np.asarray(self.axis, dtype=float)

@@ -214,13 +214,13 @@ def contact_geometry(tip, obj, center):
     penetration : SX
         ``> 0`` in contact, minus the gap otherwise (m).
     """
-    normal = obj.normal(obj.closest_point(center))
+    normal = obj.closest_normal(center)
     if isinstance(tip, Sphere):
         point = center - tip.radius * normal
         return point, normal, tip.radius - obj.signed_distance(center)
     for _ in range(ELLIPSOID_TIP_ITERATIONS):
         point = tip.support_point(-normal)
-        normal = obj.normal(obj.closest_point(point))
+        normal = obj.closest_normal(point)
     point = tip.support_point(-normal)
     return point, normal, -obj.signed_distance(point)
 
