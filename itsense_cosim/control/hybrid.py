@@ -328,8 +328,10 @@ def build_hybrid_controller(finger, period: float,
     roll_error = rolling * ca.mtimes(
         proj, X["roll_error"] + P["roll_rate"] * period * roll_axis
         - ca.mtimes(jac_w, theta - X["theta_prev"]))
+    # The norm is smoothed at 1e-12 rad: a finger that is not rolling has no error, and the
+    # loop-design tools differentiate the step there (|r| has no derivative at 0).
     roll_error = roll_error * ca.fmin(1.0, P["roll_lag_limit"]
-                                      / ca.fmax(ca.norm_2(roll_error), 1e-300))
+                                      / ca.sqrt(ca.sumsqr(roll_error) + 1e-24))
     weights = ca.vertcat(ca.DM.ones(3), rolling * P["roll_length"] * ca.DM.ones(3))
     inverse = damped_pseudo_inverse(ca.vertcat(jac, jac_w), P["jacobian_damping"], weights)
     delta_q = ca.mtimes(inverse, ca.vertcat(delta, roll_error))
