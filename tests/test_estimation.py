@@ -11,6 +11,7 @@ from itsense_cosim.estimation import (
     UpdateStatus,
     fit_quadric,
     projection_step,
+    rls_step,
 )
 from itsense_cosim.geometry import Cylinder, Ellipsoid, Sphere, rotation_matrix
 
@@ -399,3 +400,37 @@ def test_geometric_fit_jacobian_matches_finite_differences(name, shape):
     numeric = approx_derivative(lambda th: evaluate(th)[0], theta, method="3-point")
     np.testing.assert_allclose(evaluate(theta)[1], numeric, rtol=1e-5,
                                atol=1e-6 * np.abs(numeric).max())
+
+
+def test_folded_steps_equal_the_textbook_formulas_one_block_at_a_time():
+    """Compared with eq. 11 and recursive least squares written out in numpy, applied to one
+    block after another: the compiled fold over 300 blocks (a padded last piece, a block of
+    zeros, forgetting suspended once the covariance's trace passes its bound)."""
+    rng = np.random.default_rng(11)
+    rows = rng.normal(size=(300, 2, 5))
+    rows[7] = 0.0
+    targets = np.array([1.0, 0.0])
+    theta0 = rng.normal(size=5)
+
+    theta = theta0.copy()
+    for w in rows:
+        power = float(np.sum(w**2))
+        if power > 0:
+            theta = theta - 0.8 / power * (w.T @ (w @ theta - targets))
+    np.testing.assert_allclose(projection_step(theta0, rows, targets, 0.8), theta,
+                               rtol=1e-12, atol=1e-14)
+
+    theta, cov = theta0.copy(), 10.0 * np.eye(5)
+    traces = []
+    for w in rows:
+        lam = 0.9 if np.trace(cov) < 20.0 else 1.0
+        traces.append(np.trace(cov))
+        pw = cov @ w.T
+        gain = np.linalg.solve(lam * np.eye(2) + w @ pw, pw.T).T
+        theta = theta + gain @ (targets - w @ theta)
+        cov = (cov - gain @ pw.T) / lam
+        cov = 0.5 * (cov + cov.T)
+    assert min(traces) < 20.0 < max(traces)  # both regimes of the forgetting are used
+    got_theta, got_cov = rls_step(theta0, 10.0 * np.eye(5), rows, targets, 0.9, 20.0)
+    np.testing.assert_allclose(got_theta, theta, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(got_cov, cov, rtol=1e-10, atol=1e-12)

@@ -285,22 +285,23 @@ class QuadricEstimator:
             paper_rows = np.concatenate(
                 [np.concatenate([phi[:, None], np.zeros((len(c), 1, 1))], axis=2),
                  np.concatenate([jac, n[:, :, None]], axis=2)], axis=1)
-            for r in paper_rows:
-                self._theta = projection_step(self._theta, r, self._paper_targets, 2.0)
+            self._theta = projection_step(self._theta, paper_rows, self._paper_targets, 2.0)
         elif self.method == "gradient":
-            for r in rows:
-                self._theta = projection_step(self._theta, r, self._targets, self.mu)
+            self._theta = projection_step(self._theta, rows, self._targets, self.mu)
         elif self.method == "rls":
-            for k, r in enumerate(rows):
-                if self._cov is not None:
-                    self._theta, self._cov = rls_step(self._theta, self._cov, r, self._targets,
-                                                      self.forgetting, self._max_trace)
-                elif (first + k + 1) * self.dim >= self.layout.n_params:
+            k = 0
+            while self._cov is None and k < len(rows):
+                if (first + k + 1) * self.dim >= self.layout.n_params:
                     # The batch solution of the rows up to this one (those after it are
                     # already in the sums: take them out again for the start).
                     later = rows[k + 1:]
                     self._start_rls(self._info - np.einsum("nkp,nkq->pq", later, later),
                                     self._rhs - wp * later[:, 0].sum(axis=0))
+                k += 1
+            if self._cov is not None and k < len(rows):
+                self._theta, self._cov = rls_step(self._theta, self._cov, rows[k:],
+                                                  self._targets, self.forgetting,
+                                                  self._max_trace)
 
     def _start(self, c, n):
         """Frame from the first contact; prior: the tangent plane there, ``-n . u = 1``."""
