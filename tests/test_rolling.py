@@ -95,24 +95,20 @@ def test_least_squares_roll_slips_by_the_distance_to_the_flexion_line(q, slip_pe
     assert distance == pytest.approx(slip_per_radian, rel=0.05)
 
 
-def test_roll_error_integrates_the_commanded_turn_less_the_measured_one():
-    """The controller block of sphere_3d (motion = roll) fed a contact at the bottom of the
-    tip, pushed up by 1 N: against the rotation error worked out by hand, roll_rate * T per
-    explored period about t x n = +z (t = axis x n = -x, n = -y), and after the joints move
-    by dtheta, that less the tangent part of J_w dtheta (J_w from the plant's
-    frame_jacobian); zero before exploring."""
+def _rolling_controller():
+    """sphere_3d's controller block set to roll at once (no press dwell): ``(loop, block,
+    p, theta, wrench, start)`` with ``wrench(angles)`` its inputs for a 1 N contact at the
+    bottom of the tip, fixed in the world, and ``start`` the first row of ``roll_error`` in
+    the block's state."""
     loop = build_loop(load_scenario("sphere_3d", {"control.motion": "roll"}))
     block = loop.controller.block
     names = [par.name for par in block.parameters]
     p = loop.p[-len(names):].copy()
     p[names.index("press_dwell")] = 0.0
-    rate = p[names.index("roll_rate")]
     n = loop.model.n_joints
-    theta = loop.x0[2 * n:3 * n]
     tip = controller_tip(loop.model, loop.p_plant)
 
     def wrench(angles):
-        """The contact in the sensor frame at ``angles``, fixed in the world."""
         rot = np.asarray(loop.model.frame_jacobian(angles, loop.p_plant)[0])
         down = rot.T @ np.array([0.0, -1.0, 0.0])
         point = np.asarray(tip.support_point(down)).ravel()
@@ -121,6 +117,17 @@ def test_roll_error_integrates_the_commanded_turn_less_the_measured_one():
 
     layout = [state.name for state in block.states]
     start = sum(state.size for state in block.states[:layout.index("roll_error")])
+    return loop, block, p, loop.x0[2 * n:3 * n], wrench, start
+
+
+def test_roll_error_integrates_the_commanded_turn_less_the_measured_one():
+    """The controller block of sphere_3d (motion = roll) fed a contact at the bottom of the
+    tip, pushed up by 1 N: against the rotation error worked out by hand, roll_rate * T per
+    explored period about t x n = +z (t = axis x n = -x, n = -y), and after the joints move
+    by dtheta, that less the tangent part of J_w dtheta (J_w from the plant's
+    frame_jacobian); zero before exploring."""
+    loop, block, p, theta, wrench, start = _rolling_controller()
+    rate = p[[par.name for par in block.parameters].index("roll_rate")]
     x, explored = loop.x0[-block.nx:], 0
     for _ in range(40):
         explored += int(block.test_output(x, p, **wrench(theta))["phase"] == 2)
@@ -142,24 +149,11 @@ def test_roll_error_stops_at_the_lag_limit():
     """The same block with the joints held for 400 periods: the commanded turn, 0.3 rad/s,
     would reach 0.1 rad after 333 explored periods; the rotation error stops at
     roll_lag_limit (0.05 rad) about +z, where the command waits for the finger."""
-    loop = build_loop(load_scenario("sphere_3d", {"control.motion": "roll"}))
-    block = loop.controller.block
-    names = [par.name for par in block.parameters]
-    p = loop.p[-len(names):].copy()
-    p[names.index("press_dwell")] = 0.0
-    limit = p[names.index("roll_lag_limit")]
-    n = loop.model.n_joints
-    theta = loop.x0[2 * n:3 * n]
-    tip = controller_tip(loop.model, loop.p_plant)
-    rot = np.asarray(loop.model.frame_jacobian(theta, loop.p_plant)[0])
-    point = np.asarray(tip.support_point(rot.T @ np.array([0.0, -1.0, 0.0]))).ravel()
-    force = rot.T @ np.array([0.0, 1.0, 0.0])
-    inputs = dict(force=force, torque=np.cross(point, force), theta=theta)
-    layout = [state.name for state in block.states]
-    start = sum(state.size for state in block.states[:layout.index("roll_error")])
+    loop, block, p, theta, wrench, start = _rolling_controller()
+    limit = p[[par.name for par in block.parameters].index("roll_lag_limit")]
     x = loop.x0[-block.nx:]
     for _ in range(400):
-        x = block.test_update(x, p, **inputs)
+        x = block.test_update(x, p, **wrench(theta))
     np.testing.assert_allclose(x[start:start + 3], [0.0, 0.0, limit], atol=1e-15)
 
 
