@@ -4,10 +4,11 @@ the bench driver writes (no timed assertions: speed belongs in the benchmark its
 import json
 
 import numpy as np
+import pytest
 
 from itsense_cosim.benchmarks.__main__ import _loop, _table, scheme_study
 from itsense_cosim.benchmarks.baselines import master_seconds, solve_ivp_seconds
-from itsense_cosim.benchmarks.loop import fused_run
+from itsense_cosim.benchmarks.loop import fused_run, sensitivity
 from itsense_cosim.benchmarks.mujoco_finger import finger_mjcf, mujoco_seconds
 from itsense_cosim.benchmarks.sweeps import throughput
 
@@ -32,6 +33,9 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
            "compile_s": 1.0, "cache_hit_s": 0.1, "peak_memory_mb": 100.0,
            "real_time_factor_fused": 1.0, "schemes": rows,
            "scaling_duration": [{"duration_s": 1.0, "wall_s": 0.01}],
+           "sensitivity": {"delta_rad": 1e-10, "perturbed_at_s": 3.0,
+                           "normal_force_change_N": 7e-7, "largest_change_at_s": 5.9,
+                           "gain": 5000.0},
            "scaling_rate": [{"rate_hz": 2000.0, "duration_s": 1.0, "wall_s": 0.02}],
            "sweep": {"points": 4, "duration_s": 0.1, "workers": 2, "efficiency": 0.9,
                      "workers_1": {"points_per_s": 1.0}, "workers_2": {"points_per_s": 1.8},
@@ -39,6 +43,28 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
     assert "absent" in _table(out) and "rk4" in _table(out)
     assert "parallel efficiency 0.90" in _table(out)
     assert "1 s in 0.01 s" in _table(out) and "2 kHz 0.02 s" in _table(out)
+    assert "a gain of 5e+03" in _table(out)
+
+
+def test_sensitivity_is_linear_and_starts_at_the_contact_stiffness():
+    """Compared with the plant's own derivative: moving q1 by delta changes the normal force
+    at once by |d f_n / d q1| delta (CasADi's Jacobian of the outputs at that state), and
+    later by no less; ten times delta gives ten times the change (the linear regime the
+    gain describes)."""
+    import casadi as ca
+
+    from itsense_cosim.benchmarks.loop import loop_blocks
+
+    loop = _loop("rk4", 1e-4, **{"sensor.noise": False})
+    small, large = (sensitivity(loop, 0.6, 0.5, d) for d in (1e-10, 1e-9))
+    assert large["normal_force_change_N"] == pytest.approx(
+        10 * small["normal_force_change_N"], rel=1e-3)
+    model, (_, p_plant, _) = loop.model, loop_blocks(loop)["plant"]
+    x = ca.SX.sym("x", model.nx)
+    fn = model.outputs(x=x, u=ca.DM.zeros(model.nu), p=p_plant)["normal_force"]
+    slope = ca.Function("slope", [x], [ca.jacobian(fn, x)[0]])
+    state = fused_run(loop, 0.5)[0][-1][:model.nx]
+    assert small["normal_force_change_N"] >= abs(float(slope(state))) * 1e-10 * (1 - 1e-3)
 
 
 def test_sweep_throughput_runs_on_one_and_two_workers():

@@ -4,7 +4,9 @@ Measures, in one process, the fused closed loop of ``cylinder_38mm`` (compiled, 
 run) against the unit-by-unit master, the plant as an FMU, a SciPy ``solve_ivp`` loop and
 MuJoCo (when installed); the fixed-step schemes against the CVODES reference loop; compile
 time, the cost of a cache hit, peak memory, scaling with duration and control rate, the
-IT-sensing benchmark and the sweep throughput on one and on every core
+IT-sensing benchmark, the loop's sensitivity to a small state error (the gain an
+integrator's error meets, which sets the plant step) and the sweep throughput on one and on
+every core
 (:mod:`~itsense_cosim.benchmarks.sweeps`). Writes the JSON atomically and prints a table of
 ratios.
 """
@@ -25,7 +27,7 @@ from ..scenarios.runner import CHUNK_PERIODS, Loop, forget_structures, plant_ove
 from ..scenarios.scenario import load_scenario
 from . import sensing, sweeps
 from .baselines import fmu_seconds, master_seconds, solve_ivp_seconds
-from .loop import fused_run, noise_samples, reference_run, trajectory_errors
+from .loop import fused_run, noise_samples, reference_run, sensitivity, trajectory_errors
 from .mujoco_finger import mujoco_seconds
 
 __all__ = ["main", "run", "scheme_study"]
@@ -149,6 +151,9 @@ def run(quick: bool = False) -> dict:
     out["real_time_factor_fused"] = duration / fused
     out["compile_s"], out["cache_hit_s"], out["fmu_build_s"] = first, hit, build
     out["peak_memory_mb"] = _peak_memory_mb(scheme, step, duration)
+    # Why the step must be this fine: the error an integrator leaves grows by this gain.
+    out["sensitivity"] = sensitivity(_loop(scheme, step, **{"sensor.noise": False}), duration,
+                                     0.3 * duration)
     out["scaling_duration"] = _scaling_duration(loop, duration)
     out["scaling_rate"] = _scaling_rate(scheme, step, 1.0 if quick else 2.0)
     out["sensing"] = sensing.run(count=20_000 if quick else 100_000,
@@ -199,6 +204,11 @@ def _table(out):
     lines.append(f"compile {out['compile_s']:.2f} s, cache hit {out['cache_hit_s']:.3f} s, "
                  f"peak memory {out['peak_memory_mb']:.0f} MB, "
                  f"{out['real_time_factor_fused']:.0f}x real time")
+    sens = out["sensitivity"]
+    lines.append(f"sensitivity: q1 moved by {sens['delta_rad']:g} rad at "
+                 f"{sens['perturbed_at_s']:g} s changes f_n by up to "
+                 f"{sens['normal_force_change_N']:.3g} N (at {sens['largest_change_at_s']:g} s), "
+                 f"a gain of {sens['gain']:.3g} on the relative error")
     lines.append("scaling: " + ", ".join(f"{r['duration_s']:g} s in {r['wall_s']:.3g} s"
                                          for r in out["scaling_duration"])
                  + "; at " + ", ".join(f"{r['rate_hz'] / 1e3:g} kHz {r['wall_s']:.3g} s"

@@ -21,7 +21,7 @@ from ..errors import ParameterError, SimulationError
 from ..scenarios.runner import CHUNK_PERIODS, CONNECTIONS, Loop, sensor_noise
 
 __all__ = ["COMPARED", "fused_run", "loop_blocks", "noise_samples",
-           "output_rows", "reference_run", "trajectory_errors"]
+           "output_rows", "reference_run", "sensitivity", "trajectory_errors"]
 
 COMPARED = ("plant_q", "plant_normal_force", "plant_friction_force", "controller_tau")
 """Outputs compared with the reference: link angles, normal and friction force, torques."""
@@ -41,29 +41,55 @@ def noise_samples(loop: Loop, n_periods: int) -> np.ndarray:
     return sensor_noise(loop, n_periods)[:n_periods].T
 
 
-def fused_run(loop: Loop, duration: float, chunk: int = CHUNK_PERIODS):
+def fused_run(loop: Loop, duration: float, chunk: int = CHUNK_PERIODS, x0=None,
+              first: int = 0):
     """States and outputs of the fused loop over ``duration`` (s), advanced as the runner
     does: ``chunk`` periods per call of the compiled Function (no estimator).
+
+    ``x0`` and ``first`` start it at period ``first`` from state ``x0`` instead of at 0 from
+    the loop's initial state (the sensor noise stays that of those periods).
 
     Returns
     -------
     xs, ys : numpy.ndarray
-        Shapes ``(n, nx)`` (state after each period) and ``(n, ny)`` (outputs at the start of
-        each period), ``n = duration / period``.
+        Shapes ``(n - first, nx)`` (state after each period) and ``(n - first, ny)``
+        (outputs at the start of each period), ``n = duration / period``.
     """
     n = _periods(loop, duration)
     advance = loop.advance(chunk)
     noise = sensor_noise(loop, n)
-    xs = np.empty((n, loop.x0.size))
-    ys = np.empty((n, loop.block.output.nnz_out()))
-    x = loop.x0
-    for start in range(0, n, chunk):
+    xs = np.empty((n - first, loop.x0.size))
+    ys = np.empty((n - first, loop.block.output.nnz_out()))
+    x = loop.x0 if x0 is None else np.asarray(x0, dtype=float)
+    for start in range(first, n, chunk):
         xc, yc = advance(x, noise[start:start + chunk].T, loop.p)
         take = min(chunk, n - start)
-        xs[start:start + take] = xc[:, :take].T
-        ys[start:start + take] = yc[:, :take].T
-        x = xs[start + take - 1]
+        row = start - first
+        xs[row:row + take] = xc[:, :take].T
+        ys[row:row + take] = yc[:, :take].T
+        x = xs[row + take - 1]
     return xs, ys
+
+
+def sensitivity(loop: Loop, duration: float, at: float, delta: float = 1e-10) -> dict:
+    """How much the closed loop amplifies a small error: the first link angle moved by
+    ``delta`` (rad) at time ``at`` (s), the largest change of the normal force (N) it causes
+    up to ``duration`` (s), and that change relative to the largest normal force over
+    ``delta``, the gain an integrator's error of ``delta`` rad meets."""
+    xs, ys = fused_run(loop, duration)
+    k = int(round(at / loop.period))
+    if not 0 < k < len(xs):
+        raise ParameterError(f"at: expected a time inside the run (0, {duration:g}) s, "
+                             f"got {at!r}")
+    x = xs[k - 1].copy()
+    x[0] += delta
+    force = output_rows(loop.block, "plant_normal_force").start
+    change = np.abs(fused_run(loop, duration, x0=x, first=k)[1][:, force] - ys[k:, force])
+    worst = int(np.argmax(change))
+    return {"perturbed_at_s": k * loop.period, "delta_rad": delta,
+            "normal_force_change_N": float(change[worst]),
+            "largest_change_at_s": (k + worst) * loop.period,
+            "gain": float(change[worst] / np.abs(ys[:, force]).max() / delta)}
 
 
 def loop_blocks(loop: Loop) -> dict:
