@@ -94,3 +94,23 @@ def test_buffered_call_equals_the_function_call():
         np.testing.assert_array_equal(scaled, np.asarray(want[1]))
     with pytest.raises(ParameterError, match="'p'"):
         call(np.zeros(3), np.zeros(3))
+
+
+def test_buffered_call_keeps_each_threads_arrays_apart():
+    """A call in another thread does not overwrite this thread's results: one instance
+    serves every loop of a structure in a process, and a Dask worker may run points in
+    threads. Compared with the Function's own results."""
+    import threading
+
+    from itsense_cosim.cosim.codegen import BufferedCall
+
+    x = ca.SX.sym("x", 2)
+    fn = ca.Function("f", [x], [3.0 * x])
+    call = BufferedCall(fn)
+    mine = call(np.array([1.0, 2.0]))[0]
+    theirs = []
+    worker = threading.Thread(target=lambda: theirs.append(call(np.array([5.0, 7.0]))[0]))
+    worker.start()
+    worker.join()
+    np.testing.assert_array_equal(mine, np.asarray(fn([1.0, 2.0])))
+    np.testing.assert_array_equal(theirs[0], np.asarray(fn([5.0, 7.0])))

@@ -15,6 +15,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 import warnings
 from pathlib import Path
 
@@ -85,8 +86,10 @@ class BufferedCall:
     Notes
     -----
     Calling it copies the arguments into the input arrays, evaluates ``fn`` and returns the
-    output arrays (shaped as ``fn``'s outputs). They are overwritten by the next call: copy
-    what must outlive it.
+    output arrays (shaped as ``fn``'s outputs). They are overwritten by the next call in the
+    same thread: copy what must outlive it. Each thread has arrays of its own, since a
+    process shares one instance per compiled structure and a Dask worker may run several
+    points at once in threads.
     """
 
     def __init__(self, fn: ca.Function):
@@ -99,21 +102,30 @@ class BufferedCall:
                 raise ParameterError(f"fn: output {fn.name_out(i)!r} of {fn.name()} is "
                                      "sparse; expected dense inputs and outputs")
         self.function = fn
-        self._buffer, self._trigger = fn.buffer()
-        # Column-major, as CasADi stores a dense matrix: the flat views share the memory.
-        self.inputs = [np.zeros(fn.size_in(i), order="F") for i in range(fn.n_in())]
-        self.outputs = [np.zeros(fn.size_out(i), order="F") for i in range(fn.n_out())]
-        for i, arr in enumerate(self.inputs):
-            self._buffer.set_arg(i, arr.reshape(-1, order="F"))
-        for i, arr in enumerate(self.outputs):
-            self._buffer.set_res(i, arr.reshape(-1, order="F"))
+        self._local = threading.local()
+
+    def _arrays(self):
+        """This thread's ``(inputs, outputs, trigger)``, made on its first call."""
+        local = self._local
+        if not hasattr(local, "trigger"):
+            fn = self.function
+            local.buffer, local.trigger = fn.buffer()
+            # Column-major, as CasADi stores a dense matrix: the flat views share the memory.
+            local.inputs = [np.zeros(fn.size_in(i), order="F") for i in range(fn.n_in())]
+            local.outputs = [np.zeros(fn.size_out(i), order="F") for i in range(fn.n_out())]
+            for i, arr in enumerate(local.inputs):
+                local.buffer.set_arg(i, arr.reshape(-1, order="F"))
+            for i, arr in enumerate(local.outputs):
+                local.buffer.set_res(i, arr.reshape(-1, order="F"))
+        return local.inputs, local.outputs, local.trigger
 
     def __call__(self, *args):
         """Evaluate on ``args`` (broadcast to the input shapes: a vector fills a column)."""
-        if len(args) != len(self.inputs):
-            raise ParameterError(f"{self.function.name()}: expected {len(self.inputs)} "
+        inputs, outputs, trigger = self._arrays()
+        if len(args) != len(inputs):
+            raise ParameterError(f"{self.function.name()}: expected {len(inputs)} "
                                  f"arguments, got {len(args)}")
-        for dst, src, i in zip(self.inputs, args, range(len(args)), strict=True):
+        for dst, src, i in zip(inputs, args, range(len(args)), strict=True):
             src = np.asarray(src, dtype=float)
             try:
                 dst[...] = src.reshape(dst.shape) if src.size == dst.size else src
@@ -121,5 +133,5 @@ class BufferedCall:
                 raise ParameterError(
                     f"{self.function.name()}: argument {self.function.name_in(i)!r} has "
                     f"shape {src.shape}, expected {dst.shape}") from None
-        self._trigger()
-        return tuple(self.outputs)
+        trigger()
+        return tuple(outputs)
