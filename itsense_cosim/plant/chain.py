@@ -303,8 +303,8 @@ def chain_expressions(chain: Chain, params: ParameterSet, q: ca.SX, dq: ca.SX,
         rot = ca.mtimes(rot, rotation_matrix(np.array(joint.axis), q[i]))
         joints.append(origin)
         x_axis = rot[:, 0]
-        potential -= sym(f"link{i + 1}_mass") * ca.dot(gravity, origin + sym(f"link{i + 1}_com")
-                                                       * x_axis)
+        com = origin + sym(f"link{i + 1}_com") * x_axis
+        potential -= sym(f"link{i + 1}_mass") * ca.dot(gravity, com)
         origin = origin + sym(f"link{i + 1}_length") * x_axis
     zeros = ca.SX.zeros(n, 1)
     bias = _newton_euler(chain, sym, q, dq, zeros, gravity)
