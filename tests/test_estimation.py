@@ -434,3 +434,5 @@ def test_folded_steps_equal_the_textbook_formulas_one_block_at_a_time():
     got_theta, got_cov = rls_step(theta0, 10.0 * np.eye(5), rows, targets, 0.9, 20.0)
     np.testing.assert_allclose(got_theta, theta, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(got_cov, cov, rtol=1e-10, atol=1e-12)
+    with pytest.raises(ParameterError, match="rows"):
+        projection_step(theta0, rows[0, 0], targets, 0.8)

@@ -13,6 +13,7 @@ import casadi as ca
 import numpy as np
 
 from ..cosim.codegen import BufferedCall, compiled
+from ..errors import ParameterError
 
 __all__ = ["projection_step", "rls_step"]
 
@@ -86,6 +87,9 @@ def _stepped(kind, state, rows, targets, options):
     """``state`` after the steps of ``kind`` for each block of ``rows`` in order."""
     state = np.asarray(state, dtype=float)
     rows = np.asarray(rows, dtype=float)
+    if rows.ndim not in (2, 3):
+        raise ParameterError(f"rows: expected a block (m, n) or a stack of blocks (N, m, n), "
+                             f"got shape {rows.shape}")
     blocks = rows[None] if rows.ndim == 2 else rows
     count, m, n = blocks.shape
     if count == 1:
