@@ -114,3 +114,38 @@ def test_buffered_call_keeps_each_threads_arrays_apart():
     worker.join()
     np.testing.assert_array_equal(mine, np.asarray(fn([1.0, 2.0])))
     np.testing.assert_array_equal(theirs[0], np.asarray(fn([5.0, 7.0])))
+
+
+def test_threads_building_one_library_at_once_all_get_it(tmp_path, monkeypatch):
+    """Four threads compile the same new Function into an empty cache at once, four times
+    over: each loads the library and evaluates it as the Function does (with one temporary
+    file name per process, a thread could rename another's half-written library: it failed
+    to load about one time in five)."""
+    import threading
+
+    from itsense_cosim.cosim.codegen import compiled
+
+    x = ca.SX.sym("x", 3)
+    for trial in range(4):
+        monkeypatch.setenv("ITSENSE_CACHE", str(tmp_path / str(trial)))
+        expr = x
+        for _ in range(300):
+            expr = ca.sin(expr) * 1.0001 + float(trial)
+        fn = ca.Function("concurrent", [x], [expr])
+        want = np.asarray(fn([0.1, 0.2, 0.3]))
+        results, errors = [], []
+
+        def build(fn=fn, results=results, errors=errors):
+            try:
+                results.append(np.asarray(compiled(fn)([0.1, 0.2, 0.3])))
+            except RuntimeError as exc:
+                errors.append(str(exc))
+
+        threads = [threading.Thread(target=build) for _ in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        assert not errors
+        for got in results:
+            np.testing.assert_array_equal(got, want)

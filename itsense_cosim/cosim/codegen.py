@@ -65,7 +65,9 @@ def compiled(fn: ca.Function, flags=_FLAGS) -> ca.Function:
         key = hashlib.sha256(source + " ".join(flags).encode() + cc.encode()).hexdigest()[:20]
         lib = cache_dir() / f"{fn.name()}_{key}.so"
         if not lib.exists():
-            partial = lib.with_suffix(f".{os.getpid()}.tmp")
+            # Named per process and thread: two threads of a Dask worker may build the same
+            # library at once, and one must not rename the other's half-written file.
+            partial = lib.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
             proc = subprocess.run([cc, *flags, str(Path(tmp, src_name)), "-o", str(partial),
                                    "-lm"], capture_output=True, text=True)
             if proc.returncode != 0:
