@@ -118,9 +118,9 @@ def test_buffered_call_keeps_each_threads_arrays_apart():
 
 def test_threads_building_one_library_at_once_all_get_it(tmp_path, monkeypatch):
     """Four threads compile the same new Function into an empty cache at once, four times
-    over: each loads the library and evaluates it as the Function does (with one temporary
-    file name per process, a thread could rename another's half-written library: it failed
-    to load about one time in five)."""
+    over: each loads the library and evaluates it as the Function does. Unserialised, a
+    thread could rename another's half-written library (it failed to load about one time in
+    five), and CasADi's code generation in four threads at once once corrupted the heap."""
     import threading
 
     from itsense_cosim.cosim.codegen import compiled

@@ -376,3 +376,34 @@ def test_executor_arguments_are_checked(scenario_file):
                          ({"max_workers": 0}, "max_workers")):
         with pytest.raises(ParameterError, match=name), execute(scenario, [], **kwargs):
             pass
+
+
+def test_points_run_in_threads_give_the_rows_they_give_one_after_the_other(
+        scenario_file, tmp_path, monkeypatch):
+    """A Dask worker runs as many points at once as it has threads: two points started
+    together in threads, building and compiling their loop from nothing, give the metrics
+    they give when run one after the other (CasADi's symbolic layer is not thread-safe, so a
+    process runs one point at a time)."""
+    import threading
+
+    from itsense_cosim.scenarios.runner import forget_structures
+
+    plan = _spec(scenario_file).plan()
+    points = [p for p in plan.points if p.values["plant.link2_mass"] == 0.025]
+    monkeypatch.setenv("ITSENSE_CACHE", str(tmp_path))
+    forget_structures()
+    together = [None] * len(points)
+
+    def run(k):
+        together[k] = executors_module.run_point(plan.scenario, points[k])
+
+    threads = [threading.Thread(target=run, args=(k,)) for k in range(len(points))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    alone = [executors_module.run_point(plan.scenario, p) for p in points]
+    for a, b in zip(alone, together, strict=True):
+        assert a["status"] == b["status"] == "ok"
+        for key in ("stick_fraction", "slip_speed_cv", "normal_force_rms_error_N"):
+            assert a[key] == b[key], key

@@ -28,6 +28,11 @@ __all__ = ["compiled", "cache_dir", "BufferedCall"]
 
 _FLAGS = ("-O2", "-fPIC", "-shared")
 
+# One build at a time in a process: CasADi's code generation and library loading are not
+# thread-safe (four threads at once corrupted the heap), and two threads building the same
+# library would write the same temporary file.
+_BUILDING = threading.Lock()
+
 
 def cache_dir() -> Path:
     """Where compiled libraries are kept: ``$ITSENSE_CACHE`` or ``~/.cache/itsense-cosim``."""
@@ -56,7 +61,7 @@ def compiled(fn: ca.Function, flags=_FLAGS) -> ca.Function:
         warnings.warn("no C compiler found: running CasADi's virtual machine, which is slower",
                       RuntimeWarning, stacklevel=2)
         return fn
-    with tempfile.TemporaryDirectory(prefix="itsense-cg-") as tmp:
+    with _BUILDING, tempfile.TemporaryDirectory(prefix="itsense-cg-") as tmp:
         src_name = f"{fn.name()}.c"
         cg = ca.CodeGenerator(src_name, {"with_header": False})
         cg.add(fn)
@@ -65,16 +70,14 @@ def compiled(fn: ca.Function, flags=_FLAGS) -> ca.Function:
         key = hashlib.sha256(source + " ".join(flags).encode() + cc.encode()).hexdigest()[:20]
         lib = cache_dir() / f"{fn.name()}_{key}.so"
         if not lib.exists():
-            # Named per process and thread: two threads of a Dask worker may build the same
-            # library at once, and one must not rename the other's half-written file.
-            partial = lib.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
+            partial = lib.with_suffix(f".{os.getpid()}.tmp")
             proc = subprocess.run([cc, *flags, str(Path(tmp, src_name)), "-o", str(partial),
                                    "-lm"], capture_output=True, text=True)
             if proc.returncode != 0:
                 partial.unlink(missing_ok=True)
                 raise RuntimeError(f"compiling {fn.name()} failed:\n{proc.stderr[-2000:]}")
             os.replace(partial, lib)
-    return ca.external(fn.name(), str(lib))
+        return ca.external(fn.name(), str(lib))
 
 
 class BufferedCall:

@@ -14,6 +14,7 @@ import json
 import multiprocessing
 import os
 import socket
+import threading
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
@@ -28,6 +29,11 @@ EXECUTORS = ("local", "dask", "serial")
 
 # Summary entries that the row already holds under its own columns.
 _NOT_METRICS = ("completed", "failure", "scenario")
+
+# CasADi's symbolic layer is not thread-safe (reference counts, the compile cache), and a Dask
+# worker on a cluster runs as many tasks at once as it has threads: a process simulates one
+# point at a time; parallelism comes from processes.
+_ONE_POINT_AT_A_TIME = threading.Lock()
 
 
 def run_point(scenario, point) -> dict:
@@ -48,6 +54,11 @@ def run_point(scenario, point) -> dict:
         ``elapsed_s`` (wall time of the point including the model build), ``worker``,
         ``finished_at``, the varied values, ``overrides`` (JSON) and the summary metrics.
     """
+    with _ONE_POINT_AT_A_TIME:
+        return _simulated_row(scenario, point)
+
+
+def _simulated_row(scenario, point) -> dict:
     started = time.perf_counter()
     try:
         result = simulate(scenario.with_overrides(point.overrides), progress=False)
