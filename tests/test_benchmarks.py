@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from itsense_cosim.benchmarks.__main__ import _loop, _table, scheme_study
+from itsense_cosim.benchmarks.__main__ import _lanes, _loop, _table, scheme_study
 from itsense_cosim.benchmarks.baselines import master_seconds, solve_ivp_seconds
 from itsense_cosim.benchmarks.loop import fused_run, sensitivity
 from itsense_cosim.benchmarks.mujoco_finger import finger_mjcf, mujoco_seconds
@@ -27,6 +27,8 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
     assert solve_ivp_seconds(loop, 0.005) > 0
     xs, ys = fused_run(loop, 0.005)
     assert xs.shape == (5, loop.x0.size) and np.all(np.isfinite(ys))
+    lanes = _lanes(loop, 0.005, fused=1e-3)
+    assert lanes["wall_s_per_copy"] > 0 and lanes["speedup_over_fused"] > 0
     out = {"scenario": "cylinder_38mm", "duration_s": 0.02,
            "chosen": {"scheme": "rk4", "plant_step": 1e-3},
            "wall_s": {"fused": 1.0, "mujoco": None}, "ratio_to_fused": {"fused": 1.0},
@@ -37,6 +39,8 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
                            "normal_force_change_N": 7e-7, "largest_change_at_s": 5.9,
                            "gain": 5000.0},
            "scaling_rate": [{"rate_hz": 2000.0, "duration_s": 1.0, "wall_s": 0.02}],
+           "lanes": {"lanes": 8, "compile_s": 4.0, "wall_s_per_copy": 0.25,
+                     "speedup_over_fused": 4.0},
            "sweep": {"points": 4, "duration_s": 0.1, "workers": 2, "efficiency": 0.9,
                      "workers_1": {"points_per_s": 1.0}, "workers_2": {"points_per_s": 1.8},
                      "seconds_for_10000_points": 5555.0}}
@@ -44,6 +48,7 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
     assert "parallel efficiency 0.90" in _table(out)
     assert "1 s in 0.01 s" in _table(out) and "2 kHz 0.02 s" in _table(out)
     assert "a gain of 5e+03" in _table(out)
+    assert "8 at once: 4.0x the fused loop's throughput" in _table(out)
 
 
 def test_sensitivity_is_linear_and_starts_at_the_contact_stiffness():

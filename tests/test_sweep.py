@@ -2,7 +2,10 @@
 
 The simulation results a sweep stores are compared with direct calls of ``simulate`` on the
 same overrides, which is the independent reference here: a sweep must add nothing to a run
-and lose nothing of it.
+and lose nothing of it. A sweep steps its points in SIMD lanes, whose vector sin, cos and exp
+differ from the scalar ones in the last bits, so the metrics agree to a relative 1e-6 over
+these 0.4 s runs rather than exactly: the loop amplifies round-off (most at stick-slip
+breakaways), and the radius fitted to the first 90 ms of contacts amplifies it to 3e-9.
 """
 
 import itertools
@@ -84,7 +87,8 @@ def _check_against_direct(frame, direct):
         for key, value in reference.items():
             if key in NOT_COMPARED or not isinstance(value, float):
                 continue
-            assert (math.isnan(value) and math.isnan(row[key])) or row[key] == value, key
+            assert (math.isnan(value) and math.isnan(row[key])) \
+                or row[key] == pytest.approx(value, rel=1e-6, abs=1e-15), key
 
 
 # -- designs ---------------------------------------------------------------------------------
@@ -341,17 +345,17 @@ def test_unexpected_error_is_recorded_and_run_again(scenario_file, tmp_path, mon
     replaces by its ``ok`` row; a ParameterError is a ``failed`` point, not run again."""
     spec = _spec(scenario_file)
     refused, target = spec.plan().points[:2]
-    real = executors_module.simulate
+    real = executors_module.build_loop
 
-    def flaky(scenario, progress=None):
+    def flaky(scenario):
         values = (scenario.get("plant.link2_mass"), scenario.get("plant.link2_inertia_zz"))
         if values == tuple(target.values.values()):
             raise MemoryError("out of memory")
         if values == tuple(refused.values.values()):
             raise ParameterError("q0: inside the object")
-        return real(scenario, progress=progress)
+        return real(scenario)
 
-    monkeypatch.setattr(executors_module, "simulate", flaky)
+    monkeypatch.setattr(executors_module, "build_loop", flaky)
     frame = run_sweep(spec, tmp_path, executor="serial", progress=False)
     error = frame[frame["status"] == "error"]
     assert list(error["id"]) == [target.id]
@@ -359,7 +363,7 @@ def test_unexpected_error_is_recorded_and_run_again(scenario_file, tmp_path, mon
     assert frame.loc[frame["id"] == refused.id, "reason"].item() == \
         "ParameterError: q0: inside the object"
     assert frame.loc[frame["id"] == refused.id, "status"].item() == "failed"
-    monkeypatch.setattr(executors_module, "simulate", real)
+    monkeypatch.setattr(executors_module, "build_loop", real)
     rerun = []
     frame = run_sweep(spec, tmp_path, executor="serial",
                       progress=lambda row, done, total: rerun.append(row["id"]))
@@ -380,10 +384,10 @@ def test_executor_arguments_are_checked(scenario_file):
 
 def test_points_run_in_threads_give_the_rows_they_give_one_after_the_other(
         scenario_file, tmp_path, monkeypatch):
-    """A Dask worker runs as many points at once as it has threads: two points started
+    """A Dask worker runs as many tasks at once as it has threads: two points started
     together in threads, building and compiling their loop from nothing, give the metrics
     they give when run one after the other (CasADi's symbolic layer is not thread-safe, so a
-    process runs one point at a time)."""
+    process runs one batch at a time)."""
     import threading
 
     from itsense_cosim.scenarios.runner import forget_structures
@@ -395,14 +399,14 @@ def test_points_run_in_threads_give_the_rows_they_give_one_after_the_other(
     together = [None] * len(points)
 
     def run(k):
-        together[k] = executors_module.run_point(plan.scenario, points[k])
+        together[k] = executors_module.run_points(plan.scenario, [points[k]])[0]
 
     threads = [threading.Thread(target=run, args=(k,)) for k in range(len(points))]
     for t in threads:
         t.start()
     for t in threads:
         t.join()
-    alone = [executors_module.run_point(plan.scenario, p) for p in points]
+    alone = [executors_module.run_points(plan.scenario, [p])[0] for p in points]
     for a, b in zip(alone, together, strict=True):
         assert a["status"] == b["status"] == "ok"
         for key in ("stick_fraction", "slip_speed_cv", "normal_force_rms_error_N"):

@@ -4,7 +4,8 @@ Measures, in one process, the fused closed loop of ``cylinder_38mm`` (compiled, 
 run) against the unit-by-unit master, the plant as an FMU, a SciPy ``solve_ivp`` loop and
 MuJoCo (when installed); the fixed-step schemes against the CVODES reference loop; compile
 time, the cost of a cache hit, peak memory, scaling with duration and control rate, the
-IT-sensing benchmark, the loop's sensitivity to a small state error (the gain an
+IT-sensing benchmark, the loop in SIMD lanes (eight parameter sets per call, as sweeps run
+it), the loop's sensitivity to a small state error (the gain an
 integrator's error meets, which sets the plant step) and the sweep throughput on one and on
 every core
 (:mod:`~itsense_cosim.benchmarks.sweeps`). Writes the JSON atomically and prints a table of
@@ -23,7 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..scenarios.runner import CHUNK_PERIODS, Loop, forget_structures, plant_overrides
+from ..cosim.lanes import LANES
+from ..scenarios.runner import (
+    CHUNK_PERIODS,
+    Loop,
+    forget_structures,
+    plant_overrides,
+    sensor_noise,
+)
 from ..scenarios.scenario import load_scenario
 from . import sensing, sweeps
 from .baselines import fmu_seconds, master_seconds, solve_ivp_seconds
@@ -148,6 +156,7 @@ def run(quick: bool = False) -> dict:
     out["mujoco_mean_normal_force"] = None if mj is None else mj[1]
     out["ratio_to_fused"] = {k: (None if v is None else v / fused)
                              for k, v in out["wall_s"].items()}
+    out["lanes"] = _lanes(loop, duration, fused)
     out["real_time_factor_fused"] = duration / fused
     out["compile_s"], out["cache_hit_s"], out["fmu_build_s"] = first, hit, build
     out["peak_memory_mb"] = _peak_memory_mb(scheme, step, duration)
@@ -160,6 +169,28 @@ def run(quick: bool = False) -> dict:
                                  scalar_count=500 if quick else 2_000)
     out["sweep"] = sweeps.throughput(points=16 if quick else 200, duration=duration)
     return out
+
+
+def _lanes(loop, duration, fused):
+    """The loop for :data:`LANES` parameter sets at once in SIMD lanes, advanced chunk by
+    chunk as :func:`~itsense_cosim.scenarios.runner.run_lanes` does (no estimator): compile
+    time, wall time per copy, and the fused scalar loop's time over it."""
+    started = time.perf_counter()
+    lanes = loop.lanes()
+    compile_s = time.perf_counter() - started
+    n = int(round(duration / loop.period))
+    noise = np.repeat(sensor_noise(loop, n)[:, :, None], LANES, axis=2)
+    p = np.repeat(loop.p[:, None], LANES, axis=1)
+
+    def go():
+        x = np.repeat(loop.x0[:, None], LANES, axis=1)
+        for start in range(0, n, CHUNK_PERIODS):
+            xs, _ = lanes(x, noise[start:start + CHUNK_PERIODS], p)
+            x = xs[-1]
+
+    per_copy = _best(go, 5) / LANES
+    return {"lanes": LANES, "compile_s": compile_s, "wall_s_per_copy": per_copy,
+            "speedup_over_fused": fused / per_copy}
 
 
 def _scaling_duration(loop, duration):
@@ -201,6 +232,11 @@ def _table(out):
             lines.append(f"{key:<12}{'absent':>12}")
         else:
             lines.append(f"{key:<12}{wall:>12.4g}{out['ratio_to_fused'][key]:>10.1f}")
+    la = out["lanes"]
+    lines.append(f"{'lanes':<12}{la['wall_s_per_copy']:>12.4g}"
+                 f"{la['wall_s_per_copy'] / out['wall_s']['fused']:>10.2f}  per copy, "
+                 f"{la['lanes']} at once: {la['speedup_over_fused']:.1f}x the fused loop's "
+                 f"throughput (compile {la['compile_s']:.1f} s)")
     lines.append(f"compile {out['compile_s']:.2f} s, cache hit {out['cache_hit_s']:.3f} s, "
                  f"peak memory {out['peak_memory_mb']:.0f} MB, "
                  f"{out['real_time_factor_fused']:.0f}x real time")

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["compiled", "cache_dir", "BufferedCall"]
+__all__ = ["compiled", "build_library", "cache_dir", "BufferedCall"]
 
 _FLAGS = ("-O2", "-fPIC", "-shared")
 
@@ -56,8 +56,7 @@ def compiled(fn: ca.Function, flags=_FLAGS) -> ca.Function:
     flags : tuple of str
         Compiler flags.
     """
-    cc = _compiler()
-    if cc is None:
+    if _compiler() is None:
         warnings.warn("no C compiler found: running CasADi's virtual machine, which is slower",
                       RuntimeWarning, stacklevel=2)
         return fn
@@ -66,18 +65,41 @@ def compiled(fn: ca.Function, flags=_FLAGS) -> ca.Function:
         cg = ca.CodeGenerator(src_name, {"with_header": False})
         cg.add(fn)
         cg.generate(tmp + os.sep)
-        source = Path(tmp, src_name).read_bytes()
-        key = hashlib.sha256(source + " ".join(flags).encode() + cc.encode()).hexdigest()[:20]
-        lib = cache_dir() / f"{fn.name()}_{key}.so"
-        if not lib.exists():
-            partial = lib.with_suffix(f".{os.getpid()}.tmp")
-            proc = subprocess.run([cc, *flags, str(Path(tmp, src_name)), "-o", str(partial),
-                                   "-lm"], capture_output=True, text=True)
-            if proc.returncode != 0:
-                partial.unlink(missing_ok=True)
-                raise RuntimeError(f"compiling {fn.name()} failed:\n{proc.stderr[-2000:]}")
-            os.replace(partial, lib)
+        lib = _library(fn.name(), Path(tmp, src_name).read_bytes(), flags)
         return ca.external(fn.name(), str(lib))
+
+
+def build_library(name: str, source: str, flags, libraries=("-lm",)) -> Path:
+    """The shared library of C ``source``, compiled with ``flags`` into the cache unless
+    there already.
+
+    Raises
+    ------
+    RuntimeError
+        When there is no C compiler or it fails (with its messages).
+    """
+    if _compiler() is None:
+        raise RuntimeError(f"compiling {name}: no C compiler found (set CC)")
+    with _BUILDING:
+        return _library(name, source.encode(), tuple(flags), tuple(libraries))
+
+
+def _library(name, source: bytes, flags, libraries=("-lm",)) -> Path:
+    cc = _compiler()
+    key = hashlib.sha256(source + " ".join((*flags, *libraries, cc)).encode()).hexdigest()[:20]
+    lib = cache_dir() / f"{name}_{key}.so"
+    if not lib.exists():
+        with tempfile.TemporaryDirectory(prefix="itsense-cc-") as tmp:
+            src = Path(tmp, f"{name}.c")
+            src.write_bytes(source)
+            partial = lib.with_suffix(f".{os.getpid()}.tmp")
+            proc = subprocess.run([cc, *flags, str(src), "-o", str(partial), *libraries],
+                                  capture_output=True, text=True)
+        if proc.returncode != 0:
+            partial.unlink(missing_ok=True)
+            raise RuntimeError(f"compiling {name} failed:\n{proc.stderr[-2000:]}")
+        os.replace(partial, lib)
+    return lib
 
 
 class BufferedCall:

@@ -4,8 +4,10 @@ The plant, the force/torque sensor and the hybrid controller are native blocks c
 into one CasADi Function per control period. The runner advances it a chunk of periods per
 call (``mapaccum``, compiled to C once per model and cached), feeds the valid IT contacts to
 the surface estimator between chunks, and stops with the time and the reason at the first
-non-finite or physically impossible state, keeping what it had computed. With
-``simulation.plant = "fmu"`` the plant runs as an FMU under the co-simulation master instead
+non-finite or physically impossible state, keeping what it had computed. :func:`run_lanes`
+steps many loops of one structure together, in the SIMD lanes of one compiled call
+(:mod:`~itsense_cosim.cosim.lanes`), as a sweep does. With ``simulation.plant = "fmu"`` the
+plant runs as an FMU under the co-simulation master instead
 (:mod:`~itsense_cosim.scenarios.cosim_run`), recorded and summarised the same way.
 """
 
@@ -26,7 +28,8 @@ from ..control.hybrid import (
 )
 from ..cosim import Block, Connection, compose
 from ..cosim.codegen import BufferedCall, compiled
-from ..errors import ScenarioError, SimulationError
+from ..cosim.lanes import Lanes
+from ..errors import ParameterError, ScenarioError, SimulationError
 from ..plant.block import plant_block
 from ..plant.chain import CHAINS
 from ..plant.finger import build_finger
@@ -39,9 +42,9 @@ from .results import SimulationResult
 from .scenario import Scenario, load_scenario
 from .spec import CONTROL_KEYS, CONTROL_SWITCHES, MOTIONS, OBJECT_KEYS
 
-__all__ = ["simulate", "build_loop", "run_loop", "Loop", "CHUNK_PERIODS", "MAX_PENETRATION",
-           "CONNECTIONS", "columns_for", "sensor_noise", "progress_bar", "penetration_failure",
-           "make_result", "forget_structures"]
+__all__ = ["simulate", "build_loop", "run_loop", "run_lanes", "Loop", "CHUNK_PERIODS",
+           "MAX_PENETRATION", "CONNECTIONS", "columns_for", "sensor_noise", "progress_bar",
+           "penetration_failure", "make_result", "forget_structures"]
 
 CHUNK_PERIODS = 500
 """Control periods advanced per call of the compiled loop (0.5 s at 1 kHz)."""
@@ -115,6 +118,7 @@ class Loop:
         self.noise_std = 1.0 if v["sensor"]["noise"] else 0.0
         self._chunks = built.chunks
         self._advance = built.advance
+        self._lanes = built.lanes
 
     def chunk_function(self, periods: int, flags=None) -> ca.Function:
         """The compiled Function advancing ``periods`` control periods per call:
@@ -134,6 +138,13 @@ class Loop:
             self._advance[periods] = BufferedCall(self.chunk_function(periods))
         return self._advance[periods]
 
+    def lanes(self) -> Lanes:
+        """The loop's control period for :data:`~itsense_cosim.cosim.lanes.LANES` loops of
+        its structure at once (compiled on first use, shared like :meth:`advance`)."""
+        if not self._lanes:
+            self._lanes.append(Lanes(self.block.info["step"]))
+        return self._lanes[0]
+
 
 @dataclass(frozen=True)
 class _Structure:
@@ -145,6 +156,7 @@ class _Structure:
     controller: HybridController
     chunks: dict = field(default_factory=dict)
     advance: dict = field(default_factory=dict)
+    lanes: list = field(default_factory=list)
 
 
 @functools.lru_cache(maxsize=8)
@@ -327,48 +339,135 @@ def simulate(scenario, progress: bool | None = None, **overrides) -> SimulationR
 
 def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:
     """Step a built loop through its scenario's duration."""
-    sc = loop.scenario
-    v = sc.values
-    n_periods = int(round(v["duration"] / loop.period))
-    tracker = Reconstruction.for_loop(loop)
-    strategy = exploration_strategy(loop, tracker)
-    periods = strategy.chunk_periods
-    advance = loop.advance(periods)
-    noise = sensor_noise(loop, n_periods)
-    n_rows = len(loop.columns)
-    out = np.empty((n_periods, n_rows))
-    rows = np.array([c[1] for c in loop.columns])
-    bar = progress_bar(loop, n_periods, progress)
-    x, p = loop.x0, loop.p
-    failure = ""
-    started = time.perf_counter()
-    done = 0
-    while done < n_periods:
-        xs, ys = advance(x, noise[done:done + periods].T, p)
-        take = min(periods, n_periods - done)
-        block = ys[rows, :take].T
+    run = _Run(loop, progress)
+    advance = loop.advance(run.periods)
+    while run.running:
+        xs, ys = advance(run.x, run.next_noise().T, run.p)
+        run.take(xs, ys)
+    return run.finish()
+
+
+def run_lanes(loops, progress: bool | None = None) -> list:
+    """Step built loops of one structure together, :data:`~itsense_cosim.cosim.lanes.LANES`
+    at a time in the lanes of one compiled call (:class:`~itsense_cosim.cosim.lanes.Lanes`).
+
+    Each loop is recorded, estimated and summarised as :func:`run_loop` does; the lanes
+    compute the same operations except the transcendental functions (see
+    :mod:`~itsense_cosim.cosim.lanes`), so a result equals its :func:`run_loop` to
+    round-off on an ideal sensor and statistically on a quantising one.
+
+    Returns
+    -------
+    list
+        Per loop, in order, its SimulationResult or, for a failed simulation, the
+        SimulationError (whose ``partial`` holds what was computed).
+
+    Raises
+    ------
+    ParameterError
+        When the loops differ in structure (finger, object kind, rate, scheme) or in the
+        periods per chunk.
+    """
+    loops = list(loops)
+    if not loops:
+        return []
+    first = loops[0]
+    for loop in loops[1:]:
+        if loop.block is not first.block:
+            raise ParameterError(f"loops: {loop.scenario.name!r} and {first.scenario.name!r} "
+                                 "differ in structure (finger, object kind, rate or scheme); "
+                                 "run_lanes steps loops of one structure")
+    lanes = first.lanes()
+    outcomes = []
+    for start in range(0, len(loops), lanes.lanes):
+        runs = [_Run(loop, progress) for loop in loops[start:start + lanes.lanes]]
+        if len({run.periods for run in runs}) > 1:
+            raise ParameterError("loops: their exploration strategies advance chunks of "
+                                 "different lengths; run_lanes needs one")
+        started = time.perf_counter()
+        while any(run.running for run in runs):
+            # A finished or failed run's lane keeps a running one's values: its own state
+            # may be non-finite, which sends the vector math to its slow scalar path.
+            live = next(run for run in runs if run.running)
+            use = [run if run.running else live for run in runs]
+            use += [live] * (lanes.lanes - len(use))
+            xs, ys = lanes(np.column_stack([run.x for run in use]),
+                           np.stack([run.next_noise() for run in use], axis=-1),
+                           np.column_stack([run.p for run in use]))
+            for k, run in enumerate(runs):
+                if run.running:
+                    run.take(xs[:, :, k].T, ys[:, :, k].T)
+        # Each run's share of the batch's time: what one run costs on lanes.
+        share = (time.perf_counter() - started) / len(runs)
+        for run in runs:
+            try:
+                outcomes.append(run.finish(share))
+            except SimulationError as exc:
+                outcomes.append(exc)
+    return outcomes
+
+
+class _Run:
+    """One loop's run in progress: what :func:`run_loop` and :func:`run_lanes` share.
+
+    ``take(xs, ys)`` consumes a chunk's states after each period and outputs at its start
+    (``(nx, periods)`` and ``(ny, periods)``); ``finish()`` returns the SimulationResult or
+    raises the SimulationError of a failed run.
+    """
+
+    def __init__(self, loop: Loop, progress):
+        self.loop = loop
+        self.n_periods = int(round(loop.scenario.values["duration"] / loop.period))
+        self.tracker = Reconstruction.for_loop(loop)
+        self.strategy = exploration_strategy(loop, self.tracker)
+        self.periods = self.strategy.chunk_periods
+        self.noise = sensor_noise(loop, self.n_periods)
+        self.out = np.empty((self.n_periods, len(loop.columns)))
+        self.rows = np.array([c[1] for c in loop.columns])
+        self.bar = progress_bar(loop, self.n_periods, progress)
+        self.x, self.p = loop.x0, loop.p
+        self.failure = ""
+        self.done = 0
+        self.started = time.perf_counter()
+
+    @property
+    def running(self) -> bool:
+        return self.done < self.n_periods and not self.failure
+
+    def next_noise(self) -> np.ndarray:
+        """The sensor noise of the next chunk, ``(periods, 6)``."""
+        return self.noise[self.done:self.done + self.periods]
+
+    def take(self, xs: np.ndarray, ys: np.ndarray) -> None:
+        loop, done = self.loop, self.done
+        take = min(self.periods, self.n_periods - done)
+        block = ys[self.rows, :take].T
         bad = _first_bad(block, xs[:, :take], loop)
         if bad is not None:
             k, reason = bad
-            out[done:done + k] = block[:k]
-            done += k
-            failure = f"stopped at t = {done * loop.period:.6g} s: {reason}"
-            break
-        out[done:done + take] = block
-        tracker.update(block, loop.columns, (done + np.arange(take)) * loop.period)
-        p = strategy.steer(p, block)
-        x = xs[:, take - 1].copy()
-        done += take
-        if bar is not None:
-            bar.update(take)
-    wall = time.perf_counter() - started
-    if bar is not None:
-        bar.close()
-    result = make_result(loop, out[:done], wall, tracker, failure, **strategy.summary())
-    if failure:
-        raise SimulationError(failure.split(": ", 1)[1], time=done * loop.period,
-                              partial=result)
-    return result
+            self.out[done:done + k] = block[:k]
+            self.done += k
+            self.failure = f"stopped at t = {self.done * loop.period:.6g} s: {reason}"
+            return
+        self.out[done:done + take] = block
+        self.tracker.update(block, loop.columns, (done + np.arange(take)) * loop.period)
+        self.p = self.strategy.steer(self.p, block)
+        self.x = xs[:, take - 1].copy()
+        self.done += take
+        if self.bar is not None:
+            self.bar.update(take)
+
+    def finish(self, wall: float | None = None) -> SimulationResult:
+        """The result, with ``wall`` (s) as the run's wall time (default: since it began)."""
+        wall = time.perf_counter() - self.started if wall is None else wall
+        if self.bar is not None:
+            self.bar.close()
+        result = make_result(self.loop, self.out[:self.done], wall, self.tracker, self.failure,
+                             **self.strategy.summary())
+        if self.failure:
+            raise SimulationError(self.failure.split(": ", 1)[1],
+                                  time=self.done * self.loop.period, partial=result)
+        return result
 
 
 def sensor_noise(loop: Loop, n_periods: int) -> np.ndarray:

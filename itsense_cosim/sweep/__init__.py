@@ -2,10 +2,10 @@
 with one row of summary metrics per point in a resumable Parquet table."""
 
 from .design import Point, SweepPlan, SweepSpec, load_sweep, point_id, sweep_from_dict
-from .executors import EXECUTORS, execute, run_point
+from .executors import EXECUTORS, execute, run_points
 from .run import FLUSH_SECONDS, run_sweep
 from .store import FINISHED, STATUSES, ResultStore, read_results
 
 __all__ = ["run_sweep", "load_sweep", "sweep_from_dict", "SweepSpec", "SweepPlan", "Point",
-           "point_id", "read_results", "ResultStore", "execute", "run_point", "EXECUTORS",
+           "point_id", "read_results", "ResultStore", "execute", "run_points", "EXECUTORS",
            "STATUSES", "FINISHED", "FLUSH_SECONDS"]

@@ -1,9 +1,17 @@
 """Where sweep points run: this process, local worker processes, or a Dask cluster.
 
 Each executor takes the base scenario and the points, and yields ``(point, row)`` pairs as
-points finish, in whatever order they finish. The task, :func:`run_point`, turns every
-outcome into a row, so one bad point never stops a sweep; an executor-level failure (a
-worker process that died) becomes an ``error`` row too.
+points finish, in whatever order they finish. The task, :func:`run_points`, runs a batch of
+up to :data:`~itsense_cosim.cosim.lanes.LANES` points, those of one loop structure together
+in the SIMD lanes of one compiled call (:func:`~itsense_cosim.scenarios.runner.run_lanes`),
+and turns every outcome into a row, so one bad point never stops a sweep; an
+executor-level failure (a worker process that died) becomes an ``error`` row for each point
+of its batch.
+
+A row is what :func:`~itsense_cosim.scenarios.runner.simulate` reports for its point, up to
+the lanes' transcendental functions (:mod:`~itsense_cosim.cosim.lanes`): equal to round-off
+on an ideal sensor, statistically equal with a quantising one. It does not depend on which
+points share its batch, so a resumed sweep gives the rows an uninterrupted one gives.
 
 Worker processes are started with ``forkserver`` (``spawn`` where it is missing) rather
 than ``fork``: forking a process that has loaded CasADi and its compiled libraries is not
@@ -11,6 +19,7 @@ safe, while a fresh interpreter per worker costs about a second once.
 """
 
 import json
+import math
 import multiprocessing
 import os
 import socket
@@ -20,10 +29,11 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from datetime import UTC, datetime
 
+from ..cosim.lanes import LANES
 from ..errors import ITSenseError, ParameterError, SimulationError
-from ..scenarios.runner import simulate
+from ..scenarios.runner import build_loop, run_lanes, simulate
 
-__all__ = ["run_point", "error_row", "EXECUTORS", "execute"]
+__all__ = ["run_points", "error_row", "batches", "EXECUTORS", "execute"]
 
 EXECUTORS = ("local", "dask", "serial")
 
@@ -32,57 +42,95 @@ _NOT_METRICS = ("completed", "failure", "scenario")
 
 # CasADi's symbolic layer is not thread-safe (reference counts, the compile cache), and a Dask
 # worker on a cluster runs as many tasks at once as it has threads: a process simulates one
-# point at a time; parallelism comes from processes.
-_ONE_POINT_AT_A_TIME = threading.Lock()
+# batch at a time; parallelism comes from processes.
+_ONE_BATCH_AT_A_TIME = threading.Lock()
 
 
-def run_point(scenario, point) -> dict:
-    """Simulate one point and return its row; never raises for a failed simulation.
+def batches(points, workers: int) -> list:
+    """``points`` in consecutive batches of at most :data:`LANES`, at least one per worker
+    while there are points enough, so that a short sweep still fills every worker."""
+    size = max(1, min(LANES, math.ceil(len(points) / max(workers, 1))))
+    return [points[i:i + size] for i in range(0, len(points), size)]
+
+
+def run_points(scenario, points) -> list:
+    """Simulate a batch of points and return their rows, in order; never raises for a failed
+    simulation.
 
     Parameters
     ----------
     scenario : Scenario
         The base scenario.
-    point : Point
-        Its overrides are applied to ``scenario``.
+    points : sequence of Point
+        Their overrides are applied to ``scenario``.
 
     Returns
     -------
-    dict
-        ``id``, ``index``, ``status`` (see :data:`~itsense_cosim.sweep.store.STATUSES`),
-        ``reason``, ``stopped_at_s`` (simulated time of a failed simulation, else NaN),
-        ``elapsed_s`` (wall time of the point including the model build), ``worker``,
-        ``finished_at``, the varied values, ``overrides`` (JSON) and the summary metrics.
+    list of dict
+        Per point: ``id``, ``index``, ``status`` (see
+        :data:`~itsense_cosim.sweep.store.STATUSES`), ``reason``, ``stopped_at_s``
+        (simulated time of a failed simulation, else NaN), ``elapsed_s`` (its share of the
+        batch's wall time, model builds included), ``worker``, ``finished_at``, the varied
+        values, ``overrides`` (JSON) and the summary metrics.
     """
-    with _ONE_POINT_AT_A_TIME:
-        return _simulated_row(scenario, point)
+    with _ONE_BATCH_AT_A_TIME:
+        started = time.perf_counter()
+        outcomes = _simulated(scenario, points)
+        share = (time.perf_counter() - started) / max(len(points), 1)
+        return [_row(point, *outcome, share) for point, outcome in zip(points, outcomes,
+                                                                        strict=True)]
 
 
-def _simulated_row(scenario, point) -> dict:
-    started = time.perf_counter()
-    try:
-        result = simulate(scenario.with_overrides(point.overrides), progress=False)
-    except SimulationError as exc:
-        summary = exc.partial.summary if exc.partial is not None else {}
-        return _row(point, "failed", exc.reason, exc.time, summary, started)
-    except ITSenseError as exc:
+def _simulated(scenario, points) -> list:
+    """``(status, reason, stopped_at, summary)`` per point."""
+    outcomes, groups = [None] * len(points), {}
+    for k, point in enumerate(points):
+        try:
+            sc = scenario.with_overrides(point.overrides)
+            if sc.values["simulation"]["plant"] == "fmu":
+                outcomes[k] = _outcome_of(lambda sc=sc: simulate(sc, progress=False))
+            else:
+                loop = build_loop(sc)
+                groups.setdefault(id(loop.block), []).append((k, loop))
+        except Exception as exc:  # noqa: BLE001 - a sweep records any failure of a point
+            outcomes[k] = _outcome_of(exc)
+    for members in groups.values():
+        try:
+            results = run_lanes([loop for _, loop in members], progress=False)
+        except Exception as exc:  # noqa: BLE001 - the batch's points fail together
+            results = [exc] * len(members)
+        for (k, _), result in zip(members, results, strict=True):
+            outcomes[k] = _outcome_of(result)
+    return outcomes
+
+
+def _outcome_of(result):
+    """A simulation's outcome from its result, its exception, or a callable giving either."""
+    if callable(result):
+        try:
+            result = result()
+        except Exception as exc:  # noqa: BLE001 - recorded in the row below
+            result = exc
+    if isinstance(result, SimulationError):
+        summary = result.partial.summary if result.partial is not None else {}
+        return "failed", result.reason, result.time, summary
+    if isinstance(result, ITSenseError):
         # Raised on purpose about this point's values (a posture inside the object, say):
         # as deterministic as a failed simulation.
-        return _row(point, "failed", f"{type(exc).__name__}: {exc}", float("nan"), {},
-                    started)
-    except Exception as exc:  # noqa: BLE001 - a sweep records any failure of a point, goes on
-        return _row(point, "error", f"{type(exc).__name__}: {exc}", float("nan"), {}, started)
-    return _row(point, "ok", "", float("nan"), result.summary, started)
+        return "failed", f"{type(result).__name__}: {result}", float("nan"), {}
+    if isinstance(result, Exception):
+        return "error", f"{type(result).__name__}: {result}", float("nan"), {}
+    return "ok", "", float("nan"), result.summary
 
 
 def error_row(point, reason: str) -> dict:
     """The row of a point that could not be run at all (its worker was lost)."""
-    return _row(point, "error", reason, float("nan"), {}, time.perf_counter())
+    return _row(point, "error", reason, float("nan"), {}, float("nan"))
 
 
-def _row(point, status, reason, stopped_at, summary, started) -> dict:
+def _row(point, status, reason, stopped_at, summary, elapsed) -> dict:
     row = {"id": point.id, "index": point.index, "status": status, "reason": reason,
-           "stopped_at_s": float(stopped_at), "elapsed_s": time.perf_counter() - started,
+           "stopped_at_s": float(stopped_at), "elapsed_s": float(elapsed),
            "worker": f"{socket.gethostname()}:{os.getpid()}",
            "finished_at": datetime.now(UTC).isoformat(timespec="milliseconds")}
     row.update({key: list(v) if isinstance(v, tuple) else v for key, v in point.values.items()})
@@ -117,7 +165,8 @@ def execute(scenario, points, executor="local", scheduler=None, max_workers=None
     max_workers : int, optional
         Worker processes to start (default: the number of cores).
 
-    Leaving the context early (an interruption) cancels the points not started yet.
+    Leaving the context early (an interruption) cancels the batches not started yet
+    (:func:`batches`).
     """
     if executor not in EXECUTORS:
         raise ParameterError(f"executor: expected one of {', '.join(EXECUTORS)}, "
@@ -128,25 +177,28 @@ def execute(scenario, points, executor="local", scheduler=None, max_workers=None
                                     or not isinstance(max_workers, int) or max_workers < 1):
         raise ParameterError(f"max_workers: expected an integer >= 1, got {max_workers!r}")
     workers = min(max_workers or os.cpu_count() or 1, max(len(points), 1))
+    groups = batches(list(points), 1 if executor == "serial" else workers)
     if executor == "serial":
-        yield ((point, run_point(scenario, point)) for point in points)
+        yield ((point, row) for batch in groups
+               for point, row in zip(batch, run_points(scenario, batch), strict=True))
     elif executor == "local":
-        with _local(scenario, points, workers) as results:
+        with _local(scenario, groups, workers) as results:
             yield results
     else:
-        with _dask(scenario, points, scheduler, workers) as results:
+        with _dask(scenario, groups, scheduler, workers) as results:
             yield results
 
 
 @contextmanager
-def _local(scenario, points, workers):
+def _local(scenario, groups, workers):
     method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() \
         else "spawn"
     with _one_thread_per_worker():
         pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context(method))
-        futures = {pool.submit(run_point, scenario, point): point for point in points}
+        futures = {pool.submit(run_points, scenario, batch): batch for batch in groups}
         try:
-            yield (_outcome(future, futures[future]) for future in as_completed(futures))
+            yield (pair for future in as_completed(futures)
+                   for pair in _outcome(future, futures[future]))
         finally:
             pool.shutdown(wait=True, cancel_futures=True)
 
@@ -170,7 +222,7 @@ def _one_thread_per_worker():
 
 
 @contextmanager
-def _dask(scenario, points, scheduler, workers):
+def _dask(scenario, groups, scheduler, workers):
     try:
         from dask.distributed import Client, LocalCluster
         from dask.distributed import as_completed as dask_completed
@@ -187,11 +239,12 @@ def _dask(scenario, points, scheduler, workers):
     else:
         client = Client(scheduler)
     try:
-        futures = {client.submit(run_point, scenario, point, pure=False,
-                                 key=f"itsense-point-{point.id}-{time.time_ns()}"): point
-                   for point in points}
+        futures = {client.submit(run_points, scenario, batch, pure=False,
+                                 key=f"itsense-points-{batch[0].id}-{time.time_ns()}"): batch
+                   for batch in groups}
         try:
-            yield (_outcome(future, futures[future]) for future in dask_completed(futures))
+            yield (pair for future in dask_completed(futures)
+                   for pair in _outcome(future, futures[future]))
         finally:
             client.cancel(list(futures))
     finally:
@@ -200,8 +253,10 @@ def _dask(scenario, points, scheduler, workers):
             cluster.close()
 
 
-def _outcome(future, point):
+def _outcome(future, batch):
+    """``(point, row)`` of each point of a finished batch."""
     try:
-        return point, future.result()
+        return list(zip(batch, future.result(), strict=True))
     except Exception as exc:  # noqa: BLE001 - a lost worker is recorded, the sweep goes on
-        return point, error_row(point, f"worker lost: {type(exc).__name__}: {exc}")
+        reason = f"worker lost: {type(exc).__name__}: {exc}"
+        return [(point, error_row(point, reason)) for point in batch]

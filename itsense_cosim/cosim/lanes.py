@@ -1,0 +1,243 @@
+"""A control-period step run for several independent copies at once, one per SIMD lane.
+
+A sweep runs the same compiled loop for thousands of parameter sets. :class:`Lanes` takes
+the loop's step ``(x, u, p) -> (x_next, y)`` and emits C in which every value of the
+expanded expression graph is computed for :data:`LANES` copies side by side (structure of
+arrays: element ``j`` of lane ``k`` at ``j * LANES + k``), in a loop over lanes the compiler
+turns into vector instructions. On this project's 2-core Xeon (AVX-512) eight lanes of the
+stick-slip loop take about a quarter of the time of eight scalar runs (``make bench``).
+
+The C is written from the Function's instruction list, one statement per operation with
+the operation CasADi's own code generation uses, so a lane computes exactly what the scalar
+compiled loop computes, except in the transcendental functions: in lanes these come from
+glibc's vector math library (``libmvec``, within 4 ulp). On an ideal sensor a lane's
+trajectory therefore equals the scalar run to round-off amplified by the loop; with a
+quantising sensor a flipped reading can make the two part after a breakaway, with the same
+statistics. A lane's result never depends on what the other lanes hold.
+"""
+
+import ctypes
+import math
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from ..errors import ParameterError
+from .codegen import build_library
+
+__all__ = ["Lanes", "LANES", "lane_source"]
+
+LANES = 8
+"""Copies advanced together: one AVX-512 vector of doubles, two of AVX2."""
+
+# -fno-math-errno and -fno-trapping-math change no result; they only let the compiler
+# compute both sides of a select without branching, which the vectoriser needs.
+# -ffp-contract=off keeps a*b+c two roundings, as in the scalar loop. The vector width
+# follows the machine (the source names it, so the cache key does too).
+_FLAGS = ("-O3", "-march=native", "-mprefer-vector-width=512", "-fopenmp-simd",
+          "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=off", "-fno-builtin-sin",
+          "-fno-builtin-cos", "-fPIC", "-shared")
+
+_BINARY = {
+    ca.OP_ADD: "{0}+{1}", ca.OP_SUB: "{0}-{1}", ca.OP_MUL: "{0}*{1}", ca.OP_DIV: "{0}/{1}",
+    ca.OP_POW: "pow({0},{1})", ca.OP_CONSTPOW: "pow({0},{1})", ca.OP_ATAN2: "atan2({0},{1})",
+    ca.OP_FMIN: "FMIN({0},{1})", ca.OP_FMAX: "FMAX({0},{1})", ca.OP_LT: "{0}<{1}",
+    ca.OP_LE: "{0}<={1}", ca.OP_EQ: "{0}=={1}", ca.OP_NE: "{0}!={1}",
+    ca.OP_AND: "({0}!=0)&({1}!=0)", ca.OP_OR: "({0}!=0)|({1}!=0)",
+    ca.OP_IF_ELSE_ZERO: "IF_ELSE_ZERO({0},{1})", ca.OP_COPYSIGN: "copysign({0},{1})",
+    ca.OP_FMOD: "fmod({0},{1})", ca.OP_HYPOT: "hypot({0},{1})",
+}
+_UNARY = {
+    ca.OP_ASSIGN: "{0}", ca.OP_NEG: "-{0}", ca.OP_SQ: "{0}*{0}", ca.OP_TWICE: "2.*{0}",
+    ca.OP_INV: "1./{0}", ca.OP_SQRT: "sqrt({0})", ca.OP_FABS: "fabs({0})",
+    ca.OP_FLOOR: "floor({0})", ca.OP_CEIL: "ceil({0})", ca.OP_SIGN: "SIGN({0})",
+    ca.OP_NOT: "{0}==0", **{getattr(ca, f"OP_{name.upper()}"): f"{name}({{0}})" for name in (
+        "sin", "cos", "tan", "exp", "log", "asin", "acos", "atan", "sinh", "cosh", "tanh",
+        "asinh", "acosh", "atanh", "erf", "log1p", "expm1")},
+}
+# Functions of one or two arguments with a vector variant in glibc's libmvec.
+_VECTOR_MATH = {"sin": 1, "cos": 1, "tan": 1, "exp": 1, "log": 1, "pow": 2, "atan2": 2,
+                "asin": 1, "acos": 1, "atan": 1, "sinh": 1, "cosh": 1, "tanh": 1, "asinh": 1,
+                "acosh": 1, "atanh": 1, "erf": 1, "log1p": 1, "expm1": 1, "hypot": 2}
+_OP_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
+
+_PRELUDE = """\
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+#define W {lanes}
+/* CasADi's fmax/fmin: the other argument when one is NaN, without a branch. */
+static inline double FMAX(double x, double y) {{ int c = (x > y) | (y != y); return c ? x : y; }}
+static inline double FMIN(double x, double y) {{ int c = (x < y) | (y != y); return c ? x : y; }}
+static inline double SIGN(double x) {{ return x < 0 ? -1. : x > 0 ? 1. : x; }}
+/* c ? x : 0 as a mask, so that x is computed in every lane instead of under a branch the
+   vectoriser cannot convert (a transcendental call inside it). */
+static inline double IF_ELSE_ZERO(double c, double x) {{
+  uint64_t u; memcpy(&u, &x, 8); u &= -(uint64_t)(c != 0); memcpy(&x, &u, 8); return x;
+}}
+"""
+
+_DRIVER = """\
+/* The states after each of `periods` periods and the outputs at its start, from x0. */
+int {name}(const double* x0, const double* u, const double* p, double* xs, double* ys,
+           int periods) {{
+  for (int t = 0; t < periods; ++t)
+    step(t ? xs + (t - 1) * {nx} * W : x0, u + t * {nu} * W, p, xs + t * {nx} * W,
+         ys + t * {ny} * W);
+  return 0;
+}}
+"""
+
+
+def _literal(value: float) -> str:
+    if math.isnan(value):
+        return "NAN"
+    if math.isinf(value):
+        return "INFINITY" if value > 0 else "-INFINITY"
+    return float(value).hex()
+
+
+def lane_source(step: ca.Function, lanes: int = LANES, name: str = "lanes_run") -> str:
+    """C source of ``name(x0, u, p, xs, ys, periods)`` advancing ``lanes`` copies of
+    ``step``.
+
+    Parameters
+    ----------
+    step : casadi.Function
+        ``(x, u, p) -> (x_next, y)`` with dense column inputs and outputs, SX or expandable
+        to SX.
+    lanes : int
+        Copies advanced together.
+    name : str
+        The exported C function.
+
+    Raises
+    ------
+    ParameterError
+        When ``step`` has another signature or an operation with no C form here.
+    """
+    if step.n_in() != 3 or step.n_out() != 2 or step.size_in(0) != step.size_out(0):
+        raise ParameterError(f"step: expected (x, u, p) -> (x_next, y) with x and x_next of "
+                             f"one size, got {step.name()} with {step.n_in()} inputs and "
+                             f"{step.n_out()} outputs")
+    for i in range(3):
+        if step.size2_in(i) != 1 or not step.sparsity_in(i).is_dense():
+            raise ParameterError(f"step: input {step.name_in(i)!r} must be a dense column")
+    for i in range(2):
+        if step.size2_out(i) != 1 or not step.sparsity_out(i).is_dense():
+            raise ParameterError(f"step: output {step.name_out(i)!r} must be a dense column")
+    fn = step if step.is_a("SXFunction") else step.expand()
+    # Calls of one Function from several places (the plant's stages, say) repeat work that
+    # depends on the parameters only; merged, each is computed once per period.
+    args = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(3)]
+    fn = ca.Function("step", args, ca.cse(fn.call(args)))
+    ins, outs = ("X", "U", "P"), ("XN", "Y")
+    body, used = [], set()
+    for k in range(fn.n_instructions()):
+        op = fn.instruction_id(k)
+        a, r = fn.instruction_input(k), fn.instruction_output(k)
+        if op == ca.OP_INPUT:
+            body.append(f"w{r[0]}={ins[a[0]]}[{a[1]}*W+k];")
+        elif op == ca.OP_OUTPUT:
+            body.append(f"{outs[r[0]]}[{r[1]}*W+k]=w{a[0]};")
+        elif op == ca.OP_CONST:
+            body.append(f"w{r[0]}={_literal(fn.instruction_constant(k))};")
+        elif op in _BINARY:
+            body.append(f"w{r[0]}={_BINARY[op].format(f'w{a[0]}', f'w{a[1]}')};")
+        elif op in _UNARY:
+            body.append(f"w{r[0]}={_UNARY[op].format(f'w{a[0]}')};")
+        else:
+            raise ParameterError(f"step: operation {_OP_NAMES.get(op, op)} of "
+                                 f"{step.name()} has no C form for lanes")
+        used.update(f for f in _VECTOR_MATH if f"{f}(" in body[-1])
+    declare = "".join(
+        f"#pragma omp declare simd notinbranch\ndouble {f}("
+        f"{', '.join(['double'] * _VECTOR_MATH[f])}) __attribute__((const));\n"
+        for f in sorted(used))
+    work = ", ".join(f"w{i}" for i in range(fn.sz_w()))
+    nx, nu, ny = step.size1_in(0), step.size1_in(1), step.size1_out(1)
+    return "".join([
+        f"/* {lanes} lanes of {step.name()}: {fn.n_instructions()} operations; "
+        f"{_machine()} */\n",
+        _PRELUDE.format(lanes=lanes), declare,
+        "static void step(const double* restrict X, const double* restrict U, "
+        "const double* restrict P, double* restrict XN, double* restrict Y) {\n",
+        "  #pragma omp simd\n  for (int k = 0; k < W; ++k) {\n",
+        f"    double {work};\n" if work else "",
+        *(f"    {line}\n" for line in body),
+        "  }\n}\n",
+        _DRIVER.format(name=name, nx=nx, nu=nu, ny=ny),
+    ])
+
+
+def _machine() -> str:
+    """The processor's feature flags: libraries built with -march=native are per machine."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("flags"):
+                return "cpu " + " ".join(sorted(line.split(":", 1)[1].split()))
+    except OSError:
+        pass
+    import platform
+
+    return f"cpu {platform.machine()} {platform.processor()}"
+
+
+class Lanes:
+    """``step`` advanced for :data:`LANES` independent copies at once, as compiled C.
+
+    Parameters
+    ----------
+    step : casadi.Function
+        ``(x, u, p) -> (x_next, y)``: state, per-period input, parameters (dense columns).
+    lanes : int
+        Copies advanced together.
+
+    Notes
+    -----
+    Calling it with ``x0`` of shape ``(nx, lanes)``, ``u`` of shape ``(periods, nu, lanes)``
+    and ``p`` of shape ``(np, lanes)`` returns ``xs`` of shape ``(periods, nx, lanes)``, the
+    states after each period, and ``ys`` of shape ``(periods, ny, lanes)``, the outputs at
+    its start: column ``k`` is copy ``k``. The C is compiled once per step and machine
+    (:func:`~itsense_cosim.cosim.codegen.build_library`).
+    """
+
+    def __init__(self, step: ca.Function, lanes: int = LANES):
+        if isinstance(lanes, bool) or not isinstance(lanes, int) or lanes < 1:
+            raise ParameterError(f"lanes: expected an integer >= 1, got {lanes!r}")
+        self.lanes = lanes
+        self.nx, self.nu, self.np = (step.size1_in(i) for i in range(3))
+        self.ny = step.size1_out(1)
+        source = lane_source(step, lanes)
+        try:
+            lib = build_library(f"{step.name()}_lanes", source, _FLAGS, ("-lmvec", "-lm"))
+        except RuntimeError:
+            # No vector math library (not glibc) or no -march=native: the same C, scalar.
+            scalar = "\n".join(line for line in source.splitlines()
+                               if "declare simd" not in line)
+            lib = build_library(f"{step.name()}_lanes", scalar,
+                                ("-O2", "-fno-math-errno", "-ffp-contract=off", "-fPIC",
+                                 "-shared"))
+        self._run = ctypes.CDLL(str(lib)).lanes_run
+        pointer = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
+        self._run.argtypes = [pointer] * 5 + [ctypes.c_int]
+        self._run.restype = ctypes.c_int
+
+    def __call__(self, x0, u, p):
+        """Advance ``u.shape[0]`` periods from ``x0``; see the class notes for the shapes."""
+        lanes = self.lanes
+        u = np.ascontiguousarray(u, dtype=float)
+        x0 = np.ascontiguousarray(x0, dtype=float)
+        p = np.ascontiguousarray(p, dtype=float)
+        periods = u.shape[0] if u.ndim == 3 else 0
+        if u.shape[1:] != (self.nu, lanes) or periods < 1:
+            raise ParameterError(f"lanes: u has shape {u.shape}, expected (periods, {self.nu}, "
+                                 f"{lanes}) with at least one period")
+        for label, arr, shape in (("x0", x0, (self.nx, lanes)), ("p", p, (self.np, lanes))):
+            if arr.shape != shape:
+                raise ParameterError(f"lanes: {label} has shape {arr.shape}, expected {shape}")
+        xs = np.empty((periods, self.nx, lanes))
+        ys = np.empty((periods, self.ny, lanes))
+        self._run(x0, u, p, xs, ys, periods)
+        return xs, ys

@@ -1,0 +1,148 @@
+"""Lanes: a step compiled for several copies at once, checked against CasADi's own evaluation
+of the same Function (its virtual machine, scalar libm), and the runs they carry against the
+scalar compiled loop of :func:`run_loop`."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from itsense_cosim.cosim.lanes import LANES, Lanes, lane_source
+from itsense_cosim.errors import ParameterError, SimulationError
+from itsense_cosim.scenarios.runner import build_loop, run_lanes, run_loop
+from itsense_cosim.scenarios.scenario import load_scenario
+
+
+def _every_operation():
+    """A step using every operation the lanes write, NaN-propagating ones included."""
+    x, u, p = ca.SX.sym("x", 3), ca.SX.sym("u", 2), ca.SX.sym("p", 2)
+    a, b, c = x[0], x[1], x[2]
+    y = ca.vertcat(
+        ca.sin(a) * ca.cos(b) + ca.tan(0.1 * c), ca.exp(-a * a) + ca.log(1 + b * b),
+        ca.power(ca.fabs(a) + 0.5, p[0]), ca.atan2(a, b), ca.fmin(a, u[0]), ca.fmax(b, u[1]),
+        ca.if_else(a > b, ca.sin(c), 0), ca.floor(7 * a), ca.ceil(7 * b), ca.sign(c),
+        ca.sqrt(ca.fabs(c)), a < b, a <= b, a == b, a != b, ca.logic_and(a > 0, b > 0),
+        ca.logic_or(a > 0, b > 0), ca.logic_not(a > 0), ca.tanh(a), ca.sinh(0.3 * b),
+        ca.cosh(0.3 * c), ca.asin(ca.sin(a)), ca.acos(ca.cos(b)), ca.atan(c), ca.asinh(a),
+        ca.acosh(1 + b * b), ca.atanh(0.5 * ca.tanh(c)), ca.erf(a), ca.log1p(b * b),
+        ca.expm1(0.1 * c), ca.hypot(a, b), ca.fmod(a, 0.3 + b * b), ca.copysign(a, b),
+        1 / (1 + c * c), -a, 2 * b, a * a, ca.inf * (a > 10), p[1] ** 1.5)
+    x_next = x + 1e-3 * ca.vertcat(b, -a, u[0] * c)
+    return ca.Function("every_op", [x, u, p], [x_next, y], ["x", "u", "p"], ["x_next", "y"])
+
+
+def test_every_operation_equals_casadi_in_every_lane():
+    """Each lane equals CasADi's virtual machine on the same inputs, to the vector math
+    library's 4 ulp, NaN for NaN (fmin and fmax return the other argument, as C's do)."""
+    fn = _every_operation()
+    lanes = Lanes(fn)
+    rng = np.random.default_rng(3)
+    x0 = rng.uniform(-1.5, 1.5, (3, LANES))
+    u = rng.uniform(-1, 1, (1, 2, LANES))
+    u[0, 0, 1] = np.nan  # fmin with a NaN argument
+    u[0, 1, 2] = np.nan  # fmax with a NaN argument
+    p = rng.uniform(0.5, 2.0, (2, LANES))
+    xs, ys = lanes(x0, u, p)
+    for k in range(LANES):
+        x_ref, y_ref = (np.array(v).ravel() for v in fn(x0[:, k], u[0, :, k], p[:, k]))
+        np.testing.assert_allclose(xs[0, :, k], x_ref, rtol=1e-15, atol=0)
+        np.testing.assert_allclose(ys[0, :, k], y_ref, rtol=1e-15, atol=1e-300,
+                                   equal_nan=True)
+
+
+def test_a_lane_does_not_depend_on_the_others():
+    """Lane 0 gives the same bits whatever the other lanes hold, NaN included."""
+    fn = _every_operation()
+    lanes = Lanes(fn)
+    rng = np.random.default_rng(5)
+    x0, u, p = rng.uniform(-1, 1, (3, LANES)), rng.uniform(-1, 1, (40, 2, LANES)), \
+        rng.uniform(0.5, 2, (2, LANES))
+    first = lanes(x0, u, p)
+    x0[:, 1:], u[:, :, 1:], p[:, 1:] = np.nan, 1e300, -np.inf
+    second = lanes(x0, u, p)
+    for a, b in zip(first, second, strict=True):
+        assert np.array_equal(a[..., 0], b[..., 0], equal_nan=True)
+
+
+def test_shapes_and_operations_are_checked():
+    fn = _every_operation()
+    lanes = Lanes(fn)
+    ok = (np.zeros((3, LANES)), np.zeros((4, 2, LANES)), np.ones((2, LANES)))
+    for k, name in enumerate(("x0", "u", "p")):
+        bad = list(ok)
+        bad[k] = np.zeros((5, LANES))
+        with pytest.raises(ParameterError, match=name):
+            lanes(*bad)
+    with pytest.raises(ParameterError, match="at least one period"):
+        lanes(ok[0], np.zeros((0, 2, LANES)), ok[2])
+    x, u, p = ca.SX.sym("x"), ca.SX.sym("u"), ca.SX.sym("p")
+    with pytest.raises(ParameterError, match="OP_REMAINDER"):
+        lane_source(ca.Function("r", [x, u, p], [x, ca.remainder(x, p)]))
+    with pytest.raises(ParameterError, match="expected"):
+        lane_source(ca.Function("r", [x, p], [x, p]))
+    with pytest.raises(ParameterError, match="lanes"):
+        Lanes(fn, lanes=0)
+
+
+@pytest.fixture(scope="module")
+def ideal_loops():
+    """Eight stick-slip loops of one structure, link stiffness 10-80 N m/rad, ideal sensor."""
+    return [build_loop(load_scenario("stick_slip_uncompensated", {
+        "duration": 3.0, "sensor.noise": False, "plant.joint1_stiffness": k,
+        "plant.joint2_stiffness": k})) for k in np.linspace(10.0, 80.0, LANES)]
+
+
+def test_the_loop_step_on_lanes_equals_the_compiled_step(ideal_loops):
+    """One control period of the closed loop, eight parameter sets: each lane equals CasADi's
+    evaluation of the composed step to 1e-11 relative (ten RK4 substeps through the contact
+    stiffness amplify the last-bit differences of the vector sin and cos a hundredfold)."""
+    loop = ideal_loops[0]
+    step = loop.block.info["step"]
+    rng = np.random.default_rng(1)
+    x0 = np.column_stack([lp.x0 for lp in ideal_loops])
+    u = rng.standard_normal((1, 6, LANES))
+    p = np.column_stack([lp.p for lp in ideal_loops])
+    xs, ys = loop.lanes()(x0, u, p)
+    for k in range(LANES):
+        x_ref, y_ref = (np.array(v).ravel() for v in step(x0[:, k], u[0, :, k], p[:, k]))
+        np.testing.assert_allclose(xs[0, :, k], x_ref, rtol=1e-11, atol=1e-15)
+        np.testing.assert_allclose(ys[0, :, k], y_ref, rtol=1e-11, atol=1e-13)
+
+
+def test_runs_on_lanes_equal_scalar_runs_on_an_ideal_sensor(ideal_loops):
+    """3 s of stick-slip at eight stiffnesses: the normal force on lanes stays within 1e-7 N
+    of :func:`run_loop`'s (the loop amplifies the vector math's last-bit differences about
+    5000-fold at breakaways) and the summary metrics agree to 1e-6."""
+    lanes = run_lanes(ideal_loops)
+    for loop, on_lanes in zip(ideal_loops, lanes, strict=True):
+        alone = run_loop(loop)
+        force = "true_normal_force"
+        assert np.abs(on_lanes.timeseries[force] - alone.timeseries[force]).max() < 1e-7
+        for key in ("stick_fraction", "slip_speed_cv", "normal_force_rms_error_N",
+                    "estimated_radius_m"):
+            assert on_lanes.summary[key] == pytest.approx(alone.summary[key], rel=1e-6), key
+        assert on_lanes.estimates.shape == alone.estimates.shape
+
+
+def test_a_failing_lane_stops_alone_with_its_time_and_reason():
+    """A point whose integration diverges stops where :func:`run_loop` stops it, with the
+    same reason and its partial result; the shorter and the longer runs beside it complete."""
+    fine = {"sensor.noise": False, "duration": 0.4}
+    scenarios = [load_scenario("cylinder_38mm", fine),
+                 load_scenario("cylinder_38mm", {**fine, "plant.link2_mass": 1e-9,
+                                                 "plant.link2_inertia_zz": 1e-14}),
+                 load_scenario("cylinder_38mm", {**fine, "duration": 0.25})]
+    loops = [build_loop(sc) for sc in scenarios]
+    outcomes = run_lanes(loops)
+    with pytest.raises(SimulationError) as alone:
+        run_loop(loops[1])
+    failed = outcomes[1]
+    assert isinstance(failed, SimulationError)
+    assert (failed.reason, failed.time) == (alone.value.reason, alone.value.time)
+    assert len(failed.partial.timeseries) == len(alone.value.partial.timeseries)
+    assert [len(outcomes[k].timeseries) for k in (0, 2)] == [400, 250]
+
+
+def test_loops_of_another_structure_are_refused(ideal_loops):
+    spatial = build_loop(load_scenario("sphere_3d", {"duration": 0.01}))
+    with pytest.raises(ParameterError, match="structure"):
+        run_lanes([ideal_loops[0], spatial])
