@@ -343,7 +343,8 @@ def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:
     advance = loop.advance(run.periods)
     while run.running:
         xs, ys = advance(run.x, run.next_noise().T, run.p)
-        run.take(xs, ys)
+        # Column-major outputs: the transposes are row-major views, not copies.
+        run.take(ys.T, xs.T, np.isfinite(xs).all(axis=0))
     return run.finish()
 
 
@@ -394,9 +395,14 @@ def run_lanes(loops, progress: bool | None = None) -> list:
             xs, ys = lanes(np.column_stack([run.x for run in use]),
                            np.stack([run.next_noise() for run in use], axis=-1),
                            np.column_stack([run.p for run in use]))
+            # Every lane's finiteness in one pass, and each lane's outputs made contiguous
+            # once: checked and picked lane by lane, the strided views cost more than the
+            # lanes' arithmetic.
+            finite = np.isfinite(xs).all(axis=1)
+            ys = ys.transpose(2, 0, 1).copy()
             for k, run in enumerate(runs):
                 if run.running:
-                    run.take(xs[:, :, k].T, ys[:, :, k].T)
+                    run.take(ys[k], xs[:, :, k], finite[:, k])
         # Each run's share of the batch's time: what one run costs on lanes.
         share = (time.perf_counter() - started) / len(runs)
         for run in runs:
@@ -410,9 +416,9 @@ def run_lanes(loops, progress: bool | None = None) -> list:
 class _Run:
     """One loop's run in progress: what :func:`run_loop` and :func:`run_lanes` share.
 
-    ``take(xs, ys)`` consumes a chunk's states after each period and outputs at its start
-    (``(nx, periods)`` and ``(ny, periods)``); ``finish()`` returns the SimulationResult or
-    raises the SimulationError of a failed run.
+    ``take(ys, xs, finite)`` consumes a chunk: outputs at the start of each period and states
+    after it, ``(periods, ny)`` and ``(periods, nx)``, and whether each state is finite;
+    ``finish()`` returns the SimulationResult or raises the SimulationError of a failed run.
     """
 
     def __init__(self, loop: Loop, progress):
@@ -438,11 +444,11 @@ class _Run:
         """The sensor noise of the next chunk, ``(periods, 6)``."""
         return self.noise[self.done:self.done + self.periods]
 
-    def take(self, xs: np.ndarray, ys: np.ndarray) -> None:
+    def take(self, ys: np.ndarray, xs: np.ndarray, finite: np.ndarray) -> None:
         loop, done = self.loop, self.done
         take = min(self.periods, self.n_periods - done)
-        block = ys[self.rows, :take].T
-        bad = _first_bad(block, xs[:, :take], loop)
+        block = ys[:take, self.rows]
+        bad = _first_bad(block, finite[:take], loop)
         if bad is not None:
             k, reason = bad
             self.out[done:done + k] = block[:k]
@@ -452,7 +458,7 @@ class _Run:
         self.out[done:done + take] = block
         self.tracker.update(block, loop.columns, (done + np.arange(take)) * loop.period)
         self.p = self.strategy.steer(self.p, block)
-        self.x = xs[:, take - 1].copy()
+        self.x = xs[take - 1].copy()
         self.done += take
         if self.bar is not None:
             self.bar.update(take)
@@ -496,9 +502,10 @@ def penetration_failure(depth: float) -> str:
             f"(limit {MAX_PENETRATION * 1e3:g} mm): the contact model is no longer valid")
 
 
-def _first_bad(block, states, loop):
-    """(index, reason) of the first period whose outputs or next state are unusable."""
-    finite = np.all(np.isfinite(block), axis=1) & np.all(np.isfinite(states.T), axis=1)
+def _first_bad(block, finite_states, loop):
+    """(index, reason) of the first period whose outputs or next state (finite or not, per
+    period in ``finite_states``) are unusable."""
+    finite = np.isfinite(block).all(axis=1) & finite_states
     pen_col = next(i for i, c in enumerate(loop.columns) if c[0] == "penetration")
     deep = block[:, pen_col] > MAX_PENETRATION
     bad = ~finite | deep
