@@ -146,3 +146,24 @@ def test_loops_of_another_structure_are_refused(ideal_loops):
     spatial = build_loop(load_scenario("sphere_3d", {"duration": 0.01}))
     with pytest.raises(ParameterError, match="structure"):
         run_lanes([ideal_loops[0], spatial])
+
+
+def test_without_a_compiler_lanes_warn_and_run_on_casadis_virtual_machine(monkeypatch):
+    """The same numbers as the compiled lanes' reference, CasADi's evaluation, exactly."""
+    import itsense_cosim.cosim.lanes as lanes_module
+
+    monkeypatch.setattr(lanes_module, "has_compiler", lambda: False)
+    fn = _every_operation()
+    with pytest.warns(RuntimeWarning, match="no C compiler"):
+        lanes = Lanes(fn)
+    rng = np.random.default_rng(2)
+    x0, u, p = rng.uniform(-1, 1, (3, LANES)), rng.uniform(-1, 1, (3, 2, LANES)), \
+        rng.uniform(0.5, 2, (2, LANES))
+    xs, ys = lanes(x0, u, p)
+    for k in range(LANES):
+        x = x0[:, k]
+        for t in range(3):
+            x_next, y = (np.array(v).ravel() for v in fn(x, u[t, :, k], p[:, k]))
+            assert np.array_equal(ys[t, :, k], y, equal_nan=True)
+            assert np.array_equal(xs[t, :, k], x_next)
+            x = x_next

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["compiled", "build_library", "cache_dir", "BufferedCall"]
+__all__ = ["compiled", "build_library", "has_compiler", "cache_dir", "BufferedCall"]
 
 _FLAGS = ("-O2", "-fPIC", "-shared")
 
@@ -46,6 +46,11 @@ def _compiler():
     return os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc")
 
 
+def has_compiler() -> bool:
+    """Whether a C compiler is found (``$CC``, ``cc`` or ``gcc``)."""
+    return _compiler() is not None
+
+
 def compiled(fn: ca.Function, flags=_FLAGS) -> ca.Function:
     """``fn`` compiled to a shared library and loaded back as a CasADi external Function.
 
@@ -56,7 +61,7 @@ def compiled(fn: ca.Function, flags=_FLAGS) -> ca.Function:
     flags : tuple of str
         Compiler flags.
     """
-    if _compiler() is None:
+    if not has_compiler():
         warnings.warn("no C compiler found: running CasADi's virtual machine, which is slower",
                       RuntimeWarning, stacklevel=2)
         return fn

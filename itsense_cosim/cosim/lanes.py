@@ -18,13 +18,14 @@ statistics. A lane's result never depends on what the other lanes hold.
 
 import ctypes
 import math
+import warnings
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
 from ..errors import ParameterError
-from .codegen import build_library
+from .codegen import build_library, has_compiler
 
 __all__ = ["Lanes", "LANES", "lane_source"]
 
@@ -210,6 +211,11 @@ class Lanes:
         self.nx, self.nu, self.np = (step.size1_in(i) for i in range(3))
         self.ny = step.size1_out(1)
         source = lane_source(step, lanes)
+        if not has_compiler():
+            warnings.warn("no C compiler found: lanes run one copy after another on CasADi's "
+                          "virtual machine, which is much slower", RuntimeWarning, stacklevel=2)
+            self._run = _VirtualMachine(step, lanes)
+            return
         try:
             lib = build_library(f"{step.name()}_lanes", source, _FLAGS, ("-lmvec", "-lm"))
         except RuntimeError:
@@ -241,3 +247,19 @@ class Lanes:
         ys = np.empty((periods, self.ny, lanes))
         self._run(x0, u, p, xs, ys, periods)
         return xs, ys
+
+
+class _VirtualMachine:
+    """The compiled driver's interface over CasADi's virtual machine, a copy at a time."""
+
+    def __init__(self, step, lanes):
+        self.step, self.lanes, self._chunks = step, lanes, {}
+
+    def __call__(self, x0, u, p, xs, ys, periods):
+        if periods not in self._chunks:
+            self._chunks[periods] = self.step.mapaccum("lanes_vm", periods, ["x"], ["x_next"])
+        chunk = self._chunks[periods]
+        for k in range(self.lanes):
+            x_k, y_k = chunk(x0[:, k], u[:, :, k].T, p[:, k])
+            xs[:, :, k], ys[:, :, k] = np.asarray(x_k).T, np.asarray(y_k).T
+        return 0
