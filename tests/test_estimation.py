@@ -402,6 +402,41 @@ def test_geometric_fit_jacobian_matches_finite_differences(name, shape):
                                atol=1e-6 * np.abs(numeric).max())
 
 
+@pytest.mark.parametrize("name,shape", [("circle", "sphere"), ("ellipse", "general"),
+                                        ("ellipse", "sphere"), ("sphere", "general"),
+                                        ("cylinder", "general"), ("ellipsoid", "general")])
+def test_geometric_fit_equals_scipy_least_squares(name, shape):
+    """Compared with scipy's MINPACK Levenberg-Marquardt (least_squares, method "lm", the
+    fit's previous implementation, with its tolerances of 1e-14) on the same residuals from
+    the same least-squares start: noisy samples (0.1 mm, 5 mrad), a circle fitted to an
+    ellipse among them (large residuals: Gauss-Newton converges slowly there). The
+    parameters agree to 1e-9 of the largest, within what the two stopping rules leave, and
+    the costs to 1e-12."""
+    from scipy.optimize import least_squares
+
+    from itsense_cosim.estimation._frame import Frame
+    from itsense_cosim.estimation._layout import Layout, tangent_bases
+    from itsense_cosim.estimation.batch import geometric_residuals
+
+    _, pts, nrm, dim = _case(name, n=300)
+    rng = np.random.default_rng(8)
+    pts = pts + rng.normal(scale=1e-4, size=pts.shape)
+    nrm = nrm + rng.normal(scale=0.005, size=nrm.shape)
+    nrm /= np.linalg.norm(nrm, axis=1)[:, None]
+    got = fit_quadric(pts, nrm, "geometric", shape=shape, length_scale=0.02)
+    start = fit_quadric(pts, nrm, "lsq", shape=shape, length_scale=0.02)
+    layout = Layout(dim, shape)
+    evaluate = geometric_residuals(layout, Frame.from_contact(pts[0], nrm[0], 0.02)
+                                   .to_internal(pts), tangent_bases(nrm), 1e-4 / 0.02, 0.005)
+    want = least_squares(lambda th: evaluate(th)[0], layout.pack(start._q, start._p),
+                         jac=lambda th: evaluate(th)[1], method="lm", x_scale="jac",
+                         xtol=1e-14, ftol=1e-14, gtol=1e-14).x
+    theta = layout.pack(got._q, got._p)
+    np.testing.assert_allclose(theta, want, rtol=0, atol=1e-9 * np.abs(want).max())
+    cost = [np.sum(evaluate(th)[0] ** 2) for th in (theta, want)]
+    assert cost[0] == pytest.approx(cost[1], rel=1e-12)
+
+
 def test_folded_steps_equal_the_textbook_formulas_one_block_at_a_time():
     """Compared with eq. 11 and recursive least squares written out in numpy, applied to one
     block after another: the compiled fold over 300 blocks (a padded last piece, a block of

@@ -18,7 +18,6 @@
 """
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from .._checks import finite_array
 from ..errors import ParameterError
@@ -30,6 +29,15 @@ from .estimate import QuadricEstimate
 __all__ = ["FIT_METHODS", "fit_quadric"]
 
 FIT_METHODS = ("paper", "lsq", "geometric")
+
+_FTOL = _XTOL = 1e-14
+"""Relative tolerances of the geometric fit on the sum of squares and on the parameters
+(scaled by the Jacobian's columns): those scipy's Levenberg-Marquardt had here before."""
+_DAMPING = 1e-3
+"""Marquardt's first damping, relative to the diagonal of ``J^T J``, after a failed step;
+each success divides it by 10, back to Gauss-Newton (no damping) from this."""
+_MAX_STEPS = 100
+"""Steps per parameter before the geometric fit gives up (scipy's default evaluations)."""
 
 
 def fit_quadric(points, normals, method: str = "geometric", *, shape: str = "general",
@@ -111,22 +119,40 @@ def _refine(layout, u, bases, theta, rel_point, normal_noise):
     """Minimise the first-order geometric errors, each over its standard deviation.
 
     Unlike reweighting the algebraic rows, this cost does not depend on the scale of the
-    parameters or on the frame; Levenberg-Marquardt from the least-squares solution, with
-    the residuals' exact Jacobian: finite differences cost one residual evaluation per
-    parameter.
+    parameters or on the frame. Levenberg-Marquardt from the least-squares solution, with
+    the residuals' exact Jacobian (finite differences cost one residual evaluation per
+    parameter) and the damping scaled by the diagonal of ``J^T J`` (scipy's
+    ``x_scale="jac"``). From that start it is Gauss-Newton in practice: on the 10 000 noisy
+    contacts of a planar run over a cylinder the steps shrink to 1e-3, 2e-6 and 7e-11 of
+    the parameters, three evaluations of the residuals; where the residuals are large (the
+    spatial runs, a shape that does not fit) it converges linearly, in ten to twenty. It
+    stops at a step whose predicted reduction of the sum of squares is below :data:`_FTOL`
+    of it, or which moves the parameters by less than :data:`_XTOL` of their size, and
+    takes that step without evaluating the residuals again: the cost could not tell.
     """
     evaluate = geometric_residuals(layout, u, bases, rel_point, normal_noise)
-    last = {}
-
-    def cached(th):
-        key = th.tobytes()
-        if key not in last:
-            last.clear()
-            last[key] = evaluate(th)
-        return last[key]
-
-    return least_squares(lambda th: cached(th)[0], theta, jac=lambda th: cached(th)[1],
-                         method="lm", x_scale="jac", xtol=1e-14, ftol=1e-14, gtol=1e-14).x
+    res, jac = evaluate(theta)
+    cost, damping = res @ res, 0.0
+    for _ in range(_MAX_STEPS * len(theta)):
+        hess, grad = jac.T @ jac, jac.T @ res
+        weight = np.diag(hess)
+        try:
+            step = np.linalg.solve(hess + damping * np.diag(weight), -grad)
+        except np.linalg.LinAlgError:
+            step = np.full_like(theta, np.nan)
+        if np.all(np.isfinite(step)):
+            predicted = -step @ (2.0 * grad + hess @ step)  # cost - |res + jac step|^2
+            if (predicted <= _FTOL * cost
+                    or weight @ step**2 <= _XTOL**2 * (weight @ theta**2)):
+                return theta + step
+            new_res, new_jac = evaluate(theta + step)
+            new_cost = new_res @ new_res
+            if new_cost < cost:  # False for NaN: rejected
+                theta, res, jac, cost = theta + step, new_res, new_jac, new_cost
+                damping = 0.0 if damping <= _DAMPING else damping / 10.0
+                continue
+        damping = max(10.0 * damping, _DAMPING)
+    return theta
 
 
 def geometric_residuals(layout, u, bases, rel_point, normal_noise):
@@ -136,33 +162,35 @@ def geometric_residuals(layout, u, bases, rel_point, normal_noise):
     ``h = Q u + p``, the half gradient; both are ratios of functions linear or quadratic in
     the parameters, so the Jacobian is exact.
     """
+    n, m = len(u), layout.n_params
     jac_h = layout.gradient_map(u)                     # h = Q u + p = jac_h theta
     phi = layout.point_row(u, jac_h)                   # S(u) + 1 = phi theta
-    unit_q = np.stack([layout.unpack(e)[0] for e in np.eye(layout.n_params)])
-    moved_by = np.einsum("nik,mij->nkjm", bases, unit_q)  # d(B_k^T Q)/d theta
+    unit_q = np.stack([layout.unpack(e)[0] for e in np.eye(m)])
+    # t_k . h and B_k^T Q are linear in the parameters: their matrices, applied as one
+    # product each (tensordot: the equivalent einsum loops over every index, 40 times slower).
+    along_by = np.einsum("nik,nim->nkm", bases, jac_h)
+    moved_by = np.tensordot(bases, unit_q, axes=([1], [1])).transpose(0, 1, 3, 2).copy()
+    flat_h, flat_along, flat_moved = (a.reshape(-1, m) for a in (jac_h, along_by, moved_by))
 
     def evaluate(th):
-        q, _ = layout.unpack(th)
-        half_grad = jac_h @ th
-        grad2 = np.sum(half_grad**2, axis=1)
+        half_grad = (flat_h @ th).reshape(n, -1)
+        grad2 = np.einsum("ni,ni->n", half_grad, half_grad)
         norm = np.sqrt(grad2)
         level = phi @ th - 1.0
-        d_grad2 = 2.0 * np.einsum("ni,nim->nm", half_grad, jac_h)
+        d_half2 = np.einsum("ni,nim->nm", half_grad, jac_h)   # d(|h|^2 / 2) / d theta
         point = level / (2.0 * rel_point * norm)
-        d_point = (phi / norm[:, None] - (level / (2.0 * grad2 * norm))[:, None] * d_grad2) \
-            / (2.0 * rel_point)
+        d_point = (phi - (level / grad2)[:, None] * d_half2) * (0.5 / (rel_point * norm))[:, None]
         # A point error delta moves t . (Q c + p) by t . Q delta.
-        moved = np.einsum("nik,ij->nkj", bases, q)
-        spread2 = grad2[:, None] * normal_noise**2 + rel_point**2 * np.sum(moved**2, 2)
+        moved = (flat_moved @ th).reshape(moved_by.shape[:3])
+        spread2 = (normal_noise**2 * grad2[:, None]
+                   + rel_point**2 * np.einsum("nkj,nkj->nk", moved, moved))
         spread = np.sqrt(spread2)
-        along = np.einsum("nik,ni->nk", bases, half_grad)
-        d_along = np.einsum("nik,nim->nkm", bases, jac_h)
-        d_spread2 = (normal_noise**2 * d_grad2[:, None, :]
-                     + 2.0 * rel_point**2 * np.einsum("nkj,nkjm->nkm", moved, moved_by))
+        along = (flat_along @ th).reshape(n, -1)
         tangent = along / spread
-        d_tangent = (d_along / spread[..., None]
-                     - (along / (2.0 * spread2 * spread))[..., None] * d_spread2)
+        d_half_spread2 = (normal_noise**2 * d_half2[:, None, :]
+                          + rel_point**2 * np.einsum("nkj,nkjm->nkm", moved, moved_by))
+        d_tangent = (along_by - (along / spread2)[..., None] * d_half_spread2) / spread[..., None]
         return (np.concatenate([point, tangent.ravel()]),
-                np.concatenate([d_point, d_tangent.reshape(-1, th.size)]))
+                np.concatenate([d_point, d_tangent.reshape(-1, m)]))
 
     return evaluate
