@@ -377,6 +377,37 @@ def test_batch_update_equals_one_measurement_at_a_time(method):
         many.update_many(np.zeros((3, dim + 1)), np.zeros((3, dim + 1)))
 
 
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("name,shape", [("circle", "sphere"), ("ellipse", "general"),
+                                        ("ellipsoid", "general")])
+def test_recorded_radii_equal_the_radius_read_at_each_record(method, name, shape):
+    """Compared with equivalent_radius() read one record at a time when each was made (NaN
+    where it raises or is not finite): the records solved together, one before the first
+    measurement, some while the data are too few (rls before its start), a repeated record
+    with no measurement in between, and a reset."""
+    _, pts, nrm, dim = _case(name, n=120)
+    rng = np.random.default_rng(4)
+    pts = pts + rng.normal(scale=1e-4, size=pts.shape)
+    est = QuadricEstimator(dim, method, shape=shape)
+    est.record()
+    want = [np.nan]
+    bounds = [0, 1, 2, 3, 5, 8, 8, 13, 30, 60, 120]
+    for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
+        est.update_many(pts[start:stop], nrm[start:stop])
+        est.record()
+        try:
+            radius = est.equivalent_radius()
+        except (ITSenseError, ArithmeticError, ValueError, np.linalg.LinAlgError):
+            radius = np.nan
+        want.append(radius if np.isfinite(radius) else np.nan)
+    got = est.recorded_radii()
+    np.testing.assert_allclose(got, want, rtol=1e-9)
+    assert np.isnan(got[0]) and np.isfinite(got[-1])
+    np.testing.assert_array_equal(est.recorded_radii(), got)  # solved once, kept
+    est.reset()
+    assert est.recorded_radii().size == 0
+
+
 @pytest.mark.parametrize("name,shape", [("ellipse", "general"), ("circle", "sphere"),
                                         ("ellipsoid", "general"), ("sphere", "sphere")])
 def test_geometric_fit_jacobian_matches_finite_differences(name, shape):

@@ -81,14 +81,22 @@ class NoiseTerms:
         self._gram_q += np.einsum("ndp,ndq->pq", jq, jq)
         self.count += len(n)
 
-    def expected(self, phi_sum: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    @property
+    def sums(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """The running sums :meth:`expected` needs of the contacts so far, ``(normal_gram,
+        gram_q, count)`` (the arrays themselves, which later contacts update)."""
+        return self._normal_gram, self._gram_q, self.count
+
+    def expected(self, phi_sum: np.ndarray, sums: tuple) -> tuple[np.ndarray, np.ndarray]:
         """The noise terms of the information matrix and right-hand side at the model's
-        level, given ``phi_sum``, the sum of the point rows (unweighted)."""
-        q = self.trace_row
-        info = (self.layout.dim * self._normal_gram
-                + 0.25 * (np.outer(phi_sum, q) + np.outer(q, phi_sum))
-                + self._ratio2 * (self.count * self._gram - self._gram_q))
-        return info, 0.25 * self.count * q
+        level, given ``phi_sum``, the sum of the point rows (unweighted), and the
+        :attr:`sums` of the same contacts; for stacks of both (leading axes), stacks."""
+        normal_gram, gram_q, count = sums
+        q, count = self.trace_row, np.asarray(count, dtype=float)[..., None]
+        info = (self.layout.dim * normal_gram
+                + 0.25 * (phi_sum[..., :, None] * q + q[:, None] * phi_sum[..., None, :])
+                + self._ratio2 * (count[..., None] * self._gram - gram_q))
+        return info, 0.25 * count * q
 
 
 def compensated_solve(info: np.ndarray, rhs: np.ndarray, target_power: float,
@@ -108,6 +116,9 @@ def compensated_solve(info: np.ndarray, rhs: np.ndarray, target_power: float,
     prior, min_excitation
         As in :func:`~._solve.guarded_solve`.
 
+    Every argument but ``prior`` and ``min_excitation`` may also be a stack of such
+    systems (leading axes), which gives stacks of the results.
+
     Returns
     -------
     theta : numpy.ndarray
@@ -118,21 +129,23 @@ def compensated_solve(info: np.ndarray, rhs: np.ndarray, target_power: float,
         The estimated noise level, as a factor on the model's variances (0 when the data
         show none).
     """
-    n = len(rhs)
-    full = np.empty((n + 1, n + 1))
-    full[:n, :n], full[:n, n], full[n, :n], full[n, n] = info, -rhs, -rhs, target_power
-    noise = np.zeros((n + 1, n + 1))
-    noise[:n, :n], noise[:n, n], noise[n, :n] = noise_info, -noise_rhs, -noise_rhs
+    n, lead = rhs.shape[-1], rhs.shape[:-1]
+    full = np.empty(lead + (n + 1, n + 1))
+    full[..., :n, :n], full[..., n, n] = info, target_power
+    full[..., :n, n] = full[..., n, :n] = -rhs
+    noise = np.zeros(lead + (n + 1, n + 1))
+    noise[..., :n, :n] = noise_info
+    noise[..., :n, n] = noise[..., n, :n] = -noise_rhs
     # The largest c with M - c N positive semi-definite: 1 / the largest mu of N v = mu M v.
     # A direction the data leave (almost) free makes mu large and c small: missing
     # excitation can only weaken the compensation, never pass for noise; noiseless data,
     # whose M is singular along the solution, get none.
     lam, vec, inv = equilibrated(full)
-    scale = 0.0
-    if lam[0] > 0:
-        white = vec / np.sqrt(lam)
-        mu = np.linalg.eigvalsh(white.T @ (noise * np.outer(inv, inv)) @ white)[-1]
-        scale = 1.0 / mu if mu > 0 else 0.0
-    theta, excitation = guarded_solve(info - scale * noise_info, rhs - scale * noise_rhs,
-                                      prior, min_excitation)
-    return theta, excitation, scale
+    definite = lam[..., :1] > 0
+    white = vec / np.sqrt(np.where(definite, lam, 1.0))[..., None, :]
+    scaled = noise * (inv[..., :, None] * inv[..., None, :])
+    mu = np.linalg.eigvalsh(np.swapaxes(white, -1, -2) @ scaled @ white)[..., -1]
+    scale = np.where(definite[..., 0] & (mu > 0), 1.0 / np.where(mu > 0, mu, 1.0), 0.0)
+    theta, excitation = guarded_solve(info - scale[..., None, None] * noise_info,
+                                      rhs - scale[..., None] * noise_rhs, prior, min_excitation)
+    return theta, excitation, (float(scale) if scale.ndim == 0 else scale)

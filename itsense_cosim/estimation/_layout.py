@@ -60,10 +60,11 @@ class Layout:
         return phi
 
     def unpack(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(Q, p)`` from a parameter vector (extra trailing entries, such as k, ignored)."""
-        q = np.zeros((self.dim, self.dim))
-        q[self._rows, self._comps] = theta[self._cols]
-        return q, np.array(theta[self.n_q:self.n_params], dtype=float)
+        """``(Q, p)`` from a parameter vector (extra trailing entries, such as k, ignored), or
+        stacks of them from a stack ``(..., n)``."""
+        q = np.zeros(theta.shape[:-1] + (self.dim, self.dim))
+        q[..., self._rows, self._comps] = theta[..., self._cols]
+        return q, np.array(theta[..., self.n_q:self.n_params], dtype=float)
 
     def pack(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
         """The parameter vector of ``(Q, p)``; for ``"sphere"`` the mean diagonal of ``Q``."""

@@ -165,7 +165,7 @@ def geometric_residuals(layout, u, bases, rel_point, normal_noise):
     n, m = len(u), layout.n_params
     jac_h = layout.gradient_map(u)                     # h = Q u + p = jac_h theta
     phi = layout.point_row(u, jac_h)                   # S(u) + 1 = phi theta
-    unit_q = np.stack([layout.unpack(e)[0] for e in np.eye(m)])
+    unit_q = layout.unpack(np.eye(m))[0]
     # t_k . h and B_k^T Q are linear in the parameters: their matrices, applied as one
     # product each (tensordot: the equivalent einsum loops over every index, 40 times slower).
     along_by = np.einsum("nik,nim->nkm", bases, jac_h)

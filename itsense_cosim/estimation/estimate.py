@@ -151,22 +151,6 @@ class QuadricEstimate:
         s = np.einsum("...i,...i->...", u, g + self._p) - 1.0
         return self._orientation * self._frame.scale * s / (2.0 * np.linalg.norm(g, axis=-1))
 
-    def _foot(self, u: np.ndarray) -> np.ndarray:
-        """A point of the surface near ``u``: Newton steps along the gradient."""
-        for _ in range(_PROJECTION_STEPS):
-            g = self._q @ u + self._p
-            s = u @ (g + self._p) - 1.0
-            gg = g @ g
-            if gg == 0.0:
-                raise ParameterError("point: the gradient of the estimate vanishes there "
-                                     "(a centre of the quadric), no surface nearby")
-            u = u - s * g / (2.0 * gg)
-            if abs(s) <= 1e-15 * (1.0 + abs(u @ (g + self._p))):
-                return u
-        if abs(s) > 1e-9:
-            raise ParameterError("point: too far from the estimated surface to project on it")
-        return u
-
     def principal_radii(self, point=None) -> np.ndarray:
         """Principal radii of curvature (m) of the estimated surface near ``point``.
 
@@ -184,17 +168,11 @@ class QuadricEstimate:
         numpy.ndarray
             One radius in 2-D, two in 3-D.
         """
-        u = self._foot(self._internal_point("point", self.anchor if point is None else point))
-        g = self._q @ u + self._p
-        n = g / np.linalg.norm(g)
-        tangents = tangent_bases(n[None])[0]
-        # Shape operator: Hessian 2Q over |grad S| = 2|g|, projected on the tangent plane.
-        curv = np.linalg.eigvalsh(tangents.T @ self._q @ tangents) * (
-            self._orientation / np.linalg.norm(g))
-        curv = curv[np.argsort(-np.abs(curv))]
-        flat = np.abs(curv) <= _FLAT
-        radii = np.full(curv.shape, np.inf)
-        radii[~flat] = self._frame.scale / curv[~flat]
+        u = self._internal_point("point", self.anchor if point is None else point)
+        radii, failure = curvature_radii(self._q, self._p, self._orientation,
+                                         self._frame.scale, u)
+        if np.any(failure > 0):
+            raise ParameterError(_FAILURES[int(np.max(failure))])
         return radii
 
     def equivalent_radius(self, point=None) -> float:
@@ -218,3 +196,72 @@ class QuadricEstimate:
         kind = names if isinstance(names, str) else names.get(int(np.sum(semi[~flat] > 0)),
                                                               "empty")
         return QuadricShape(kind, self._frame.center + self._frame.scale * centre, vec, semi)
+
+
+_FAILURES = {1: "point: the gradient of the estimate vanishes there (a centre of the quadric), "
+                "no surface nearby",
+             2: "point: too far from the estimated surface to project on it"}
+
+
+def curvature_radii(q, p, orientation, scale, u) -> tuple[np.ndarray, np.ndarray]:
+    """Principal radii (m) near internal points ``u`` of internal quadrics ``(q, p)``, as
+    :meth:`QuadricEstimate.principal_radii`; for stacks (leading axes) of both at once.
+
+    Parameters
+    ----------
+    q, p : numpy.ndarray
+        Shapes ``(..., dim, dim)`` and ``(..., dim)``.
+    orientation : float or numpy.ndarray
+        +1 or -1 (shape ``(...)``): the sign that makes the quadric positive outside.
+    scale : float
+        Unit length of the internal frame (m).
+    u : numpy.ndarray
+        Points near the surfaces, internal coordinates, shape ``(..., dim)``.
+
+    Returns
+    -------
+    radii : numpy.ndarray
+        Shape ``(..., dim - 1)``, NaN where ``failure`` is not 0.
+    failure : numpy.ndarray
+        0, or the key in :data:`_FAILURES` of why a point has no radii (-1: not finite).
+    """
+    u, failure = _foot(q, p, u)
+    g = np.einsum("...ij,...j->...i", q, u) + p
+    norm = np.sqrt(np.einsum("...i,...i->...", g, g))
+    failure = np.where((failure == 0) & ~(np.isfinite(u).all(-1) & (norm > 0)
+                                          & np.isfinite(q).all((-2, -1))), -1, failure)
+    # Failed points get a harmless stand-in: eigvalsh would raise on NaN for the whole stack.
+    bad = failure != 0
+    dim = u.shape[-1]
+    g = np.where(bad[..., None], np.eye(dim)[0], g)
+    norm = np.where(bad, 1.0, norm)
+    q = np.where(bad[..., None, None], np.eye(dim), q)
+    tangents = tangent_bases((g / norm[..., None]).reshape(-1, dim)).reshape(
+        g.shape + (dim - 1,))
+    # Shape operator: Hessian 2Q over |grad S| = 2|g|, projected on the tangent plane.
+    curv = np.linalg.eigvalsh(np.swapaxes(tangents, -1, -2) @ q @ tangents) * (
+        orientation / norm)[..., None]
+    curv = np.take_along_axis(curv, np.argsort(-np.abs(curv), axis=-1), -1)
+    flat = np.abs(curv) <= _FLAT
+    radii = np.where(flat, np.inf, scale / np.where(flat, 1.0, curv))
+    return np.where(bad[..., None], np.nan, radii), failure
+
+
+def _foot(q, p, u):
+    """Points of the surfaces near ``u``: Newton steps along the gradient (stacks as in
+    :func:`curvature_radii`); and the failure codes."""
+    failure = np.zeros(u.shape[:-1], dtype=int)
+    active = np.ones(u.shape[:-1], dtype=bool)
+    for _ in range(_PROJECTION_STEPS):
+        g = np.einsum("...ij,...j->...i", q, u) + p
+        s = np.einsum("...i,...i->...", u, g + p) - 1.0
+        gg = np.einsum("...i,...i->...", g, g)
+        failure[active & (gg == 0.0)] = 1
+        active &= gg != 0.0
+        moved = u - (s / (2.0 * np.where(active, gg, 1.0)))[..., None] * g
+        u = np.where(active[..., None], moved, u)
+        active &= ~(np.abs(s) <= 1e-15 * (1.0 + np.abs(np.einsum("...i,...i->...", u, g + p))))
+        if not active.any():
+            return u, failure
+    failure[active & (np.abs(s) > 1e-9)] = 2
+    return u, failure

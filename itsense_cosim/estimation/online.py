@@ -46,7 +46,7 @@ from ._bias import NoiseTerms, compensated_solve
 from ._frame import Frame
 from ._layout import Layout, check_options, tangent_bases
 from ._solve import guarded_solve
-from .estimate import QuadricEstimate
+from .estimate import QuadricEstimate, curvature_radii
 from .steps import projection_step, rls_step
 
 __all__ = ["METHODS", "QuadricEstimator", "UpdateStatus"]
@@ -142,7 +142,7 @@ class QuadricEstimator:
         self.reset()
 
     def reset(self) -> None:
-        """Forget every measurement and the estimation frame."""
+        """Forget every measurement, the estimation frame and the records."""
         n = self.layout.n_params
         self._frame = None
         self._theta = np.zeros(n + (self.method == "paper"))
@@ -161,6 +161,8 @@ class QuadricEstimator:
         self.n_samples = 0
         self.counts = {status: 0 for status in UpdateStatus}
         self.last_status = None
+        self._records = []
+        self._recorded = np.empty(0)
 
     # -- data ---------------------------------------------------------------------------
 
@@ -330,15 +332,27 @@ class QuadricEstimator:
         if self._frame is None:
             raise ITSenseError("QuadricEstimator: no measurement accepted yet")
         if compensated not in self._cache:
-            if compensated:
-                noise_info, noise_rhs = self._noise.expected(self._rhs / self._w_point**2)
-                self._cache[True] = compensated_solve(
-                    self._info, self._rhs, self._w_point**2 * self.n_samples, noise_info,
-                    noise_rhs, self._prior, self.min_excitation)
-            else:
-                self._cache[False] = (*guarded_solve(self._info, self._rhs, self._prior,
-                                                     self.min_excitation), None)
+            self._cache[compensated] = self._solve(self._info, self._rhs, self.n_samples,
+                                                   self._noise.sums if compensated else None)
         return self._cache[compensated]
+
+    def _solve(self, info, rhs, count, sums):
+        """:meth:`_solution` of the normal equations ``info``, ``rhs`` of ``count`` contacts
+        whose noise sums are ``sums`` (None: not compensated), or of stacks of them."""
+        if sums is None:
+            return (*guarded_solve(info, rhs, self._prior, self.min_excitation), None)
+        noise_info, noise_rhs = self._noise.expected(rhs / self._w_point**2, sums)
+        return compensated_solve(info, rhs, self._w_point**2 * np.asarray(count, dtype=float),
+                                 noise_info, noise_rhs, self._prior, self.min_excitation)
+
+    def _reading(self):
+        """How :meth:`estimate` reads the state: None, the stepped parameters; False or
+        True, :meth:`_solution` without or with compensation."""
+        if self.method == "bias_compensated":
+            return True
+        if self.method == "lsq" or (self.method == "rls" and self._cov is None):
+            return False
+        return None
 
     @property
     def excitation(self) -> float:
@@ -388,11 +402,10 @@ class QuadricEstimator:
         ITSenseError
             Before the first accepted measurement (check :attr:`n_samples`).
         """
-        if self.method == "bias_compensated":
-            return self._make(*self._solution(True)[:2])
-        if self.method == "lsq" or (self.method == "rls" and self._cov is None):
-            return self.fit()
-        return self._make(self._theta, self.excitation)
+        reading = self._reading()
+        if reading is None:
+            return self._make(self._theta, self.excitation)
+        return self._make(*self._solution(reading)[:2])
 
     def fit(self) -> QuadricEstimate:
         """Batch least squares over everything accepted so far (whatever the method),
@@ -418,3 +431,64 @@ class QuadricEstimator:
         """Radius (m) of the most curved direction at ``point`` (default: the last accepted
         point); see :meth:`QuadricEstimate.equivalent_radius`."""
         return self.estimate().equivalent_radius(point)
+
+    # -- records ------------------------------------------------------------------------
+
+    def record(self) -> None:
+        """Keep the current estimate for :meth:`recorded_radii`.
+
+        Only what it is read from is copied (a few small arrays); the records are solved
+        together when their radii are asked for, at a fraction of the cost of solving each
+        one here.
+        """
+        if self._frame is None:
+            self._records.append(None)
+            return
+        reading = self._reading()
+        if reading is None:
+            state = self._theta[:self.layout.n_params].copy()
+        else:
+            sums = tuple(np.copy(a) for a in self._noise.sums) if reading else None
+            state = (self._info.copy(), self._rhs.copy(), self.n_samples, sums)
+        self._records.append((reading, state, self._orient.copy(), self._last.copy()))
+
+    def recorded_radii(self) -> np.ndarray:
+        """Equivalent radius (m) of the estimate at each :meth:`record`, at the point last
+        accepted before it.
+
+        As :meth:`equivalent_radius` then, but NaN where that raises (no measurement accepted
+        yet, no surface near the point) or the surface is flat there. Records not solved by
+        an earlier call are solved together.
+        """
+        pending = self._records[len(self._recorded):]
+        if pending:
+            self._recorded = np.concatenate([self._recorded, self._radii(pending)])
+        return self._recorded.copy()
+
+    def _radii(self, records) -> np.ndarray:
+        """The radii of :meth:`recorded_radii` for ``records``, solved as stacks."""
+        radii = np.full(len(records), np.nan)
+        kept = [k for k, r in enumerate(records) if r is not None]
+        if not kept:
+            return radii
+        theta = np.empty((len(kept), self.layout.n_params))
+        for reading in (None, False, True):
+            rows = [i for i, k in enumerate(kept) if records[k][0] is reading]
+            if not rows:
+                continue
+            states = [records[kept[i]][1] for i in rows]
+            if reading is None:
+                theta[rows] = states
+                continue
+            info, rhs, count = (np.array([state[j] for state in states]) for j in range(3))
+            sums = (tuple(np.array([state[3][j] for state in states]) for j in range(3))
+                    if reading else None)
+            theta[rows] = self._solve(info, rhs, count, sums)[0]
+        orient = np.array([records[k][2] for k in kept])
+        anchor = np.array([records[k][3] for k in kept])
+        orientation = np.where(np.einsum("kp,kp->k", orient, theta) >= 0, 1.0, -1.0)
+        q, p = self.layout.unpack(theta)
+        found = curvature_radii(q, p, orientation, self._frame.scale,
+                                self._frame.to_internal(anchor))[0][:, 0]
+        radii[kept] = np.where(np.isfinite(found), np.abs(found), np.nan)
+        return radii

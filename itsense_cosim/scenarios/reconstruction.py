@@ -85,7 +85,8 @@ class Reconstruction:
                            for m in self.methods}
         obj = scenario.values["object"]
         self.true_radius = obj.get("radius") if obj["kind"] in ("cylinder", "sphere") else None
-        self._points, self._normals, self._times = [], [], []
+        self._fitted = np.empty((0, 2, dim))  # points and normals as fitted; capacity doubles
+        self._count = 0
         self._means = ContactMeans(dim, self.average)
         self._records = []
         self._index = None
@@ -126,7 +127,7 @@ class Reconstruction:
         points, normals, ends = self._means.add(points, normals, times[use])
         if not len(points):
             return
-        done = len(self._points)
+        done = self._count
         cuts = [k - done for k in range(done + self.record_every
                                         - done % self.record_every, done + len(points) + 1,
                                         self.record_every)]
@@ -136,34 +137,41 @@ class Reconstruction:
                 for est in self.estimators.values():
                     est.update_many(points[start:stop], normals[start:stop])
             if stop in cuts:
-                for method, est in self.estimators.items():
-                    self._records.append((done + stop, ends[stop - 1], method, _radius(est)))
+                for est in self.estimators.values():
+                    est.record()
+                self._records.append((done + stop, ends[stop - 1]))
             start = stop
-        self._points.extend(points)
-        self._normals.extend(normals)
-        self._times.extend(ends)
+        self._count += len(points)
+        if self._count > len(self._fitted):
+            grown = np.empty((max(self._count, 2 * len(self._fitted)), 2, self.dim))
+            grown[:done] = self._fitted[:done]
+            self._fitted = grown
+        self._fitted[done:self._count] = np.stack([points, normals], axis=1)
 
     def contacts(self, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
         """``(points, normals)`` the estimators have been given from update ``start`` on,
         shapes ``(M, dim)``: the contacts as fitted (corrected, averaged)."""
-        dim = self.dim
-        return (np.reshape(self._points[start:], (-1, dim)),
-                np.reshape(self._normals[start:], (-1, dim)))
+        fitted = self._fitted[:self._count][start:]
+        return fitted[:, 0].copy(), fitted[:, 1].copy()
 
     def history(self) -> pd.DataFrame:
         """Estimated radius (m) against exploration step for each method."""
-        return pd.DataFrame(self._records, columns=["step", "time", "method", "radius"])
+        radii = np.stack([est.recorded_radii() for est in self.estimators.values()], axis=-1)
+        rows = [(step, time, method, radius)
+                for (step, time), row in zip(self._records, radii.tolist(), strict=True)
+                for method, radius in zip(self.estimators, row, strict=True)]
+        return pd.DataFrame(rows, columns=["step", "time", "method", "radius"])
 
     def summary(self) -> dict:
         """``estimated_radius_m`` and ``radius_error_m`` of the scenario's method, the time
         it took to converge within :data:`CONVERGED_WITHIN` for good, and every method's and
         batch fit's radius and error."""
         out = {"estimator_method": self.primary, "estimator_shape": self.shape,
-               "contacts_used": len(self._points), "contacts_averaged": self.average,
+               "contacts_used": self._count, "contacts_averaged": self.average,
                "true_radius_m": self.true_radius}
         radii = {m: _radius(est) for m, est in self.estimators.items()}
-        if len(self._points) >= 3:
-            pts, nrm = np.asarray(self._points), np.asarray(self._normals)
+        if self._count >= 3:
+            pts, nrm = self.contacts()
             for method in ("lsq", "geometric"):
                 fit = fit_quadric(pts, nrm, method, shape=self.shape)
                 radii[f"batch_{method}"] = _radius(fit) if fit.determined else math.nan
