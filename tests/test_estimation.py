@@ -377,6 +377,25 @@ def test_batch_update_equals_one_measurement_at_a_time(method):
         many.update_many(np.zeros((3, dim + 1)), np.zeros((3, dim + 1)))
 
 
+def test_repeated_points_settled_as_one_at_a_time():
+    """Compared with update() one measurement at a time, which applies the definition
+    (within min_spacing of the previous accepted point): a random walk on a grid of 0.6
+    min_spacing, where a point far from its predecessor may still be near the last accepted
+    one and a point near its predecessor far from it, with NaN among the points."""
+    rng = np.random.default_rng(2)
+    spacing = 1e-3
+    pts = 0.05 + np.cumsum(rng.integers(-2, 3, size=(400, 2)) * 0.6 * spacing, axis=0)
+    pts[rng.choice(400, 20, replace=False)] = np.nan
+    nrm = np.tile([0.0, 1.0], (400, 1))
+    one = QuadricEstimator(2, "lsq", min_spacing=spacing)
+    want = [one.update(c, n) for c, n in zip(pts, nrm, strict=True)]
+    many = QuadricEstimator(2, "lsq", min_spacing=spacing)
+    got = many.update_many(pts[:150], nrm[:150]) + many.update_many(pts[150:], nrm[150:])
+    assert got == want
+    assert 50 < want.count(UpdateStatus.REPEATED) < 300
+    np.testing.assert_allclose(many.estimate().p, one.estimate().p, rtol=1e-9)
+
+
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("name,shape", [("circle", "sphere"), ("ellipse", "general"),
                                         ("ellipsoid", "general")])
@@ -384,7 +403,8 @@ def test_recorded_radii_equal_the_radius_read_at_each_record(method, name, shape
     """Compared with equivalent_radius() read one record at a time when each was made (NaN
     where it raises or is not finite): the records solved together, one before the first
     measurement, some while the data are too few (rls before its start), a repeated record
-    with no measurement in between, and a reset."""
+    with no measurement in between, and a reset; and the same records made by one
+    update_many(record_at=...) over the whole batch."""
     _, pts, nrm, dim = _case(name, n=120)
     rng = np.random.default_rng(4)
     pts = pts + rng.normal(scale=1e-4, size=pts.shape)
@@ -404,8 +424,16 @@ def test_recorded_radii_equal_the_radius_read_at_each_record(method, name, shape
     np.testing.assert_allclose(got, want, rtol=1e-9)
     assert np.isnan(got[0]) and np.isfinite(got[-1])
     np.testing.assert_array_equal(est.recorded_radii(), got)  # solved once, kept
+    # The same records made by one update_many over the whole batch.
+    whole = QuadricEstimator(dim, method, shape=shape)
+    whole.update_many(pts, nrm, record_at=bounds)
+    np.testing.assert_allclose(whole.recorded_radii(), got, rtol=1e-12)
+    assert whole.counts == est.counts
     est.reset()
     assert est.recorded_radii().size == 0
+    for bad in ([3, 2], [-1], [len(pts) + 1]):
+        with pytest.raises(ParameterError, match="record_at"):
+            est.update_many(pts, nrm, record_at=bad)
 
 
 @pytest.mark.parametrize("name,shape", [("ellipse", "general"), ("circle", "sphere"),

@@ -185,21 +185,25 @@ class QuadricEstimator:
         codes = np.where(ok, _CODE[UpdateStatus.OK],
                          np.where(finite, _CODE[UpdateStatus.ZERO_NORMAL],
                                   _CODE[UpdateStatus.NOT_FINITE]))
-        # Repeated: within min_spacing of the previous accepted point. Where a candidate is
-        # within reach of its predecessor, which one was accepted before it depends on the
-        # order, so those are settled one by one.
+        # Repeated: within min_spacing of the previous accepted point. A candidate farther
+        # than that from the one before it is accepted when that one was, so only from a
+        # candidate close to its predecessor on is the previous accepted point followed one
+        # by one, up to the next accepted candidate.
         index = np.flatnonzero(ok)
-        if index.size:
-            previous = c[index[:-1]] if self._last is None else np.vstack(
-                [self._last, c[index[:-1]]])
-            later = index[index.size - len(previous):]
-            if np.any(np.sum((c[later] - previous) ** 2, axis=1) <= self.min_spacing**2):
-                last = self._last
-                for k in index:
-                    if last is not None and np.sum((c[k] - last) ** 2) <= self.min_spacing**2:
-                        codes[k] = _CODE[UpdateStatus.REPEATED]
-                    else:
-                        last = c[k]
+        near = self.min_spacing**2
+        steps = np.diff(c[index], axis=0)
+        gaps = np.einsum("ij,ij->i", steps, steps)
+        first = np.inf if self._last is None or not index.size else np.sum(
+            (c[index[0]] - self._last) ** 2)
+        settled = 0
+        for j in np.flatnonzero(np.r_[first, gaps] <= near):
+            if j < settled:
+                continue
+            last = c[index[j - 1]] if j else self._last
+            while j < index.size and np.sum((c[index[j]] - last) ** 2) <= near:
+                codes[index[j]] = _CODE[UpdateStatus.REPEATED]
+                j += 1
+            settled = j + 1
         return c, n, codes
 
     def update(self, point, normal) -> UpdateStatus:
@@ -229,7 +233,7 @@ class QuadricEstimator:
         self.counts[status] += 1
         return status
 
-    def update_many(self, points, normals) -> list:
+    def update_many(self, points, normals, *, record_at=()) -> list:
         """Add measurements in order, as :meth:`update` one after the other would, with the
         rows of the whole batch built and summed at once.
 
@@ -237,6 +241,10 @@ class QuadricEstimator:
         ----------
         points, normals : array_like
             Shapes ``(N, dim)``: contact points (m) and outward normals.
+        record_at : sequence of int, optional
+            Ascending positions ``k`` in the batch, ``0 <= k <= N``: the estimate after its
+            first ``k`` measurements is kept as by :meth:`record` (a history of estimates
+            along a batch checks and builds the rows once, not once per record).
 
         Returns
         -------
@@ -248,13 +256,16 @@ class QuadricEstimator:
             raise ParameterError(f"points, normals: expected two arrays of shape (N, "
                                  f"{self.dim}), got {np.shape(points)} and "
                                  f"{np.shape(normals)}")
+        record_at = np.asarray(record_at, dtype=int).ravel()
+        if np.any(record_at < 0) or np.any(record_at > len(codes)) or np.any(
+                np.diff(record_at) < 0):
+            raise ParameterError(f"record_at: expected ascending positions from 0 to "
+                                 f"{len(codes)}, got {record_at.tolist()}")
         use = np.flatnonzero(codes == _CODE[UpdateStatus.OK])
-        if use.size:
-            first = self.n_samples
-            self._accept(c[use], n[use])
-            # Until dim * n_samples reaches the parameter count the data cannot determine them.
-            short = max(0, -(-self.layout.n_params // self.dim) - 1 - first)
-            codes[use[:short]] = _CODE[UpdateStatus.UNDERDETERMINED]
+        # Until dim * n_samples reaches the parameter count the data cannot determine them.
+        short = max(0, -(-self.layout.n_params // self.dim) - 1 - self.n_samples)
+        self._accept(c[use], n[use], np.searchsorted(use, record_at))
+        codes[use[:short]] = _CODE[UpdateStatus.UNDERDETERMINED]
         for code, count in enumerate(np.bincount(codes, minlength=len(_STATUSES))):
             self.counts[_STATUSES[code]] += int(count)
         status = [_STATUSES[code] for code in codes.tolist()]
@@ -262,10 +273,23 @@ class QuadricEstimator:
             self.last_status = status[-1]
         return status
 
-    def _accept(self, c, n):
-        """Accepted measurements ``c``, unit normals ``n`` (shapes ``(N, dim)``)."""
-        if self._frame is None:
+    def _accept(self, c, n, cuts):
+        """Accepted measurements ``c``, unit normals ``n`` (shapes ``(N, dim)``), recording
+        the estimate after the first ``k`` of them for each ``k`` of ``cuts``."""
+        if len(c) and self._frame is None:
             self._start(c[0], n[0])
+        rows = self._rows(c, n) if len(c) else None
+        start = 0
+        for k, stop in enumerate([*cuts, len(c)]):
+            if stop > start:
+                self._add(c[start:stop], n[start:stop], *(r[start:stop] for r in rows))
+                start = stop
+            if k < len(cuts):
+                self.record()
+
+    def _rows(self, c, n):
+        """``(rows, along, steps)`` of accepted measurements: the weighted point and tangent
+        rows, ``n^T J(u)``, and the rows of the projection step (eq. 9's for ``"paper"``)."""
         layout, wp, wn = self.layout, self._w_point, self._w_normal
         u = (c - self._frame.center) / self.length_scale
         jac = layout.gradient_map(u)                       # J(u), (N, dim, n_params)
@@ -273,9 +297,18 @@ class QuadricEstimator:
         # Point row and dim - 1 tangent rows t . (Q u + p) = 0, weighted by the noise.
         tangent = np.einsum("ndk,ndp->nkp", tangent_bases(n), jac)
         rows = np.concatenate([wp * phi[:, None], wn * tangent], axis=1)
+        along = np.einsum("nd,ndp->np", n, jac)
+        if self.method != "paper":
+            return rows, along, rows
+        return rows, along, np.concatenate(
+            [np.concatenate([phi[:, None], np.zeros((len(c), 1, 1))], axis=2),
+             np.concatenate([jac, n[:, :, None]], axis=2)], axis=1)
+
+    def _add(self, c, n, rows, along, steps):
+        """Accepted measurements in order, with their :meth:`_rows`."""
+        wp = self._w_point
         self._info += np.einsum("nkp,nkq->pq", rows, rows)
         self._rhs += wp * rows[:, 0].sum(axis=0)
-        along = np.einsum("nd,ndp->np", n, jac)
         self._orient += along.sum(axis=0)
         if self._noise is not None:
             self._noise.add(along, n)
@@ -284,12 +317,9 @@ class QuadricEstimator:
         self._last = c[-1].copy()
         self._cache = {}
         if self.method == "paper":
-            paper_rows = np.concatenate(
-                [np.concatenate([phi[:, None], np.zeros((len(c), 1, 1))], axis=2),
-                 np.concatenate([jac, n[:, :, None]], axis=2)], axis=1)
-            self._theta = projection_step(self._theta, paper_rows, self._paper_targets, 2.0)
+            self._theta = projection_step(self._theta, steps, self._paper_targets, 2.0)
         elif self.method == "gradient":
-            self._theta = projection_step(self._theta, rows, self._targets, self.mu)
+            self._theta = projection_step(self._theta, steps, self._targets, self.mu)
         elif self.method == "rls":
             k = 0
             while self._cov is None and k < len(rows):
@@ -441,7 +471,7 @@ class QuadricEstimator:
         together when their radii are asked for, at a fraction of the cost of solving each
         one here.
         """
-        if self._frame is None:
+        if not self.n_samples:
             self._records.append(None)
             return
         reading = self._reading()

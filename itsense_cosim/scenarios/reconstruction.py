@@ -43,6 +43,8 @@ class ContactMeans:
     def add(self, points, normals, times):
         """``(points, normals, times)`` of the runs completed by these contacts, shapes
         ``(M, dim)``, ``(M, dim)`` and ``(M,)`` (the time of each run's last contact)."""
+        if self.size == 1:
+            return points, normals, times  # a run of one is its own mean, nothing pending
         points, normals, times = (np.concatenate([old, new]) for old, new in
                                   zip(self._pending, (points, normals, times), strict=True))
         whole = len(points) // self.size * self.size
@@ -99,30 +101,30 @@ class Reconstruction:
                    contact_stiffness=values["contact_stiffness"])
 
     def _columns(self, columns):
+        """Where the rows hold validity, phase, contact point, normal and normal force."""
         if self._index is None:
             where = {name: i for i, (name, _, _) in enumerate(columns)}
-            keys = ["contact_valid", "phase"]
+            self._index = {key: where[key] for key in ("contact_valid", "phase")}
+            self._index["sensed"] = [where[f"sensed_{kind}_{a}"] for kind in
+                                     ("contact_point", "normal") for a in self._axes]
             if self.contact_stiffness is not None:
-                keys.append("sensed_normal_force")
-            keys += [f"sensed_contact_point_{a}" for a in self._axes]
-            keys += [f"sensed_normal_{a}" for a in self._axes]
-            self._index = {k: where[k] for k in keys}
+                self._index["sensed"].append(where["sensed_normal_force"])
         return self._index
 
     def update(self, rows: np.ndarray, columns, times: np.ndarray) -> None:
         """Feed the valid contacts among ``rows`` (one per control period) at ``times`` (s),
-        each run of ``estimator.average`` consecutive ones as their mean, in order: the
-        estimators take them a record interval at a time (:meth:`QuadricEstimator.update_many`)
-        and the estimate is recorded every ``estimator.record_every`` updates."""
+        each run of ``estimator.average`` consecutive ones as their mean, in order, to the
+        estimators (:meth:`QuadricEstimator.update_many`), recording the estimate every
+        ``estimator.record_every`` updates."""
         ix = self._columns(columns)
-        use = (rows[:, ix["contact_valid"]] > 0.5) & (rows[:, ix["phase"]] >= 1)
-        points = rows[use][:, [ix[f"sensed_contact_point_{a}"] for a in self._axes]]
-        normals = -rows[use][:, [ix[f"sensed_normal_{a}"] for a in self._axes]]
+        use = np.flatnonzero((rows[:, ix["contact_valid"]] > 0.5) & (rows[:, ix["phase"]] >= 1))
+        sensed = rows[np.ix_(use, ix["sensed"])]
+        points, normals = sensed[:, :self.dim], -sensed[:, self.dim:2 * self.dim]
         if self.contact_stiffness is not None:
             # IT sensing locates the contact on the undeformed fingertip, which sinks into the
             # object by the pad's static Hunt-Crossley depth (f_n / k)^(2/3) (0.1 mm at 1 N
             # here): the object's surface lies that far out along its normal.
-            force = np.maximum(rows[use][:, ix["sensed_normal_force"]], 0.0)
+            force = np.maximum(sensed[:, -1], 0.0)
             points = points + (force / self.contact_stiffness)[:, None] ** (2.0 / 3.0) * normals
         points, normals, ends = self._means.add(points, normals, times[use])
         if not len(points):
@@ -131,16 +133,9 @@ class Reconstruction:
         cuts = [k - done for k in range(done + self.record_every
                                         - done % self.record_every, done + len(points) + 1,
                                         self.record_every)]
-        start = 0
-        for stop in [*cuts, len(points)]:
-            if stop > start:
-                for est in self.estimators.values():
-                    est.update_many(points[start:stop], normals[start:stop])
-            if stop in cuts:
-                for est in self.estimators.values():
-                    est.record()
-                self._records.append((done + stop, ends[stop - 1]))
-            start = stop
+        for est in self.estimators.values():
+            est.update_many(points, normals, record_at=cuts)
+        self._records.extend((done + stop, ends[stop - 1]) for stop in cuts)
         self._count += len(points)
         if self._count > len(self._fitted):
             grown = np.empty((max(self._count, 2 * len(self._fitted)), 2, self.dim))
