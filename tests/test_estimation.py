@@ -10,6 +10,7 @@ from itsense_cosim.estimation import (
     QuadricEstimator,
     UpdateStatus,
     fit_quadric,
+    fit_quadrics,
     projection_step,
     rls_step,
 )
@@ -339,6 +340,25 @@ def test_as_surface_matches_data():
 def test_constructor_errors_name_the_argument(kwargs, name):
     with pytest.raises(ParameterError, match=name):
         QuadricEstimator(**kwargs)
+
+
+def test_fits_of_several_methods_equal_each_fit_alone():
+    """fit_quadrics() against fit_quadric() called for each method on its own (each checked
+    against the geometry's surfaces above): the same Q, p, excitation and radius, whatever
+    else shares the rows; a bad method named as fit_quadric names it."""
+    _, pts, nrm, _ = _case("ellipsoid")
+    pts = pts + np.random.default_rng(6).normal(scale=1e-4, size=pts.shape)
+    fits = fit_quadrics(pts, nrm, ("geometric", "paper", "lsq"), length_scale=0.03)
+    assert list(fits) == ["geometric", "paper", "lsq"]
+    for method, fit in fits.items():
+        alone = fit_quadric(pts, nrm, method, length_scale=0.03)
+        np.testing.assert_array_equal(fit.Q, alone.Q)
+        np.testing.assert_array_equal(fit.p, alone.p)
+        assert fit.excitation == alone.excitation
+        assert fit.equivalent_radius() == alone.equivalent_radius()
+    for methods, name in ((("lsq", "rls"), "method: expected one of"), ((), "methods")):
+        with pytest.raises(ParameterError, match=name):
+            fit_quadrics(pts, nrm, methods)
 
 
 @pytest.mark.parametrize("args, kwargs, name", [

@@ -26,7 +26,7 @@ from ._layout import Layout, check_options, tangent_bases
 from ._solve import guarded_solve
 from .estimate import QuadricEstimate
 
-__all__ = ["FIT_METHODS", "fit_quadric"]
+__all__ = ["FIT_METHODS", "fit_quadric", "fit_quadrics"]
 
 FIT_METHODS = ("paper", "lsq", "geometric")
 
@@ -70,6 +70,32 @@ def fit_quadric(points, normals, method: str = "geometric", *, shape: str = "gen
         ``determined`` is False when the data do not fix every parameter (too few or
         clustered points); nothing is raised for that.
     """
+    return fit_quadrics(points, normals, (method,), shape=shape, length_scale=length_scale,
+                        point_noise=point_noise, normal_noise=normal_noise,
+                        min_excitation=min_excitation)[method]
+
+
+def fit_quadrics(points, normals, methods=FIT_METHODS, *, shape: str = "general",
+                 length_scale: float | None = None, point_noise: float = 1e-4,
+                 normal_noise: float = 0.005, min_excitation: float = 1e-10) -> dict:
+    """:func:`fit_quadric` by several methods on the same contacts, which share the checks,
+    the estimation frame, the rows and (``"lsq"`` and ``"geometric"``) the least-squares
+    solution.
+
+    Parameters
+    ----------
+    points, normals : array_like
+        As :func:`fit_quadric`.
+    methods : sequence of str
+        Some of :data:`FIT_METHODS`.
+    shape, length_scale, point_noise, normal_noise, min_excitation
+        As :func:`fit_quadric`.
+
+    Returns
+    -------
+    dict
+        The :class:`QuadricEstimate` of each method.
+    """
     pts = finite_array("points", points, (None, None))
     dim = pts.shape[1]
     nrm = finite_array("normals", normals, (pts.shape[0], dim))
@@ -81,8 +107,12 @@ def fit_quadric(points, normals, method: str = "geometric", *, shape: str = "gen
     nrm = nrm / size[:, None]
     if length_scale is None:
         length_scale = max(float(np.sqrt(np.mean(np.sum((pts - pts.mean(0))**2, 1)))), 1e-6)
-    scale, point_noise, normal_noise = check_options(
-        dim, method, FIT_METHODS, shape, length_scale, point_noise, normal_noise)
+    methods = tuple(methods)
+    if not methods:
+        raise ParameterError(f"methods: expected some of {', '.join(FIT_METHODS)}, got none")
+    for method in methods:
+        scale, point_noise, normal_noise = check_options(
+            dim, method, FIT_METHODS, shape, length_scale, point_noise, normal_noise)
     layout = Layout(dim, shape)
     frame = Frame.from_contact(pts[0], nrm[0], scale)
     u = frame.to_internal(pts)
@@ -92,7 +122,13 @@ def fit_quadric(points, normals, method: str = "geometric", *, shape: str = "gen
     orient = np.einsum("nij,ni->j", jac, nrm)
     rel_point = point_noise / scale
 
-    if method == "paper":
+    def estimate(theta, excitation):
+        return QuadricEstimate(layout, frame, theta, float(np.sign(orient @ theta)),
+                               excitation=excitation, determined=excitation >= min_excitation,
+                               n_samples=len(pts), anchor=pts[-1])
+
+    fits = {}
+    if "paper" in methods:
         rows = np.concatenate([np.append(phi, np.zeros((len(u), 1)), 1)[:, None, :],
                                np.concatenate([jac, nrm[:, :, None]], 2)], 1)
         y = np.zeros(rows.shape[1])
@@ -100,19 +136,20 @@ def fit_quadric(points, normals, method: str = "geometric", *, shape: str = "gen
         theta, excitation = guarded_solve(np.einsum("nri,nrj->ij", rows, rows),
                                           np.einsum("nri,r->i", rows, y),
                                           np.append(prior, 0.5), min_excitation)
-        theta = theta[:-1]
-    else:
+        fits["paper"] = estimate(theta[:-1], excitation)
+    if "lsq" in methods or "geometric" in methods:
         bases = tangent_bases(nrm)
         tangent_rows = np.einsum("nik,nij->nkj", bases, jac)
         # |Q c + p| taken as 1 at every sample: exact for circles and spheres.
         wp, wt = 1.0 / (2.0 * rel_point) ** 2, 1.0 / normal_noise**2
         info = wp * phi.T @ phi + wt * np.einsum("nki,nkj->ij", tangent_rows, tangent_rows)
         theta, excitation = guarded_solve(info, wp * phi.sum(0), prior, min_excitation)
-        if method == "geometric" and excitation >= min_excitation:
-            theta = _refine(layout, u, bases, theta, rel_point, normal_noise)
-    return QuadricEstimate(layout, frame, theta, float(np.sign(orient @ theta)),
-                           excitation=excitation, determined=excitation >= min_excitation,
-                           n_samples=len(pts), anchor=pts[-1])
+        fits["lsq"] = estimate(theta, excitation)
+        if "geometric" in methods:
+            if excitation >= min_excitation:
+                theta = _refine(layout, u, bases, theta, rel_point, normal_noise)
+            fits["geometric"] = estimate(theta, excitation)
+    return {method: fits[method] for method in methods}
 
 
 def _refine(layout, u, bases, theta, rel_point, normal_noise):

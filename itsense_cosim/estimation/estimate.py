@@ -249,19 +249,27 @@ def curvature_radii(q, p, orientation, scale, u) -> tuple[np.ndarray, np.ndarray
 
 def _foot(q, p, u):
     """Points of the surfaces near ``u``: Newton steps along the gradient (stacks as in
-    :func:`curvature_radii`); and the failure codes."""
-    failure = np.zeros(u.shape[:-1], dtype=int)
-    active = np.ones(u.shape[:-1], dtype=bool)
+    :func:`curvature_radii`); and the failure codes. Each step works on the points not yet
+    settled only: one that never converges would otherwise cost every step for all."""
+    lead, dim = u.shape[:-1], u.shape[-1]
+    q = np.broadcast_to(q, lead + (dim, dim)).reshape(-1, dim, dim)
+    p = np.broadcast_to(p, lead + (dim,)).reshape(-1, dim)
+    u = np.array(u, dtype=float).reshape(-1, dim)
+    failure = np.zeros(len(u), dtype=int)
+    todo = np.arange(len(u))
     for _ in range(_PROJECTION_STEPS):
-        g = np.einsum("...ij,...j->...i", q, u) + p
-        s = np.einsum("...i,...i->...", u, g + p) - 1.0
-        gg = np.einsum("...i,...i->...", g, g)
-        failure[active & (gg == 0.0)] = 1
-        active &= gg != 0.0
-        moved = u - (s / (2.0 * np.where(active, gg, 1.0)))[..., None] * g
-        u = np.where(active[..., None], moved, u)
-        active &= ~(np.abs(s) <= 1e-15 * (1.0 + np.abs(np.einsum("...i,...i->...", u, g + p))))
-        if not active.any():
-            return u, failure
-    failure[active & (np.abs(s) > 1e-9)] = 2
-    return u, failure
+        qt, pt, ut = q[todo], p[todo], u[todo]
+        g = np.einsum("kij,kj->ki", qt, ut) + pt
+        s = np.einsum("ki,ki->k", ut, g + pt) - 1.0
+        gg = np.einsum("ki,ki->k", g, g)
+        failure[todo[gg == 0.0]] = 1
+        ut = ut - (s / (2.0 * np.where(gg == 0.0, 1.0, gg)))[:, None] * g  # g = 0: stays
+        u[todo] = ut
+        going = (gg != 0.0) & ~(np.abs(s) <= 1e-15 * (1.0 + np.abs(
+            np.einsum("ki,ki->k", ut, g + pt))))
+        todo, s = todo[going], s[going]
+        if not todo.size:
+            break
+    else:
+        failure[todo[np.abs(s) > 1e-9]] = 2
+    return u.reshape(lead + (dim,)), failure.reshape(lead)

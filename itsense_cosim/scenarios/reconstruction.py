@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import ITSenseError, ScenarioError
-from ..estimation import METHODS, QuadricEstimator, fit_quadric
+from ..estimation import METHODS, QuadricEstimator, fit_quadrics
 
 __all__ = ["Reconstruction", "ContactMeans", "CONVERGED_WITHIN"]
 
@@ -166,9 +166,8 @@ class Reconstruction:
                "true_radius_m": self.true_radius}
         radii = {m: _radius(est) for m, est in self.estimators.items()}
         if self._count >= 3:
-            pts, nrm = self.contacts()
-            for method in ("lsq", "geometric"):
-                fit = fit_quadric(pts, nrm, method, shape=self.shape)
+            for method, fit in fit_quadrics(*self.contacts(), ("lsq", "geometric"),
+                                            shape=self.shape).items():
                 radii[f"batch_{method}"] = _radius(fit) if fit.determined else math.nan
         out["estimated_radius_m"] = radii.get(self.primary, math.nan)
         if self.dim == 3:
@@ -182,17 +181,15 @@ class Reconstruction:
         return out
 
     def _converged_time(self):
-        hist = self.history()
-        ours = hist[hist["method"] == self.primary]
-        if ours.empty:
+        radius = self.estimators[self.primary].recorded_radii()
+        if not radius.size:
             return math.nan
-        bad = np.abs(ours["radius"].to_numpy() - self.true_radius) > CONVERGED_WITHIN
-        bad |= ~np.isfinite(ours["radius"].to_numpy())
+        bad = ~(np.abs(radius - self.true_radius) <= CONVERGED_WITHIN)  # NaN counts as bad
         if bad[-1]:
             return math.nan
         last_bad = np.flatnonzero(bad)
         first_good = last_bad[-1] + 1 if last_bad.size else 0
-        return float(ours["time"].iloc[first_good])
+        return float(self._records[first_good][1])
 
 
 def _principal_radii(estimate) -> list:
