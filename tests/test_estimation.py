@@ -464,15 +464,15 @@ def test_geometric_fit_jacobian_matches_finite_differences(name, shape):
     from scipy.optimize._numdiff import approx_derivative
 
     from itsense_cosim.estimation._frame import Frame
-    from itsense_cosim.estimation._layout import Layout, tangent_bases
-    from itsense_cosim.estimation.batch import geometric_residuals
+    from itsense_cosim.estimation._layout import Layout
+    from itsense_cosim.estimation.batch import contact_rows, geometric_residuals
 
     _, pts, nrm, dim = _case(name, n=40)
     rng = np.random.default_rng(5)
     pts = pts + rng.normal(scale=2e-4, size=pts.shape)
     frame = Frame.from_contact(pts[0], nrm[0], 0.03)
     layout = Layout(dim, shape)
-    evaluate = geometric_residuals(layout, frame.to_internal(pts), tangent_bases(nrm),
+    evaluate = geometric_residuals(layout, contact_rows(layout, frame.to_internal(pts), nrm),
                                    1e-4 / 0.03, 0.005)
     theta = layout.pack(np.eye(dim) + 0.1 * rng.normal(size=(dim, dim)) * (shape == "general"),
                         rng.normal(size=dim))
@@ -494,8 +494,8 @@ def test_geometric_fit_equals_scipy_least_squares(name, shape):
     from scipy.optimize import least_squares
 
     from itsense_cosim.estimation._frame import Frame
-    from itsense_cosim.estimation._layout import Layout, tangent_bases
-    from itsense_cosim.estimation.batch import geometric_residuals
+    from itsense_cosim.estimation._layout import Layout
+    from itsense_cosim.estimation.batch import contact_rows, geometric_residuals
 
     _, pts, nrm, dim = _case(name, n=300)
     rng = np.random.default_rng(8)
@@ -505,8 +505,8 @@ def test_geometric_fit_equals_scipy_least_squares(name, shape):
     got = fit_quadric(pts, nrm, "geometric", shape=shape, length_scale=0.02)
     start = fit_quadric(pts, nrm, "lsq", shape=shape, length_scale=0.02)
     layout = Layout(dim, shape)
-    evaluate = geometric_residuals(layout, Frame.from_contact(pts[0], nrm[0], 0.02)
-                                   .to_internal(pts), tangent_bases(nrm), 1e-4 / 0.02, 0.005)
+    u = Frame.from_contact(pts[0], nrm[0], 0.02).to_internal(pts)
+    evaluate = geometric_residuals(layout, contact_rows(layout, u, nrm), 1e-4 / 0.02, 0.005)
     want = least_squares(lambda th: evaluate(th)[0], layout.pack(start._q, start._p),
                          jac=lambda th: evaluate(th)[1], method="lm", x_scale="jac",
                          xtol=1e-14, ftol=1e-14, gtol=1e-14).x

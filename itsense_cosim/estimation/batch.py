@@ -101,12 +101,14 @@ def fit_quadrics(points, normals, methods=FIT_METHODS, *, shape: str = "general"
     nrm = finite_array("normals", normals, (pts.shape[0], dim))
     if len(pts) == 0:
         raise ParameterError("points: expected at least one point")
-    size = np.linalg.norm(nrm, axis=1)
+    size = np.sqrt(np.einsum("ij,ij->i", nrm, nrm))
     if np.any(size < 1e-12):
         raise ParameterError(f"normals: zero vector at rows {np.flatnonzero(size < 1e-12)}")
     nrm = nrm / size[:, None]
     if length_scale is None:
-        length_scale = max(float(np.sqrt(np.mean(np.sum((pts - pts.mean(0))**2, 1)))), 1e-6)
+        spread = pts - pts.mean(axis=0)
+        length_scale = max(float(np.sqrt(np.einsum("ij,ij->", spread, spread) / len(pts))),
+                           1e-6)
     methods = tuple(methods)
     if not methods:
         raise ParameterError(f"methods: expected some of {', '.join(FIT_METHODS)}, got none")
@@ -115,11 +117,10 @@ def fit_quadrics(points, normals, methods=FIT_METHODS, *, shape: str = "general"
             dim, method, FIT_METHODS, shape, length_scale, point_noise, normal_noise)
     layout = Layout(dim, shape)
     frame = Frame.from_contact(pts[0], nrm[0], scale)
-    u = frame.to_internal(pts)
-    jac = layout.gradient_map(u)
-    phi = layout.point_row(u, jac)
+    rows = contact_rows(layout, frame.to_internal(pts), nrm)
+    jac, phi, _, tangent_rows = rows
     prior = layout.pack(np.zeros((dim, dim)), -0.5 * nrm[0])
-    orient = np.einsum("nij,ni->j", jac, nrm)
+    orient = nrm.ravel() @ jac.reshape(-1, layout.n_params)
     rel_point = point_noise / scale
 
     def estimate(theta, excitation):
@@ -129,31 +130,42 @@ def fit_quadrics(points, normals, methods=FIT_METHODS, *, shape: str = "general"
 
     fits = {}
     if "paper" in methods:
-        rows = np.concatenate([np.append(phi, np.zeros((len(u), 1)), 1)[:, None, :],
-                               np.concatenate([jac, nrm[:, :, None]], 2)], 1)
-        y = np.zeros(rows.shape[1])
+        paper = np.concatenate([np.append(phi, np.zeros((len(pts), 1)), 1)[:, None, :],
+                                np.concatenate([jac, nrm[:, :, None]], 2)], 1)
+        y = np.zeros(paper.shape[1])
         y[0] = 1.0
-        theta, excitation = guarded_solve(np.einsum("nri,nrj->ij", rows, rows),
-                                          np.einsum("nri,r->i", rows, y),
+        theta, excitation = guarded_solve(np.einsum("nri,nrj->ij", paper, paper),
+                                          np.einsum("nri,r->i", paper, y),
                                           np.append(prior, 0.5), min_excitation)
         fits["paper"] = estimate(theta[:-1], excitation)
     if "lsq" in methods or "geometric" in methods:
-        bases = tangent_bases(nrm)
-        tangent_rows = np.einsum("nik,nij->nkj", bases, jac)
         # |Q c + p| taken as 1 at every sample: exact for circles and spheres.
         wp, wt = 1.0 / (2.0 * rel_point) ** 2, 1.0 / normal_noise**2
-        info = wp * phi.T @ phi + wt * np.einsum("nki,nkj->ij", tangent_rows, tangent_rows)
-        theta, excitation = guarded_solve(info, wp * phi.sum(0), prior, min_excitation)
+        flat = tangent_rows.reshape(-1, layout.n_params)
+        info = wp * phi.T @ phi + wt * flat.T @ flat
+        theta, excitation = guarded_solve(info, wp * (np.ones(len(pts)) @ phi), prior,
+                                          min_excitation)
         fits["lsq"] = estimate(theta, excitation)
         if "geometric" in methods:
             if excitation >= min_excitation:
-                theta = _refine(layout, u, bases, theta, rel_point, normal_noise)
+                theta = _refine(geometric_residuals(layout, rows, rel_point, normal_noise),
+                                theta)
             fits["geometric"] = estimate(theta, excitation)
     return {method: fits[method] for method in methods}
 
 
-def _refine(layout, u, bases, theta, rel_point, normal_noise):
-    """Minimise the first-order geometric errors, each over its standard deviation.
+def contact_rows(layout, u, normals):
+    """``(jac, phi, bases, tangent)`` of contacts at internal points ``u`` with unit
+    ``normals`` (shapes ``(N, dim)``): ``J(u)``, the point rows ``phi(u)``, the tangent
+    bases and the tangent rows ``t_k^T J(u)``, for the least-squares and geometric fits."""
+    jac = layout.gradient_map(u)
+    bases = tangent_bases(normals)
+    return jac, layout.point_row(u, jac), bases, np.einsum("nik,nij->nkj", bases, jac)
+
+
+def _refine(evaluate, theta):
+    """Minimise the first-order geometric errors of :func:`geometric_residuals`
+    ``evaluate``, each over its standard deviation, from ``theta``.
 
     Unlike reweighting the algebraic rows, this cost does not depend on the scale of the
     parameters or on the frame. Levenberg-Marquardt from the least-squares solution, with
@@ -167,7 +179,6 @@ def _refine(layout, u, bases, theta, rel_point, normal_noise):
     of it, or which moves the parameters by less than :data:`_XTOL` of their size, and
     takes that step without evaluating the residuals again: the cost could not tell.
     """
-    evaluate = geometric_residuals(layout, u, bases, rel_point, normal_noise)
     res, jac = evaluate(theta)
     cost, damping = res @ res, 0.0
     for _ in range(_MAX_STEPS * len(theta)):
@@ -192,20 +203,19 @@ def _refine(layout, u, bases, theta, rel_point, normal_noise):
     return theta
 
 
-def geometric_residuals(layout, u, bases, rel_point, normal_noise):
-    """``evaluate(theta) -> (residuals, jacobian)`` of the geometric fit.
+def geometric_residuals(layout, rows, rel_point, normal_noise):
+    """``evaluate(theta) -> (residuals, jacobian)`` of the geometric fit of contacts whose
+    :func:`contact_rows` are ``rows``.
 
     Point rows ``S(u) / (2 rel_point |h|)`` and tangent rows ``t_k . h / spread_k`` with
     ``h = Q u + p``, the half gradient; both are ratios of functions linear or quadratic in
     the parameters, so the Jacobian is exact.
     """
-    n, m = len(u), layout.n_params
-    jac_h = layout.gradient_map(u)                     # h = Q u + p = jac_h theta
-    phi = layout.point_row(u, jac_h)                   # S(u) + 1 = phi theta
+    jac_h, phi, bases, along_by = rows  # h = jac_h theta, S(u) + 1 = phi theta, t_k . h
+    n, m = len(phi), layout.n_params
     unit_q = layout.unpack(np.eye(m))[0]
-    # t_k . h and B_k^T Q are linear in the parameters: their matrices, applied as one
-    # product each (tensordot: the equivalent einsum loops over every index, 40 times slower).
-    along_by = np.einsum("nik,nim->nkm", bases, jac_h)
+    # B_k^T Q is linear in the parameters too: its matrix, built with tensordot (the
+    # equivalent einsum loops over every index, 40 times slower).
     moved_by = np.tensordot(bases, unit_q, axes=([1], [1])).transpose(0, 1, 3, 2).copy()
     flat_h, flat_along, flat_moved = (a.reshape(-1, m) for a in (jac_h, along_by, moved_by))
 
