@@ -228,14 +228,15 @@ def curvature_radii(q, p, orientation, scale, u) -> tuple[np.ndarray, np.ndarray
     u, failure = _foot(q, p, u)
     g = np.einsum("...ij,...j->...i", q, u) + p
     norm = np.sqrt(np.einsum("...i,...i->...", g, g))
-    failure = np.where((failure == 0) & ~(np.isfinite(u).all(-1) & (norm > 0)
-                                          & np.isfinite(q).all((-2, -1))), -1, failure)
-    # Failed points get a harmless stand-in: eigvalsh would raise on NaN for the whole stack.
+    # A NaN or inf in q or u makes g so; failed points get a harmless stand-in, since
+    # eigvalsh would raise on NaN for the whole stack.
+    failure = np.where((failure == 0) & ~(np.isfinite(norm) & (norm > 0)), -1, failure)
     bad = failure != 0
     dim = u.shape[-1]
-    g = np.where(bad[..., None], np.eye(dim)[0], g)
-    norm = np.where(bad, 1.0, norm)
-    q = np.where(bad[..., None, None], np.eye(dim), q)
+    if np.any(bad):
+        g = np.where(bad[..., None], np.eye(dim)[0], g)
+        norm = np.where(bad, 1.0, norm)
+        q = np.where(bad[..., None, None], np.eye(dim), q)
     tangents = tangent_bases((g / norm[..., None]).reshape(-1, dim)).reshape(
         g.shape + (dim - 1,))
     # Shape operator: Hessian 2Q over |grad S| = 2|g|, projected on the tangent plane.
@@ -249,27 +250,31 @@ def curvature_radii(q, p, orientation, scale, u) -> tuple[np.ndarray, np.ndarray
 
 def _foot(q, p, u):
     """Points of the surfaces near ``u``: Newton steps along the gradient (stacks as in
-    :func:`curvature_radii`); and the failure codes. Each step works on the points not yet
-    settled only: one that never converges would otherwise cost every step for all."""
+    :func:`curvature_radii`); and the failure codes. Once some points have settled, the
+    steps go on with the others only: one that never converges would otherwise cost every
+    step for all."""
     lead, dim = u.shape[:-1], u.shape[-1]
     q = np.broadcast_to(q, lead + (dim, dim)).reshape(-1, dim, dim)
     p = np.broadcast_to(p, lead + (dim,)).reshape(-1, dim)
     u = np.array(u, dtype=float).reshape(-1, dim)
     failure = np.zeros(len(u), dtype=int)
-    todo = np.arange(len(u))
+    todo, qt, pt, ut = np.arange(len(u)), q, p, u
     for _ in range(_PROJECTION_STEPS):
-        qt, pt, ut = q[todo], p[todo], u[todo]
         g = np.einsum("kij,kj->ki", qt, ut) + pt
-        s = np.einsum("ki,ki->k", ut, g + pt) - 1.0
+        gp = g + pt
+        s = np.einsum("ki,ki->k", ut, gp) - 1.0
         gg = np.einsum("ki,ki->k", g, g)
-        failure[todo[gg == 0.0]] = 1
-        ut = ut - (s / (2.0 * np.where(gg == 0.0, 1.0, gg)))[:, None] * g  # g = 0: stays
+        vanish = gg == 0.0
+        ut = ut - (s / (2.0 * np.where(vanish, 1.0, gg)))[:, None] * g  # g = 0: stays
+        going = ~vanish & ~(np.abs(s) <= 1e-15 * (1.0 + np.abs(np.einsum("ki,ki->k", ut, gp))))
+        if going.all():
+            continue
         u[todo] = ut
-        going = (gg != 0.0) & ~(np.abs(s) <= 1e-15 * (1.0 + np.abs(
-            np.einsum("ki,ki->k", ut, g + pt))))
-        todo, s = todo[going], s[going]
+        failure[todo[vanish]] = 1
+        todo, qt, pt, ut, s = todo[going], qt[going], pt[going], ut[going], s[going]
         if not todo.size:
             break
     else:
+        u[todo] = ut
         failure[todo[np.abs(s) > 1e-9]] = 2
     return u.reshape(lead + (dim,)), failure.reshape(lead)

@@ -257,8 +257,8 @@ class QuadricEstimator:
                                  f"{self.dim}), got {np.shape(points)} and "
                                  f"{np.shape(normals)}")
         record_at = np.asarray(record_at, dtype=int).ravel()
-        if np.any(record_at < 0) or np.any(record_at > len(codes)) or np.any(
-                np.diff(record_at) < 0):
+        if record_at.size and (record_at[0] < 0 or record_at[-1] > len(codes)
+                               or np.any(np.diff(record_at) < 0)):
             raise ParameterError(f"record_at: expected ascending positions from 0 to "
                                  f"{len(codes)}, got {record_at.tolist()}")
         use = np.flatnonzero(codes == _CODE[UpdateStatus.OK])

@@ -118,7 +118,7 @@ class Reconstruction:
         ``estimator.record_every`` updates."""
         ix = self._columns(columns)
         use = np.flatnonzero((rows[:, ix["contact_valid"]] > 0.5) & (rows[:, ix["phase"]] >= 1))
-        sensed = rows[np.ix_(use, ix["sensed"])]
+        sensed = rows[:, ix["sensed"]][use]
         points, normals = sensed[:, :self.dim], -sensed[:, self.dim:2 * self.dim]
         if self.contact_stiffness is not None:
             # IT sensing locates the contact on the undeformed fingertip, which sinks into the
