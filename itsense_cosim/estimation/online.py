@@ -118,6 +118,9 @@ class QuadricEstimator:
     Normals must be the outward normals of the explored object (pointing out of it). The
     cost of :meth:`update` is fixed (``O(n^2)`` in the number of parameters); ``"lsq"`` and
     ``"rls"`` before initialisation solve a small eigenproblem when the estimate is read.
+    A history of estimates is cheaper kept with :meth:`record` (or ``record_at`` of
+    :meth:`update_many`) and read with :meth:`recorded_radii`, which solves the records
+    together, than read estimate by estimate.
     """
 
     def __init__(self, dim: int = 3, method: str = "lsq", *, shape: str = "general",
