@@ -228,5 +228,6 @@ def contact_geometry(tip, obj, center):
 def normal_force(penetration, rate, stiffness, damping):
     """Hunt-Crossley normal force (N) for ``penetration`` (m) and its ``rate`` (m/s)."""
     depth = ca.fmax(penetration, 0.0)
-    # depth^1.5 as depth sqrt(depth): a vector pow took a sixth of a sweep's lanes.
-    return ca.fmax(0.0, stiffness * (depth * ca.sqrt(depth)) * (1.0 + damping * rate))
+    # Not depth * sqrt(depth), which is cheaper in the lanes: its derivative at zero depth is
+    # 0 * inf, a NaN in the Jacobian of CVODES and ROS2.
+    return ca.fmax(0.0, stiffness * depth**1.5 * (1.0 + damping * rate))
