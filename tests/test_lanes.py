@@ -91,21 +91,47 @@ def ideal_loops():
         "plant.joint2_stiffness": k})) for k in np.linspace(10.0, 80.0, LANES)]
 
 
-def test_the_loop_step_on_lanes_equals_the_compiled_step(ideal_loops):
-    """One control period of the closed loop, eight parameter sets: each lane equals CasADi's
-    evaluation of the composed step to 1e-11 relative (ten RK4 substeps through the contact
-    stiffness amplify the last-bit differences of the vector sin and cos a hundredfold)."""
-    loop = ideal_loops[0]
-    step = loop.block.info["step"]
+@pytest.mark.parametrize("name", ["stick_slip_uncompensated", "ellipsoid_3d"])
+def test_the_loop_step_on_lanes_equals_the_compiled_step(name):
+    """One control period of the closed loop, eight parameter sets (planar finger; spatial
+    finger with an ellipsoidal tip), two periods: each lane equals CasADi's evaluation of the
+    composed step to 1e-10 relative (ten RK4 substeps a period through the contact stiffness
+    amplify the last-bit differences of the vector sin and cos about a thousandfold)."""
+    loops = [build_loop(load_scenario(name, {"sensor.noise": False,
+                                             "control.normal_force": force}))
+             for force in np.linspace(0.5, 1.5, LANES)]
+    step = loops[0].block.info["step"]
     rng = np.random.default_rng(1)
-    x0 = np.column_stack([lp.x0 for lp in ideal_loops])
-    u = rng.standard_normal((1, 6, LANES))
-    p = np.column_stack([lp.p for lp in ideal_loops])
-    xs, ys = loop.lanes()(x0, u, p)
+    x0 = np.column_stack([lp.x0 for lp in loops])
+    u = rng.standard_normal((2, 6, LANES))
+    p = np.column_stack([lp.p for lp in loops])
+    xs, ys = loops[0].lanes()(x0, u, p)
     for k in range(LANES):
-        x_ref, y_ref = (np.array(v).ravel() for v in step(x0[:, k], u[0, :, k], p[:, k]))
-        np.testing.assert_allclose(xs[0, :, k], x_ref, rtol=1e-11, atol=1e-15)
-        np.testing.assert_allclose(ys[0, :, k], y_ref, rtol=1e-11, atol=1e-13)
+        x = x0[:, k]
+        for t in range(2):
+            x_ref, y_ref = (np.array(v).ravel() for v in step(x, u[t, :, k], p[:, k]))
+            np.testing.assert_allclose(xs[t, :, k], x_ref, rtol=1e-10, atol=1e-15)
+            np.testing.assert_allclose(ys[t, :, k], y_ref, rtol=1e-10, atol=1e-13)
+            x = x_ref
+
+
+def test_an_mx_step_with_operations_of_its_own_is_expanded_first():
+    """An MX graph with arithmetic between its calls (not only calls, slices and
+    repetitions) runs through its SX expansion: the same numbers as CasADi's."""
+    inner = _every_operation()
+    x, u, p = ca.MX.sym("x", 3), ca.MX.sym("u", 2), ca.MX.sym("p", 2)
+    x_next, y = inner(x, u, p)
+    step = ca.Function("mx_step", [x, u, p], [0.5 * x_next + 0.5 * x, ca.sin(y)])
+    lanes = Lanes(step)
+    rng = np.random.default_rng(4)
+    x0, uu, pp = rng.uniform(-1, 1, (3, LANES)), rng.uniform(-1, 1, (1, 2, LANES)), \
+        rng.uniform(0.5, 2, (2, LANES))
+    xs, ys = lanes(x0, uu, pp)
+    for k in range(LANES):
+        x_ref, y_ref = (np.array(v).ravel() for v in step(x0[:, k], uu[0, :, k], pp[:, k]))
+        np.testing.assert_allclose(xs[0, :, k], x_ref, rtol=1e-15)
+        np.testing.assert_allclose(ys[0, :, k], y_ref, rtol=1e-15, atol=1e-300,
+                                   equal_nan=True)
 
 
 def test_runs_on_lanes_equal_scalar_runs_on_an_ideal_sensor(ideal_loops):

@@ -1,14 +1,17 @@
 """A control-period step run for several independent copies at once, one per SIMD lane.
 
 A sweep runs the same compiled loop for thousands of parameter sets. :class:`Lanes` takes
-the loop's step ``(x, u, p) -> (x_next, y)`` and emits C in which every value of the
-expanded expression graph is computed for :data:`LANES` copies side by side (structure of
+the loop's step ``(x, u, p) -> (x_next, y)`` and emits C in which every value is computed
+for :data:`LANES` copies side by side (structure of
 arrays: element ``j`` of lane ``k`` at ``j * LANES + k``), in a loop over lanes the compiler
 turns into vector instructions. On this project's 2-core Xeon (AVX-512) eight lanes of the
-stick-slip loop take about a quarter of the time of eight scalar runs (``make bench``).
+stick-slip loop take about a fifth of the time of eight scalar runs (``make bench``).
 
-The C is written from the Function's instruction list, one statement per operation with
-the operation CasADi's own code generation uses, so a lane computes exactly what the scalar
+The C is written from the Functions' instruction lists: each SX Function of the step's call
+graph becomes one C function over the lanes, one statement per operation with the operation
+CasADi's own code generation uses, and the MX Functions around them are inlined as calls,
+their slices and repetitions as pointers (so the plant's ten substeps call one substep, and
+a spatial finger compiles in seconds). A lane thus computes exactly what the scalar
 compiled loop computes, except in the transcendental functions: in lanes these come from
 glibc's vector math library (``libmvec``, within 4 ulp). On an ideal sensor a lane's
 trajectory therefore equals the scalar run to round-off amplified by the loop; with a
@@ -19,6 +22,7 @@ statistics. A lane's result never depends on what the other lanes hold.
 import ctypes
 import math
 import warnings
+from dataclasses import dataclass
 from pathlib import Path
 
 import casadi as ca
@@ -83,9 +87,11 @@ _DRIVER = """\
 /* The states after each of `periods` periods and the outputs at its start, from x0. */
 int {name}(const double* x0, const double* u, const double* p, double* xs, double* ys,
            int periods) {{
-  for (int t = 0; t < periods; ++t)
-    step(t ? xs + (t - 1) * {nx} * W : x0, u + t * {nu} * W, p, xs + t * {nx} * W,
-         ys + t * {ny} * W);
+  for (int t = 0; t < periods; ++t) {{
+    const double* arg[] = {{t ? xs + (t - 1) * {nx} * W : x0, u + t * {nu} * W, p}};
+    double* res[] = {{xs + t * {nx} * W, ys + t * {ny} * W}};
+    {top}(arg, res);
+  }}
   return 0;
 }}
 """
@@ -102,6 +108,11 @@ def _literal(value: float) -> str:
 def lane_source(step: ca.Function, lanes: int = LANES, name: str = "lanes_run") -> str:
     """C source of ``name(x0, u, p, xs, ys, periods)`` advancing ``lanes`` copies of
     ``step``.
+
+    Every SX Function in ``step``'s call graph becomes one C function over the lanes, and an
+    MX Function a sequence of calls of them (the plant's ten substeps call one substep), so
+    the C stays as compact as CasADi's own; a graph with MX operations beyond inputs,
+    outputs, constants, calls and repetitions is expanded to SX first.
 
     Parameters
     ----------
@@ -128,48 +139,176 @@ def lane_source(step: ca.Function, lanes: int = LANES, name: str = "lanes_run") 
     for i in range(2):
         if step.size2_out(i) != 1 or not step.sparsity_out(i).is_dense():
             raise ParameterError(f"step: output {step.name_out(i)!r} must be a dense column")
-    fn = step if step.is_a("SXFunction") else step.expand()
-    # Calls of one Function from several places (the plant's stages, say) repeat work that
-    # depends on the parameters only; merged, each is computed once per period.
-    args = [ca.SX.sym(step.name_in(i), step.sparsity_in(i)) for i in range(3)]
-    fn = ca.Function("step", args, ca.cse(fn.call(args)))
-    ins, outs = ("X", "U", "P"), ("XN", "Y")
-    body, used = [], set()
-    for k in range(fn.n_instructions()):
-        op = fn.instruction_id(k)
-        a, r = fn.instruction_input(k), fn.instruction_output(k)
-        if op == ca.OP_INPUT:
-            body.append(f"w{r[0]}={ins[a[0]]}[{a[1]}*W+k];")
-        elif op == ca.OP_OUTPUT:
-            body.append(f"{outs[r[0]]}[{r[1]}*W+k]=w{a[0]};")
-        elif op == ca.OP_CONST:
-            body.append(f"w{r[0]}={_literal(fn.instruction_constant(k))};")
-        elif op in _BINARY:
-            body.append(f"w{r[0]}={_BINARY[op].format(f'w{a[0]}', f'w{a[1]}')};")
-        elif op in _UNARY:
-            body.append(f"w{r[0]}={_UNARY[op].format(f'w{a[0]}')};")
-        else:
-            raise ParameterError(f"step: operation {_OP_NAMES.get(op, op)} of "
-                                 f"{step.name()} has no C form for lanes")
-        used.update(f for f in _VECTOR_MATH if f"{f}(" in body[-1])
+    try:
+        emitter = _Emitter()
+        top = emitter.function(step)
+    except _NotStructured:
+        emitter = _Emitter()
+        top = emitter.function(step.expand())
     declare = "".join(
         f"#pragma omp declare simd notinbranch\ndouble {f}("
         f"{', '.join(['double'] * _VECTOR_MATH[f])}) __attribute__((const));\n"
-        for f in sorted(used))
-    work = ", ".join(f"w{i}" for i in range(fn.sz_w()))
+        for f in sorted(emitter.vector_math))
     nx, nu, ny = step.size1_in(0), step.size1_in(1), step.size1_out(1)
     return "".join([
-        f"/* {lanes} lanes of {step.name()}: {fn.n_instructions()} operations; "
-        f"{_machine()} */\n",
-        _PRELUDE.format(lanes=lanes), declare,
-        "static void step(const double* restrict X, const double* restrict U, "
-        "const double* restrict P, double* restrict XN, double* restrict Y) {\n",
-        "  #pragma omp simd\n  for (int k = 0; k < W; ++k) {\n",
-        f"    double {work};\n" if work else "",
-        *(f"    {line}\n" for line in body),
-        "  }\n}\n",
-        _DRIVER.format(name=name, nx=nx, nu=nu, ny=ny),
+        f"/* {lanes} lanes of {step.name()}: {emitter.operations} operations in "
+        f"{len(emitter.names)} functions; {_machine()} */\n",
+        _PRELUDE.format(lanes=lanes), declare, *emitter.code,
+        _DRIVER.format(name=name, top=top, nx=nx, nu=nu, ny=ny),
     ])
+
+
+class _NotStructured(Exception):
+    """An MX operation the structured emission does not write: expand to SX instead."""
+
+
+@dataclass(frozen=True)
+class _View:
+    """A value of an MX graph in C: ``nnz`` nonzeros times the lanes at ``ptr``, or, with
+    ``block``, the first ``block`` of them repeated (a ``repmat``, never copied)."""
+
+    ptr: str
+    nnz: int
+    block: int | None = None
+
+
+class _Emitter:
+    """C functions ``void f(const double** arg, double** res)`` over the lanes (arguments and
+    results as nonzeros times lanes): one per SX Function of a call graph, and MX Functions
+    inlined into their caller as calls of those, their slices and repetitions as pointers."""
+
+    def __init__(self):
+        self.names, self.code, self.vector_math, self.operations = {}, [], set(), 0
+        self._temps = 0
+
+    def function(self, fn: ca.Function) -> str:
+        """The C name of ``fn`` over the lanes, written on first use."""
+        key = hash(fn)
+        if key not in self.names:
+            if fn.is_a("SXFunction"):
+                body = self._sx(fn)
+            elif fn.is_a("MXFunction"):
+                lines = []
+                args = [_View(f"arg[{i}]", fn.nnz_in(i)) for i in range(fn.n_in())]
+                for i, view in enumerate(self._inline(fn, args, lines)):
+                    lines.append(f"  memcpy(res[{i}], {self._dense(view, lines)}, "
+                                 f"{view.nnz} * W * sizeof(double));")
+                body = "\n".join([*lines, ""])
+            else:
+                raise _NotStructured(fn.class_name())
+            cname = f"f{len(self.names)}_{''.join(c if c.isalnum() else '_' for c in fn.name())}"
+            self.names[key] = cname
+            self.code.append(f"/* {fn.name()} */\nstatic void {cname}(const double** arg, "
+                             f"double** res) {{\n{body}}}\n")
+        return self.names[key]
+
+    def _sx(self, fn) -> str:
+        # Calls of one Function from several places (the plant's stages, say) repeat work
+        # that depends on the parameters only; merged, each is computed once.
+        args = [ca.SX.sym(fn.name_in(i), fn.sparsity_in(i)) for i in range(fn.n_in())]
+        fn = ca.Function(fn.name(), args, ca.cse(fn.call(args)))
+        lines = [f"  const double* restrict a{i} = arg[{i}];" for i in range(fn.n_in())]
+        lines += [f"  double* restrict r{i} = res[{i}];" for i in range(fn.n_out())]
+        lines += ["  #pragma omp simd", "  for (int k = 0; k < W; ++k) {"]
+        if fn.sz_w():
+            lines.append(f"    double {', '.join(f'w{i}' for i in range(fn.sz_w()))};")
+        for k in range(fn.n_instructions()):
+            op = fn.instruction_id(k)
+            a, r = fn.instruction_input(k), fn.instruction_output(k)
+            if op == ca.OP_INPUT:
+                line = f"w{r[0]}=a{a[0]}[{a[1]}*W+k];"
+            elif op == ca.OP_OUTPUT:
+                line = f"r{r[0]}[{r[1]}*W+k]=w{a[0]};"
+            elif op == ca.OP_CONST:
+                line = f"w{r[0]}={_literal(fn.instruction_constant(k))};"
+            elif op in _BINARY:
+                line = f"w{r[0]}={_BINARY[op].format(f'w{a[0]}', f'w{a[1]}')};"
+            elif op in _UNARY:
+                line = f"w{r[0]}={_UNARY[op].format(f'w{a[0]}')};"
+            else:
+                raise ParameterError(f"step: operation {_OP_NAMES.get(op, op)} of "
+                                     f"{fn.name()} has no C form for lanes")
+            self.vector_math.update(f for f in _VECTOR_MATH if f"{f}(" in line)
+            lines.append(f"    {line}")
+        self.operations += fn.n_instructions()
+        return "\n".join([*lines, "  }", ""])
+
+    def _temp(self, nnz, lines) -> str:
+        self._temps += 1
+        name = f"t{self._temps}"
+        lines.append(f"  double {name}[{max(nnz, 1)} * W];")
+        return name
+
+    def _dense(self, view, lines) -> str:
+        """A pointer to ``view``'s nonzeros, repetitions written out."""
+        if view.block is None:
+            return view.ptr
+        name = self._temp(view.nnz, lines)
+        lines.append(f"  for (int c = 0; c < {view.nnz // view.block}; ++c) memcpy({name} + "
+                     f"c * {view.block} * W, {view.ptr}, {view.block} * W * sizeof(double));")
+        return name
+
+    def _inline(self, fn, args, lines) -> list:
+        """The result views of MX ``fn`` on argument views ``args``, its work appended to
+        ``lines``; every value has its own buffer, so no write can clobber a later read."""
+        work, segments = {}, {i: [] for i in range(fn.n_out())}
+        for k in range(fn.n_instructions()):
+            op, e = fn.instruction_id(k), fn.instruction_MX(k)
+            a, r = fn.instruction_input(k), fn.instruction_output(k)
+            if op == ca.OP_INPUT:
+                info, nnz = e.info(), e.nnz()
+                source, offset = args[int(info["ind"])], int(info["offset"])
+                if source.block is not None and offset % source.block + nnz <= source.block:
+                    offset %= source.block  # a slice within one repetition
+                    work[r[0]] = _View(f"({source.ptr} + {offset} * W)", nnz)
+                else:
+                    work[r[0]] = _View(f"({self._dense(source, lines)} + {offset} * W)", nnz)
+            elif op == ca.OP_CONST:
+                values = np.asarray(ca.evalf(e).nonzeros(), dtype=float)
+                name = self._temp(len(values), lines)
+                literals = ", ".join(map(_literal, values))
+                lines.append(f"  {{ static const double c[] = {{{literals or '0'}}};")
+                lines.append(f"    for (int j = 0; j < {len(values)}; ++j) for (int k = 0; "
+                             f"k < W; ++k) {name}[j * W + k] = c[j]; }}")
+                work[r[0]] = _View(name, len(values))
+            elif op == ca.OP_HORZREPMAT:
+                source = work[a[0]]
+                work[r[0]] = _View(self._dense(source, lines), e.nnz(), source.nnz)
+            elif op == ca.OP_CALL:
+                callee = e.which_function()
+                inputs = [work[i] if i >= 0 else _View("0", 0) for i in a]
+                if callee.is_a("MXFunction"):
+                    results = self._inline(callee, inputs, lines)
+                else:
+                    name = self.function(callee)
+                    results = [_View(self._temp(callee.nnz_out(j), lines), callee.nnz_out(j))
+                               for j in range(callee.n_out())]
+                    ins = ", ".join(self._dense(v, lines) for v in inputs) or "0"
+                    outs = ", ".join(v.ptr for v in results) or "0"
+                    lines.append(f"  {{ const double* a[] = {{{ins}}}; double* r[] = "
+                                 f"{{{outs}}}; {name}(a, r); }}")
+                for j, index in enumerate(r):
+                    if index >= 0:
+                        work[index] = results[j]
+            elif op == ca.OP_OUTPUT:
+                info = e.info()
+                segments[int(info["ind"])].append((int(info["offset"]), work[a[0]]))
+            else:
+                raise _NotStructured(_OP_NAMES.get(op, op))
+        results = []
+        for i in range(fn.n_out()):
+            parts = segments[i]
+            if len(parts) == 1 and parts[0][0] == 0 and parts[0][1].nnz == fn.nnz_out(i):
+                results.append(parts[0][1])
+                continue
+            name = self._temp(fn.nnz_out(i), lines)
+            if sum(view.nnz for _, view in parts) != fn.nnz_out(i):
+                lines.append(f"  memset({name}, 0, {fn.nnz_out(i)} * W * sizeof(double));")
+            for offset, view in parts:
+                lines.append(f"  memcpy({name} + {offset} * W, {self._dense(view, lines)}, "
+                             f"{view.nnz} * W * sizeof(double));")
+            results.append(_View(name, fn.nnz_out(i)))
+        return results
 
 
 def _machine() -> str:
