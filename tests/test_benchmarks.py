@@ -39,8 +39,8 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
                            "normal_force_change_N": 7e-7, "largest_change_at_s": 5.9,
                            "gain": 5000.0},
            "scaling_rate": [{"rate_hz": 2000.0, "duration_s": 1.0, "wall_s": 0.02}],
-           "lanes": {"lanes": 8, "compile_s": 4.0, "wall_s_per_copy": 0.25,
-                     "speedup_over_fused": 4.0},
+           "lanes": {"lanes": 8, "compile_s": 0.7, "cache_hit_s": 0.05,
+                     "wall_s_per_copy": 0.25, "speedup_over_fused": 4.0},
            "sweep": {"points": 4, "duration_s": 0.1, "workers": 2, "efficiency": 0.9,
                      "workers_1": {"points_per_s": 1.0}, "workers_2": {"points_per_s": 1.8},
                      "seconds_for_10000_points": 5555.0}}

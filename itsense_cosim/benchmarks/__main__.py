@@ -82,9 +82,10 @@ def scheme_study(duration: float, candidates=CANDIDATES, noise: bool = False,
     return rows
 
 
-def _compile_and_cache_hit(scheme, step, n):
-    """(first compile s, cache-hit s) in a fresh cache folder, each loop built anew in this
-    process (the hit is the build, the code generation that gives the key and the load)."""
+def _compile_and_cache_hit(scheme, step, build):
+    """(first compile s, cache-hit s) of ``build(loop)`` in a fresh cache folder, each loop
+    built anew in this process (the hit is the build, the code generation that gives the key
+    and the load)."""
     old = os.environ.get("ITSENSE_CACHE")
     with tempfile.TemporaryDirectory(prefix="itsense-bench-cache-") as tmp:
         os.environ["ITSENSE_CACHE"] = tmp
@@ -92,11 +93,11 @@ def _compile_and_cache_hit(scheme, step, n):
             forget_structures()
             loop = _loop(scheme, step)
             started = time.perf_counter()
-            loop.chunk_function(n)
+            build(loop)
             first = time.perf_counter() - started
             forget_structures()
             started = time.perf_counter()
-            _loop(scheme, step).chunk_function(n)
+            build(_loop(scheme, step))
             return first, time.perf_counter() - started
         finally:
             if old is None:
@@ -140,7 +141,8 @@ def run(quick: bool = False) -> dict:
     out["chosen"] = {"scheme": scheme, "plant_step": step, "meets_1e-4": bool(meeting)}
     loop = _loop(scheme, step)
     fused = _best(lambda: fused_run(loop, duration), 5)
-    first, hit = _compile_and_cache_hit(scheme, step, CHUNK_PERIODS)
+    first, hit = _compile_and_cache_hit(scheme, step,
+                                        lambda lp: lp.chunk_function(CHUNK_PERIODS))
     short = 0.2 if quick else 1.0
     master = master_seconds(loop, short) * duration / short
     build, fmu = fmu_seconds(loop, short)
@@ -157,6 +159,8 @@ def run(quick: bool = False) -> dict:
     out["ratio_to_fused"] = {k: (None if v is None else v / fused)
                              for k, v in out["wall_s"].items()}
     out["lanes"] = _lanes(loop, duration, fused)
+    out["lanes"]["compile_s"], out["lanes"]["cache_hit_s"] = _compile_and_cache_hit(
+        scheme, step, lambda lp: lp.lanes())
     out["real_time_factor_fused"] = duration / fused
     out["compile_s"], out["cache_hit_s"], out["fmu_build_s"] = first, hit, build
     out["peak_memory_mb"] = _peak_memory_mb(scheme, step, duration)
@@ -173,11 +177,9 @@ def run(quick: bool = False) -> dict:
 
 def _lanes(loop, duration, fused):
     """The loop for :data:`LANES` parameter sets at once in SIMD lanes, advanced chunk by
-    chunk as :func:`~itsense_cosim.scenarios.runner.run_lanes` does (no estimator): compile
-    time, wall time per copy, and the fused scalar loop's time over it."""
-    started = time.perf_counter()
+    chunk as :func:`~itsense_cosim.scenarios.runner.run_lanes` does (no estimator): wall
+    time per copy, and the fused scalar loop's time over it."""
     lanes = loop.lanes()
-    compile_s = time.perf_counter() - started
     n = int(round(duration / loop.period))
     noise = np.repeat(sensor_noise(loop, n)[:, :, None], LANES, axis=2)
     p = np.repeat(loop.p[:, None], LANES, axis=1)
@@ -189,8 +191,7 @@ def _lanes(loop, duration, fused):
             x = xs[-1]
 
     per_copy = _best(go, 5) / LANES
-    return {"lanes": LANES, "compile_s": compile_s, "wall_s_per_copy": per_copy,
-            "speedup_over_fused": fused / per_copy}
+    return {"lanes": LANES, "wall_s_per_copy": per_copy, "speedup_over_fused": fused / per_copy}
 
 
 def _scaling_duration(loop, duration):
@@ -236,7 +237,8 @@ def _table(out):
     lines.append(f"{'lanes':<12}{la['wall_s_per_copy']:>12.4g}"
                  f"{la['wall_s_per_copy'] / out['wall_s']['fused']:>10.2f}  per copy, "
                  f"{la['lanes']} at once: {la['speedup_over_fused']:.1f}x the fused loop's "
-                 f"throughput (compile {la['compile_s']:.1f} s)")
+                 f"throughput (compile {la['compile_s']:.1f} s, cache hit "
+                 f"{la['cache_hit_s']:.3f} s)")
     lines.append(f"compile {out['compile_s']:.2f} s, cache hit {out['cache_hit_s']:.3f} s, "
                  f"peak memory {out['peak_memory_mb']:.0f} MB, "
                  f"{out['real_time_factor_fused']:.0f}x real time")
