@@ -30,32 +30,42 @@ def _every_operation():
     return ca.Function("every_op", [x, u, p], [x_next, y], ["x", "u", "p"], ["x_next", "y"])
 
 
+def _inputs(seed, periods=1):
+    """Random states, per-period inputs and parameters of :func:`_every_operation`, one
+    column per lane."""
+    rng = np.random.default_rng(seed)
+    return (rng.uniform(-1.5, 1.5, (3, LANES)), rng.uniform(-1, 1, (periods, 2, LANES)),
+            rng.uniform(0.5, 2.0, (2, LANES)))
+
+
+def _assert_as_casadi(fn, outputs, x0, u, p, rtol):
+    """``outputs`` (the lanes' states and outputs) equal ``fn`` stepped by CasADi's virtual
+    machine lane by lane, within ``rtol`` (0: the same bits), NaN where it gives NaN."""
+    for k in range(LANES):
+        x = x0[:, k]
+        for t in range(u.shape[0]):
+            x_next, y = (np.array(v).ravel() for v in fn(x, u[t, :, k], p[:, k]))
+            for got, want in ((outputs[0][t, :, k], x_next), (outputs[1][t, :, k], y)):
+                np.testing.assert_allclose(got, want, rtol=rtol, atol=1e-300 if rtol else 0,
+                                           equal_nan=True)
+            x = x_next
+
+
 def test_every_operation_equals_casadi_in_every_lane():
     """Each lane equals CasADi's virtual machine on the same inputs, to the vector math
     library's 4 ulp, NaN for NaN (fmin and fmax return the other argument, as C's do)."""
     fn = _every_operation()
-    lanes = Lanes(fn)
-    rng = np.random.default_rng(3)
-    x0 = rng.uniform(-1.5, 1.5, (3, LANES))
-    u = rng.uniform(-1, 1, (1, 2, LANES))
+    x0, u, p = _inputs(3)
     u[0, 0, 1] = np.nan  # fmin with a NaN argument
     u[0, 1, 2] = np.nan  # fmax with a NaN argument
-    p = rng.uniform(0.5, 2.0, (2, LANES))
-    xs, ys = lanes(x0, u, p)
-    for k in range(LANES):
-        x_ref, y_ref = (np.array(v).ravel() for v in fn(x0[:, k], u[0, :, k], p[:, k]))
-        np.testing.assert_allclose(xs[0, :, k], x_ref, rtol=1e-15, atol=0)
-        np.testing.assert_allclose(ys[0, :, k], y_ref, rtol=1e-15, atol=1e-300,
-                                   equal_nan=True)
+    _assert_as_casadi(fn, Lanes(fn)(x0, u, p), x0, u, p, rtol=1e-15)
 
 
 def test_a_lane_does_not_depend_on_the_others():
     """Lane 0 gives the same bits whatever the other lanes hold, NaN included."""
     fn = _every_operation()
     lanes = Lanes(fn)
-    rng = np.random.default_rng(5)
-    x0, u, p = rng.uniform(-1, 1, (3, LANES)), rng.uniform(-1, 1, (40, 2, LANES)), \
-        rng.uniform(0.5, 2, (2, LANES))
+    x0, u, p = _inputs(5, periods=40)
     first = lanes(x0, u, p)
     x0[:, 1:], u[:, :, 1:], p[:, 1:] = np.nan, 1e300, -np.inf
     second = lanes(x0, u, p)
@@ -122,16 +132,8 @@ def test_an_mx_step_with_operations_of_its_own_is_expanded_first():
     x, u, p = ca.MX.sym("x", 3), ca.MX.sym("u", 2), ca.MX.sym("p", 2)
     x_next, y = inner(x, u, p)
     step = ca.Function("mx_step", [x, u, p], [0.5 * x_next + 0.5 * x, ca.sin(y)])
-    lanes = Lanes(step)
-    rng = np.random.default_rng(4)
-    x0, uu, pp = rng.uniform(-1, 1, (3, LANES)), rng.uniform(-1, 1, (1, 2, LANES)), \
-        rng.uniform(0.5, 2, (2, LANES))
-    xs, ys = lanes(x0, uu, pp)
-    for k in range(LANES):
-        x_ref, y_ref = (np.array(v).ravel() for v in step(x0[:, k], uu[0, :, k], pp[:, k]))
-        np.testing.assert_allclose(xs[0, :, k], x_ref, rtol=1e-15)
-        np.testing.assert_allclose(ys[0, :, k], y_ref, rtol=1e-15, atol=1e-300,
-                                   equal_nan=True)
+    inputs = _inputs(4)
+    _assert_as_casadi(step, Lanes(step)(*inputs), *inputs, rtol=1e-15)
 
 
 def test_runs_on_lanes_equal_scalar_runs_on_an_ideal_sensor(ideal_loops):
@@ -182,14 +184,5 @@ def test_without_a_compiler_lanes_warn_and_run_on_casadis_virtual_machine(monkey
     fn = _every_operation()
     with pytest.warns(RuntimeWarning, match="no C compiler"):
         lanes = Lanes(fn)
-    rng = np.random.default_rng(2)
-    x0, u, p = rng.uniform(-1, 1, (3, LANES)), rng.uniform(-1, 1, (3, 2, LANES)), \
-        rng.uniform(0.5, 2, (2, LANES))
-    xs, ys = lanes(x0, u, p)
-    for k in range(LANES):
-        x = x0[:, k]
-        for t in range(3):
-            x_next, y = (np.array(v).ravel() for v in fn(x, u[t, :, k], p[:, k]))
-            assert np.array_equal(ys[t, :, k], y, equal_nan=True)
-            assert np.array_equal(xs[t, :, k], x_next)
-            x = x_next
+    inputs = _inputs(2, periods=3)
+    _assert_as_casadi(fn, lanes(*inputs), *inputs, rtol=0)
