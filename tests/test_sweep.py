@@ -411,3 +411,16 @@ def test_points_run_in_threads_give_the_rows_they_give_one_after_the_other(
         assert a["status"] == b["status"] == "ok"
         for key in ("stick_fraction", "slip_speed_cv", "normal_force_rms_error_N"):
             assert a[key] == b[key], key
+
+
+def test_a_row_does_not_depend_on_the_points_sharing_its_batch(scenario_file):
+    """A point run alone and beside others in one batch's lanes gives the same bits: a
+    resumed sweep, whose batches differ, gives the rows an uninterrupted one gives."""
+    plan = _spec(scenario_file).plan()
+    ok = [p for p in plan.points if p.values["plant.link2_mass"] == 0.025]
+    alone = executors_module.run_points(plan.scenario, ok[:1])[0]
+    together = executors_module.run_points(plan.scenario, list(reversed(plan.points)))
+    beside = next(row for row in together if row["id"] == ok[0].id)
+    for key in ("stick_fraction", "slip_speed_cv", "normal_force_rms_error_N",
+                "estimated_radius_m"):
+        assert alone[key] == beside[key], key
