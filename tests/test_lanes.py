@@ -186,3 +186,25 @@ def test_without_a_compiler_lanes_warn_and_run_on_casadis_virtual_machine(monkey
         lanes = Lanes(fn)
     inputs = _inputs(2, periods=3)
     _assert_as_casadi(fn, lanes(*inputs), *inputs, rtol=0)
+
+
+def test_without_a_vector_math_library_lanes_compile_scalar(monkeypatch):
+    """Where the first build fails (no libmvec outside glibc, say), the same C without the
+    vector declarations is built: scalar libm, CasADi's numbers to the last bits."""
+    import itsense_cosim.cosim.lanes as lanes_module
+
+    real, calls = lanes_module.build_library, []
+
+    def no_libmvec(name, source, flags, libraries=("-lm",)):
+        calls.append(libraries)
+        if "-lmvec" in libraries:
+            raise RuntimeError("cannot find -lmvec")
+        assert "declare simd" not in source
+        return real(name, source, flags, libraries)
+
+    monkeypatch.setattr(lanes_module, "build_library", no_libmvec)
+    fn = _every_operation()
+    lanes = Lanes(fn)
+    assert len(calls) == 2
+    inputs = _inputs(6, periods=2)
+    _assert_as_casadi(fn, lanes(*inputs), *inputs, rtol=1e-15)

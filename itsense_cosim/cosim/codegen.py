@@ -83,7 +83,7 @@ def build_library(name: str, source: str, flags, libraries=("-lm",)) -> Path:
     RuntimeError
         When there is no C compiler or it fails (with its messages).
     """
-    if _compiler() is None:
+    if not has_compiler():
         raise RuntimeError(f"compiling {name}: no C compiler found (set CC)")
     with _BUILDING:
         return _library(name, source.encode(), tuple(flags), tuple(libraries))
