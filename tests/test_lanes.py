@@ -208,3 +208,15 @@ def test_without_a_vector_math_library_lanes_compile_scalar(monkeypatch):
     assert len(calls) == 2
     inputs = _inputs(6, periods=2)
     _assert_as_casadi(fn, lanes(*inputs), *inputs, rtol=1e-15)
+
+
+def test_a_step_calling_compiled_code_is_refused_with_the_reason():
+    """A compiled (external) Function has no instruction list to write out: the error names
+    the step and the call."""
+    from itsense_cosim.cosim.codegen import compiled
+
+    x, u, p = ca.MX.sym("x"), ca.MX.sym("u"), ca.MX.sym("p")
+    inner = compiled(ca.Function("inner_ext", [x], [2 * x]))
+    step = ca.Function("ext_step", [x, u, p], [inner(x), x + u])
+    with pytest.raises(ParameterError, match="OP_CALL of ext_step has no C form"):
+        lane_source(step)
