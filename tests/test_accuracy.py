@@ -15,7 +15,7 @@ from itsense_cosim.cosim.master import BlockUnit, Master
 from itsense_cosim.scenarios.runner import CONNECTIONS, Loop
 from itsense_cosim.scenarios.scenario import load_scenario
 
-CHOSEN = {"simulation.scheme": "rk4", "simulation.plant_step": 5e-5}
+CHOSEN = {"simulation.scheme": "dopri5", "simulation.plant_step": 5e-4}
 """The scheme and step the benchmark chose (see itsense_cosim/benchmarks/__main__.py)."""
 
 
@@ -24,15 +24,14 @@ def _loop(**keys):
 
 
 def test_fused_loop_equals_the_unit_by_unit_master():
-    """The runner's compiled chunk (plant, sensor, controller fused in one C function) and
+    """The runner's compiled loop (plant, sensor, controller fused in one C function) and
     the Master stepping the same three blocks as BlockUnits in CasADi's virtual machine
     agree to 1e-9 relative per output over 0.3 s (approach, contact, press): RK4 at 2.5e-4 s,
     an ideal sensor."""
     loop = _loop(**{"simulation.scheme": "rk4", "simulation.plant_step": 2.5e-4})
     n = 300
-    chunk = loop.chunk_function(n)
-    xs, ys = chunk(loop.x0, np.zeros((6, n)), loop.p)
-    ys = np.asarray(ys).T
+    _, ys = loop.advance(loop.x0, np.zeros((6, n)), loop.p)
+    ys = ys.T
     units = [BlockUnit(b, loop.period, p=p, x0=x0) for b, p, x0 in loop_blocks(loop).values()]
     master = Master(units, CONNECTIONS, loop.period, external={"sensor.noise": np.zeros(6)})
     try:
@@ -47,7 +46,7 @@ def test_fused_loop_equals_the_unit_by_unit_master():
 
 
 def test_chosen_scheme_matches_the_cvodes_reference_loop():
-    """RK4 at 5e-5 s against the same closed loop with the plant integrated by CVODES
+    """DOPRI5 at 5e-4 s against the same closed loop with the plant integrated by CVODES
     (rtol 1e-10, atol 1e-12) across each 1 ms control period, torque held, sensor and
     controller updated between periods: link angles, normal and friction force and the
     torques within 1e-4 of their peak over 0.5 s (approach, contact onset, press, start

@@ -121,6 +121,5 @@ def test_the_controllers_model_of_the_finger_is_run_time_parameters(setup):
     from itsense_cosim.scenarios.runner import Loop
 
     stiff = Loop(load_scenario("cylinder_38mm", {"plant.joint1_stiffness": 45.0}))
-    assert stiff.chunk_function(500) is build_loop(load_scenario("cylinder_38mm")) \
-        .chunk_function(500)
+    assert stiff.lanes(1) is build_loop(load_scenario("cylinder_38mm")).lanes(1)
     assert stiff.p[-len(s["names"]):][s["names"].index("model_joint1_stiffness")] == 45.0

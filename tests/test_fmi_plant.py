@@ -58,6 +58,26 @@ def test_co_simulation_matches_native_fixed_step(fmus, version):
     assert np.max(np.abs(got - expected) / scale) < 1e-6
 
 
+def test_dopri5_co_simulation_matches_its_native_step(tmp_path):
+    """A plant FMU built with DOPRI5 at 5e-4 s, whose bisections are branches in its C
+    (not every branch expanded): CS through fmpy equals the native DOPRI5 step iterated in
+    Python, through contact onset, to 1e-9 relative per state."""
+    fmu = export_plant_fmu(tmp_path / "plant.fmu", scheme="dopri5", step=5e-4, fmi_version=2)
+    result = simulate_fmu(str(fmu), fmi_type="CoSimulation", stop_time=0.2,
+                          output_interval=1e-3, start_values=TORQUES,
+                          output=[*MODEL.state_names, "normal_force"])
+    step = fixed_step(MODEL, "dopri5", 5e-4)
+    x, expected = X0.copy(), [X0.copy()]
+    for k in range(1, 401):
+        x = np.asarray(step(x, PUSH, P0)).ravel()
+        if k % 2 == 0:
+            expected.append(x)
+    expected = np.array(expected)
+    got = np.column_stack([result[n] for n in MODEL.state_names])
+    assert result["normal_force"].max() > 0.5
+    assert np.max(np.abs(got - expected) / np.abs(expected).max(axis=0)) < 1e-9
+
+
 @pytest.mark.parametrize("version", [2, 3])
 def test_model_exchange_cvode_matches_casadi_cvodes(fmus, version):
     """ME with fmpy's CVode (rtol 1e-10) matches the plant's CVODES reference (rtol 1e-10)

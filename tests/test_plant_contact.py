@@ -206,7 +206,8 @@ def test_damping_rate_is_the_time_derivative_of_the_penetration(tip, obj):
 
 def test_hunt_crossley_force_has_a_finite_derivative_at_first_touch():
     """d f_n / d penetration is 1.5 k sqrt(d) (Hunt & Crossley 1975), zero at d = 0 and finite
-    on both sides: the Jacobian CVODES and ROS2 factorise must hold no NaN at first touch."""
+    on both sides: the Jacobian CVODES and ROS2 factorise must hold no NaN at first touch.
+    At d = 0 it is k sqrt(1e-300 m), the floor that keeps it finite: 1e-145 N/m here."""
     import casadi as ca
 
     from itsense_cosim.plant.contact import normal_force
@@ -216,4 +217,4 @@ def test_hunt_crossley_force_has_a_finite_derivative_at_first_touch():
                         [ca.jacobian(normal_force(depth, 0.0, 2.0e5, 0.0), depth)])
     for d in (-1e-4, 0.0, 1e-8, 1e-4):
         expected = 1.5 * 2.0e5 * math.sqrt(max(d, 0.0))
-        assert float(slope(d)) == pytest.approx(expected, rel=1e-12, abs=1e-300)
+        assert float(slope(d)) == pytest.approx(expected, rel=1e-12, abs=1e-140)

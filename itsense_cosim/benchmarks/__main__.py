@@ -30,7 +30,6 @@ from ..scenarios.runner import (
     Loop,
     forget_structures,
     plant_overrides,
-    sensor_noise,
 )
 from ..scenarios.scenario import load_scenario
 from . import sensing, sweeps
@@ -41,8 +40,9 @@ from .mujoco_finger import mujoco_seconds
 __all__ = ["main", "run", "scheme_study"]
 
 SCENARIO = "cylinder_38mm"
-CANDIDATES = (("rk4", 1e-3), ("rk4", 5e-4), ("rk4", 2.5e-4), ("rk4", 1e-4), ("rk4", 5e-5),
-              ("ros2", 1e-4), ("linearly_implicit_euler", 1e-4))
+CANDIDATES = (("dopri5", 5e-4), ("rk4", 1e-3), ("rk4", 5e-4), ("dopri5", 1e-3),
+              ("rk4", 2.5e-4), ("rk4", 1e-4), ("rk4", 5e-5), ("ros2", 1e-4),
+              ("linearly_implicit_euler", 1e-4))
 """(scheme, plant step in s) tried; the control period is 1 ms."""
 
 
@@ -73,7 +73,7 @@ def scheme_study(duration: float, candidates=CANDIDATES, noise: bool = False,
             reference = reference_run(loop, duration)[1]
             rows.append({"scheme": "cvodes_reference", "wall_s": time.perf_counter() - started})
         started = time.perf_counter()
-        loop.chunk_function(CHUNK_PERIODS)
+        loop.lanes(1)
         compile_s = time.perf_counter() - started
         wall = _best(lambda loop=loop: fused_run(loop, duration), repeats)
         ys = fused_run(loop, duration)[1]
@@ -127,7 +127,7 @@ def _peak_memory_mb(scheme, step, duration):
 def run(quick: bool = False) -> dict:
     """Every measurement, as a JSON-ready dict (see the module docstring)."""
     duration = 1.0 if quick else 10.0
-    candidates = CANDIDATES[:2] + CANDIDATES[5:6] if quick else CANDIDATES
+    candidates = CANDIDATES[:3] + CANDIDATES[7:8] if quick else CANDIDATES
     out = {"scenario": SCENARIO, "duration_s": duration, "quick": quick}
     out["schemes"] = scheme_study(duration, candidates)
     out["schemes_noisy_sensor"] = scheme_study(duration, candidates[:2], noise=True)
@@ -142,7 +142,7 @@ def run(quick: bool = False) -> dict:
     loop = _loop(scheme, step)
     fused = _best(lambda: fused_run(loop, duration), 5)
     first, hit = _compile_and_cache_hit(scheme, step,
-                                        lambda lp: lp.chunk_function(CHUNK_PERIODS))
+                                        lambda lp: lp.lanes(1))
     short = 0.2 if quick else 1.0
     master = master_seconds(loop, short) * duration / short
     build, fmu = fmu_seconds(loop, short)
@@ -176,12 +176,15 @@ def run(quick: bool = False) -> dict:
 
 
 def _lanes(loop, duration, fused):
-    """The loop for :data:`LANES` parameter sets at once in SIMD lanes, advanced chunk by
-    chunk as :func:`~itsense_cosim.scenarios.runner.run_lanes` does (no estimator): wall
-    time per copy, and the fused scalar loop's time over it."""
+    """The loop for :data:`LANES` copies at once in SIMD lanes, advanced chunk by chunk as
+    :func:`~itsense_cosim.scenarios.runner.run_lanes` does (no estimator): wall time per
+    copy, and the fused scalar loop's time over it. Each copy has its own sensor noise, so
+    the copies part as a sweep's points do, and DOPRI5 bisects in some lanes and not in
+    others."""
     lanes = loop.lanes()
     n = int(round(duration / loop.period))
-    noise = np.repeat(sensor_noise(loop, n)[:, :, None], LANES, axis=2)
+    noise = np.stack([np.random.default_rng(k).standard_normal((n, 6)) for k in range(LANES)],
+                     axis=-1)
     p = np.repeat(loop.p[:, None], LANES, axis=1)
 
     def go():
@@ -196,7 +199,6 @@ def _lanes(loop, duration, fused):
 
 def _scaling_duration(loop, duration):
     """Wall time of 1000-period chunks called back to back, against the simulated time."""
-    fn = loop.chunk_function(1000)
     rows = []
     for d in sorted({duration / 10, duration / 2, duration}):
         chunks = max(1, int(round(d / (1000 * loop.period))))
@@ -205,7 +207,7 @@ def _scaling_duration(loop, duration):
         def go(chunks=chunks, noise_in=noise_in):
             x = loop.x0
             for _ in range(chunks):
-                xs, _ = fn(x, noise_in, loop.p)
+                xs, _ = loop.advance(x, noise_in, loop.p)
                 x = xs[:, -1]
 
         rows.append({"duration_s": chunks * 1000 * loop.period, "wall_s": _best(go, 3)})

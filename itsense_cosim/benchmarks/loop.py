@@ -44,7 +44,7 @@ def noise_samples(loop: Loop, n_periods: int) -> np.ndarray:
 def fused_run(loop: Loop, duration: float, chunk: int = CHUNK_PERIODS, x0=None,
               first: int = 0):
     """States and outputs of the fused loop over ``duration`` (s), advanced as the runner
-    does: ``chunk`` periods per call of the compiled Function (no estimator).
+    does: ``chunk`` periods per compiled call (no estimator).
 
     ``x0`` and ``first`` start it at period ``first`` from state ``x0`` instead of at 0 from
     the loop's initial state (the sensor noise stays that of those periods).
@@ -56,13 +56,12 @@ def fused_run(loop: Loop, duration: float, chunk: int = CHUNK_PERIODS, x0=None,
         (outputs at the start of each period), ``n = duration / period``.
     """
     n = _periods(loop, duration)
-    advance = loop.advance(chunk)
     noise = sensor_noise(loop, n)
     xs = np.empty((n - first, loop.x0.size))
     ys = np.empty((n - first, loop.block.output.nnz_out()))
     x = loop.x0 if x0 is None else np.asarray(x0, dtype=float)
     for start in range(first, n, chunk):
-        xc, yc = advance(x, noise[start:start + chunk].T, loop.p)
+        xc, yc = loop.advance(x, noise[start:start + chunk].T, loop.p)
         take = min(chunk, n - start)
         row = start - first
         xs[row:row + take] = xc[:, :take].T

@@ -44,6 +44,10 @@ _FLAGS = ("-O3", "-march=native", "-mprefer-vector-width=512", "-fopenmp-simd",
           "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=off", "-fno-builtin-sin",
           "-fno-builtin-cos", "-fPIC", "-shared")
 
+# One lane needs no vector math: GCC may then merge sin and cos into sincos.
+_SCALAR_FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math",
+                 "-ffp-contract=off", "-fPIC", "-shared")
+
 _BINARY = {
     ca.OP_ADD: "{0}+{1}", ca.OP_SUB: "{0}-{1}", ca.OP_MUL: "{0}*{1}", ca.OP_DIV: "{0}/{1}",
     ca.OP_POW: "pow({0},{1})", ca.OP_CONSTPOW: "pow({0},{1})", ca.OP_ATAN2: "atan2({0},{1})",
@@ -190,9 +194,7 @@ class _Emitter:
             elif fn.is_a("MXFunction"):
                 lines = []
                 args = [_View(f"arg[{i}]", fn.nnz_in(i)) for i in range(fn.n_in())]
-                for i, view in enumerate(self._inline(fn, args, lines)):
-                    lines.append(f"  memcpy(res[{i}], {self._dense(view, lines)}, "
-                                 f"{view.nnz} * W * sizeof(double));")
+                self._inline(fn, args, lines, [f"res[{i}]" for i in range(fn.n_out())])
                 body = "\n".join([*lines, ""])
             else:
                 raise _NotStructured(fn.class_name())
@@ -248,9 +250,43 @@ class _Emitter:
                      f"c * {view.block} * W, {view.ptr}, {view.block} * W * sizeof(double));")
         return name
 
-    def _inline(self, fn, args, lines) -> list:
+    def _switch(self, fn, inputs, lines) -> list:
+        """The result views of a Switch (``Function.if_else``, ``Function.conditional``):
+        each branch is evaluated, for all lanes, only when some lane takes it, and every
+        lane keeps the results of its own branch."""
+        info = fn.info()
+        branches = [*info["f"], info["f_def"]]
+        last = len(branches) - 1
+        self._temps += 1
+        choice = f"s{self._temps}"
+        condition = self._dense(inputs[0], lines)
+        # CasADi's rule: the condition truncated to an integer picks a case, anything
+        # outside the cases (NaN included) the default.
+        lines.append(f"  int {choice}[W]; for (int k = 0; k < W; ++k) {{ double c = "
+                     f"{condition}[k]; {choice}[k] = c >= 0 && c < {last} ? (int)c : {last}; }}")
+        ins = ", ".join(self._dense(v, lines) for v in inputs[1:]) or "0"
+        taken = []
+        for index, branch in enumerate(branches):
+            name = self.function(branch)
+            outs = [self._temp(fn.nnz_out(j), lines) for j in range(fn.n_out())]
+            lines.append(f"  {{ int any = 0; for (int k = 0; k < W; ++k) any |= {choice}[k] == "
+                         f"{index}; if (any) {{ const double* a[] = {{{ins}}}; double* r[] = "
+                         f"{{{', '.join(outs) or '0'}}}; {name}(a, r); }} }}")
+            taken.append(outs)
+        results = []
+        for j in range(fn.n_out()):
+            name = self._temp(fn.nnz_out(j), lines)
+            pick = taken[last][j] + "[i]"
+            for index in range(last - 1, -1, -1):
+                pick = f"{choice}[i % W] == {index} ? {taken[index][j]}[i] : {pick}"
+            lines.append(f"  for (int i = 0; i < {fn.nnz_out(j)} * W; ++i) {name}[i] = {pick};")
+            results.append(_View(name, fn.nnz_out(j)))
+        return results
+
+    def _inline(self, fn, args, lines, targets=None) -> list:
         """The result views of MX ``fn`` on argument views ``args``, its work appended to
-        ``lines``; every value has its own buffer, so no write can clobber a later read."""
+        ``lines``; every value has its own buffer, so no write can clobber a later read.
+        With ``targets`` (C pointers, one per output) the results are written there."""
         work, segments = {}, {i: [] for i in range(fn.n_out())}
         for k in range(fn.n_instructions()):
             op, e = fn.instruction_id(k), fn.instruction_MX(k)
@@ -277,7 +313,9 @@ class _Emitter:
             elif op == ca.OP_CALL:
                 callee = e.which_function()
                 inputs = [work[i] if i >= 0 else _View("0", 0) for i in a]
-                if callee.is_a("MXFunction"):
+                if callee.class_name() == "Switch":
+                    results = self._switch(callee, inputs, lines)
+                elif callee.is_a("MXFunction"):
                     results = self._inline(callee, inputs, lines)
                 else:
                     name = self.function(callee)
@@ -298,10 +336,11 @@ class _Emitter:
         results = []
         for i in range(fn.n_out()):
             parts = segments[i]
-            if len(parts) == 1 and parts[0][0] == 0 and parts[0][1].nnz == fn.nnz_out(i):
+            if targets is None and len(parts) == 1 and parts[0][0] == 0 \
+                    and parts[0][1].nnz == fn.nnz_out(i):
                 results.append(parts[0][1])
                 continue
-            name = self._temp(fn.nnz_out(i), lines)
+            name = self._temp(fn.nnz_out(i), lines) if targets is None else targets[i]
             if sum(view.nnz for _, view in parts) != fn.nnz_out(i):
                 lines.append(f"  memset({name}, 0, {fn.nnz_out(i)} * W * sizeof(double));")
             for offset, view in parts:
@@ -356,7 +395,10 @@ class Lanes:
             self._run = _VirtualMachine(step, lanes)
             return
         try:
-            lib = build_library(f"{step.name()}_lanes", source, _FLAGS, ("-lmvec", "-lm"))
+            if lanes == 1:
+                lib = build_library(f"{step.name()}_lane", source, _SCALAR_FLAGS)
+            else:
+                lib = build_library(f"{step.name()}_lanes", source, _FLAGS, ("-lmvec", "-lm"))
         except RuntimeError:
             # No vector math library (not glibc) or no -march=native: the same C, scalar.
             scalar = "\n".join(line for line in source.splitlines()

@@ -214,12 +214,11 @@ def pressed_equilibrium(loop, settle: float = 4.0, max_time: float = 5.0,
     p = np.array(loop.p, dtype=float)
     for name in _NOISE_FREE:
         p[_parameter_index(loop, name)] = 0.0
-    chunk = loop.chunk_function(CHUNK_PERIODS)
     noise = np.zeros((block.inputs[0].size, CHUNK_PERIODS))
     phase = _offsets(block.outputs)["controller_phase"].start
     x, periods = np.array(loop.x0, dtype=float), 0
     while True:
-        xs, ys = (np.asarray(v, dtype=float) for v in chunk(x, noise, p))
+        xs, ys = loop.advance(x, noise, p)
         if np.any(ys[phase] >= 2):
             j = int(np.argmax(ys[phase] >= 2))
             x, periods = xs[:, j], periods + j + 1
@@ -231,7 +230,7 @@ def pressed_equilibrium(loop, settle: float = 4.0, max_time: float = 5.0,
     explore_time = periods * loop.period
     p[_parameter_index(loop, "controller.tangential_speed")] = 0.0
     for _ in range(max(1, math.ceil(settle / (CHUNK_PERIODS * loop.period)))):
-        x = np.asarray(chunk(x, noise, p)[0], dtype=float)[:, -1]
+        x = loop.advance(x, noise, p)[0][:, -1]
     if not np.all(np.isfinite(x)):
         raise SimulationError("the loop diverged while settling", time=explore_time + settle)
 
@@ -412,13 +411,12 @@ def force_step_response(loop, step: float, duration: float,
     if gains is not None:
         for name, value in zip(_PI_GAINS, (gains.kp, gains.ki, gains.kd), strict=True):
             p[_parameter_index(loop, name)] = value
-    chunk = loop.chunk_function(CHUNK_PERIODS)
     noise = np.zeros((loop.block.inputs[0].size, CHUNK_PERIODS))
     row = _offsets(loop.block.outputs)[FORCE_OUTPUT].start
     n = int(round(duration / loop.period))
     out, x = [], eq.x
     while sum(len(o) for o in out) < n:
-        xs, ys = (np.asarray(v, dtype=float) for v in chunk(x, noise, p))
+        xs, ys = loop.advance(x, noise, p)
         out.append(ys[row])
         x = xs[:, -1]
     return np.concatenate(out)[:n] - eq.normal_force
@@ -663,11 +661,10 @@ def position_step_response(loop, step: float, duration: float,
     x[states["controller_pos_int"]] = pt.hold / gains.ki
     x[states["controller_tau_prev"]] += pt.hold
     x[states["controller_target"]] += step * pt.tangent
-    chunk = loop.chunk_function(CHUNK_PERIODS)
     zeros = np.zeros((loop.block.inputs[0].size, CHUNK_PERIODS))
     out = []
     while sum(o.size for o in out) < n:
-        xs, ys = (np.asarray(v, dtype=float) for v in chunk(x, zeros, p))
+        xs, ys = loop.advance(x, zeros, p)
         out.append(_tangential_positions(loop, pt.tangent, xs, ys))
         x = xs[:, -1]
     return np.concatenate(out)[:n] - pt.position

@@ -93,20 +93,24 @@ def _dependencies(expr: ca.SX, known: ca.SX, known_vrs: list[int]) -> list[tuple
 def flatten(model: ExportableModel) -> FlatModel:
     """Check ``model`` and flatten it; raises ParameterError on any inconsistency."""
     model.check()
-    rhs, out, step = (_as_sx(n, getattr(model, n)) for n in ("rhs", "outputs", "step"))
+    rhs, out = (_as_sx(n, getattr(model, n)) for n in ("rhs", "outputs"))
     nx, nu, n_p = len(model.states), len(model.inputs), len(model.parameters)
     x, u, p = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", n_p)
     xdot = ca.densify(rhs(x, u, p))
     ys = out.call([x, u, p])
     y = ca.vertcat(*[ca.vec(ca.densify(yi)) for yi in ys]) if ys else ca.SX(0, 1)
-    x_next = ca.densify(step(x, u, p))
+    # A step with branches (DOPRI5's bisections) stays MX: expanded, it would compute every
+    # branch. CasADi's code generation writes either kind.
+    kind = ca.SX if model.step.is_a("SXFunction") else ca.MX
+    xs, us, ps = kind.sym("x", nx), kind.sym("u", nu), kind.sym("p", n_p)
+    step_fn = ca.Function("itsfmu_step", [xs, us, ps], [ca.densify(model.step(xs, us, ps))])
     z = ca.vertcat(x, u, p)
     dz = ca.SX.sym("dz", z.numel())
     jvp = ca.densify(ca.jtimes(ca.vertcat(xdot, y), z, dz))
     functions = {
         "itsfmu_rhs": ca.Function("itsfmu_rhs", [x, u, p], [xdot]),
         "itsfmu_outputs": ca.Function("itsfmu_outputs", [x, u, p], [y]),
-        "itsfmu_step": ca.Function("itsfmu_step", [x, u, p], [x_next]),
+        "itsfmu_step": step_fn,
         "itsfmu_jvp": ca.Function("itsfmu_jvp", [x, u, p, dz], [jvp]),
     }
 

@@ -60,6 +60,20 @@ def _upper(par) -> float | None:
     return par.upper if math.isfinite(par.upper) else None
 
 
+def _signals(kind, model, pose, kept, index):
+    """The FMU's state, input and parameter symbols of ``kind`` (SX or MX), with the
+    plant's torques and parameter vector rebuilt from them (the pose inputs in place)."""
+    x = kind.sym("x", model.nx)
+    u = kind.sym("u", model.nu + len(pose))
+    p = kind.sym("p", len(kept))
+    full = [None] * len(index)
+    for i, par in enumerate(kept):
+        full[index[par.name]] = p[i]
+    for i, par in enumerate(pose):
+        full[index[par.name]] = u[model.nu + i]
+    return x, u, p, u[:model.nu], ca.vertcat(*full)
+
+
 def plant_exportable(model: FingerModel, scheme: str = "ros2", step: float = RECOMMENDED_STEP,
                      q0=None, pose_inputs: bool = False) -> ExportableModel:
     """The finger plant in the shape :func:`~itsense_cosim.fmi.export_fmu` expects.
@@ -102,24 +116,20 @@ def plant_exportable(model: FingerModel, scheme: str = "ros2", step: float = REC
     pose = [par for par in params if pose_inputs and par.name in POSE_PARAMETERS]
     kept = [par for par in params if par not in pose]
     index = {par.name: i for i, par in enumerate(params)}
-    x = ca.SX.sym("x", model.nx)
-    u = ca.SX.sym("u", model.nu + len(pose))
-    p = ca.SX.sym("p", len(kept))
-    # The plant's p rebuilt from the FMU's parameters and the pose inputs.
-    full = [None] * len(params)
-    for i, par in enumerate(kept):
-        full[index[par.name]] = p[i]
-    for i, par in enumerate(pose):
-        full[index[par.name]] = u[model.nu + i]
-    p_plant = ca.vertcat(*full)
-    tau = u[:model.nu]
+    x, u, p, tau, p_plant = _signals(ca.SX, model, pose, kept, index)
     io = ["x", "u", "p"]
     rhs = ca.Function("rhs", [x, u, p], [model.rhs(x, tau, p_plant)], io, ["xdot"])
     outs = model.outputs(x, tau, p_plant)
     outs = outs if isinstance(outs, (list, tuple)) else [outs]
     outputs = ca.Function("outputs", [x, u, p], list(outs), io, list(model.output_names))
     plant_step = fixed_step(model, scheme, step)
-    step_fn = ca.Function("step", [x, u, p], [plant_step(x, tau, p_plant)], io, ["x_next"])
+    if plant_step.is_a("SXFunction"):
+        step_fn = ca.Function("step", [x, u, p], [plant_step(x, tau, p_plant)], io, ["x_next"])
+    else:
+        # DOPRI5's bisections are branches: called on SX, every branch would be expanded.
+        xm, um, pm, tau_m, p_plant_m = _signals(ca.MX, model, pose, kept, index)
+        step_fn = ca.Function("step", [xm, um, pm], [plant_step(xm, tau_m, p_plant_m)], io,
+                              ["x_next"])
 
     bristles = {f"z{i}" for i in range(1, 4)}
     states = [Variable(name, unit, float(x0[i]), f"state {name}",

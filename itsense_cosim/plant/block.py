@@ -4,7 +4,7 @@ import casadi as ca
 
 from ..cosim.block import Block, Port
 from ..errors import ParameterError
-from .integrators import fixed_step, period_function
+from .integrators import plant_period
 
 __all__ = ["plant_block"]
 
@@ -23,7 +23,7 @@ def plant_block(model, period: float, plant_step: float, scheme: str = "ros2") -
     plant_step : float
         Integration step (s).
     scheme : str
-        Fixed-step scheme of :func:`~itsense_cosim.plant.integrators.fixed_step`.
+        Scheme of :func:`~itsense_cosim.plant.integrators.fixed_step`.
 
     Notes
     -----
@@ -35,7 +35,7 @@ def plant_block(model, period: float, plant_step: float, scheme: str = "ros2") -
     if n_sub < 1 or abs(n_sub * plant_step - period) > 1e-9 * period:
         raise ParameterError(f"simulation.plant_step: expected a whole fraction of the control "
                              f"period {period:g} s, got {plant_step:g} s")
-    advance = period_function(fixed_step(model, scheme, period / n_sub), n_sub)
+    advance = plant_period(model, scheme, period / n_sub, n_sub)
     x = ca.SX.sym("x", model.nx)
     tau = ca.SX.sym("tau", model.nu)
     p = ca.SX.sym("p", model.np)

@@ -1,14 +1,15 @@
 """Fixed-step schemes for the plant, and a tight-tolerance CVODES reference.
 
 The plant can be stiff: the LuGre bristle pole is about ``sigma0 |v| / g(v)`` and the
-contact and presliding springs are much stiffer than the joint dynamics. Three schemes:
+contact and presliding springs are much stiffer than the joint dynamics. Four schemes:
 
 ``"rk4"``
-    Classical Runge-Kutta, explicit, stable for ``h |lambda|`` below about 2.8. The
-    scenarios' default: with the finger's default parameters ``h max|lambda|`` is about 0.07
-    at 1e-4 s pressing the cylinder (:func:`stiffness_index`), and its fourth order gives
-    1e-4 relative error in the link angles and normal force against CVODES over the 10 s
-    ``cylinder_38mm`` run, where ROS2 at the same step is off by 0.1 (``make bench``).
+    Classical Runge-Kutta, explicit, stable for ``h |lambda|`` below about 2.8. With the
+    finger's default parameters ``h max|lambda|`` is about 0.07 at 1e-4 s pressing the
+    cylinder (:func:`stiffness_index`), and it gives 1e-4 relative error in the link angles
+    and normal force against CVODES over the 10 s ``cylinder_38mm`` run, where ROS2 at the
+    same step is off by 0.1 (``make bench``). Its error there falls only as ``h^2``: the
+    slip reversals bend the right-hand side within a step.
 ``"ros2"``
     The two-stage linearly implicit Rosenbrock method of Verwer, Spee, Blom & Hundsdorfer
     (SIAM J. Sci. Comput. 20(4), 1999)::
@@ -30,9 +31,26 @@ contact and presliding springs are much stiffer than the joint dynamics. Three s
     which take any model.
 ``"linearly_implicit_euler"``
     First order, L-stable: a cheaper fallback.
+``"dopri5"``
+    The Dormand-Prince 5(4) pair (Dormand & Prince, J. Comput. Appl. Math. 6(1), 1980; the
+    pair of MATLAB's ode45 and SciPy's RK45) on a fixed step, bisected where it fails. Each
+    step of length ``h`` is tried with the fifth-order formula; when its embedded
+    fourth-order estimate exceeds the tolerance, the step is redone as two steps of ``h/2``,
+    each judged the same way, down to ``h / 2**DOPRI5_DEPTH``. The tolerance is absolute per
+    state, by unit (:data:`ERROR_SCALES`: 1e-9 rad, 1e-6 rad/s, 1e-12 m). So the step is
+    fixed where the dynamics is smooth and fine only across the few events that need it:
+    in stick-slip, the slip reversals (where ``|v|`` and the elasto-plastic switch bend the
+    right-hand side on a scale of 1 um/s) hold two thirds of RK4's local error in 1 % of
+    the periods. Only the branch taken is evaluated (CasADi's ``Function.if_else``), so its
+    cost per step varies, while the steps and the result stay a function of the state and
+    input alone: the same in the compiled loop, in CasADi's virtual machine and in the
+    lanes. The last stage is the first of the next step (FSAL) within a control period.
+    The scenarios' default: at 5e-4 s it needs about 17 evaluations of the right-hand side
+    per 1 ms period against RK4's 40 at 1e-4 s, at a fifth of RK4's error (``make bench``).
 
-Recommended step for the finger: 1e-4 s (ten substeps of a 1 kHz control period). Check
-:func:`stiffness_index` before choosing RK4 for other parameters.
+Recommended steps for the finger: 5e-4 s with DOPRI5, 1e-4 s with the others (two or ten
+substeps of a 1 kHz control period). Check :func:`stiffness_index` before choosing an
+explicit scheme for other parameters.
 """
 
 import math
@@ -42,12 +60,38 @@ import numpy as np
 
 from ..errors import ParameterError, SimulationError
 
-__all__ = ["SCHEMES", "RECOMMENDED_STEP", "fixed_step", "period_function", "simulate_fixed",
-           "simulate_reference", "stiffness_index"]
+__all__ = ["SCHEMES", "RECOMMENDED_STEP", "RECOMMENDED_STEPS", "DOPRI5_DEPTH", "ERROR_SCALES",
+           "fixed_step",
+           "period_function", "plant_period", "simulate_fixed", "simulate_reference",
+           "stiffness_index"]
 
-SCHEMES = ("ros2", "linearly_implicit_euler", "rk4")
+SCHEMES = ("ros2", "linearly_implicit_euler", "rk4", "dopri5")
 RECOMMENDED_STEP = 1e-4
-"""Plant step (s) recommended for the finger (the scenarios' default, with RK4)."""
+"""Plant step (s) recommended for the finger with RK4, ROS2 and linearly implicit Euler."""
+
+DOPRI5_DEPTH = 8
+"""Bisections of a DOPRI5 step at most: 5e-4 s down to 2 us."""
+
+RECOMMENDED_STEPS = {"dopri5": 5e-4, "rk4": RECOMMENDED_STEP, "ros2": RECOMMENDED_STEP,
+                     "linearly_implicit_euler": RECOMMENDED_STEP}
+"""Plant step (s) recommended for the finger per scheme: a scenario's default."""
+
+ERROR_SCALES = {"rad": 1e-9, "rad/s": 1e-6, "m": 3e-12, "m/s": 1e-9}
+"""Absolute local error (per unit of state) a DOPRI5 step accepts. The closed loop amplifies
+an error of the link angles about 5000-fold at breakaways (``make bench``), so 1e-9 rad
+leaves the normal force within about 1e-5 of its peak; 1e-6 rad/s is as tight on the rates.
+The bristle deflection (0.1 mm) sets most bisections: 3e-12 m keeps the 10 s
+``cylinder_38mm`` run within 5e-5 of the CVODES reference loop, where 1e-12 m halves that
+error for 10 % more time and 3e-11 m doubles it. A Function without state units gets 1e-9
+on every state."""
+
+# Dormand & Prince 1980, Table 2: nodes, stages, fifth-order weights and the difference of
+# the fifth- and fourth-order weights (the last weight belongs to f(x_next)).
+_DP_A = ((), (1 / 5,), (3 / 40, 9 / 40), (44 / 45, -56 / 15, 32 / 9),
+         (19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729),
+         (9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656))
+_DP_B = (35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84)
+_DP_E = (71 / 57600, 0.0, -71 / 16695, 71 / 1920, -17253 / 339200, 22 / 525, -1 / 40)
 
 _GAMMA = 1.0 + 1.0 / math.sqrt(2.0)
 
@@ -76,14 +120,13 @@ def fixed_step(model_or_rhs, scheme: str = "ros2", dt: float = RECOMMENDED_STEP)
     Returns
     -------
     ca.Function
-        ``step(x, u, p) -> x_next``, SX, code-generable.
+        ``step(x, u, p) -> x_next``, code-generable: SX, MX for ``"dopri5"`` (whose
+        bisections are branches).
     """
     rhs = _rhs_of(model_or_rhs)
-    if scheme not in SCHEMES:
-        raise ParameterError(f"scheme: expected one of {SCHEMES}, got {scheme!r}")
-    h = float(dt)
-    if not (math.isfinite(h) and h > 0):
-        raise ParameterError(f"dt: expected a step > 0 s, got {dt!r}")
+    h = _checked(scheme, dt)
+    if scheme == "dopri5":
+        return _Dopri5(model_or_rhs, h).step()
     x = ca.SX.sym("x", rhs.size1_in(0))
     u = ca.SX.sym("u", rhs.size1_in(1))
     p = ca.SX.sym("p", rhs.size1_in(2))
@@ -111,6 +154,141 @@ def fixed_step(model_or_rhs, scheme: str = "ros2", dt: float = RECOMMENDED_STEP)
     return ca.Function("step", [x, u, p], [x_next], ["x", "u", "p"], ["x_next"])
 
 
+def _checked(scheme, dt) -> float:
+    if scheme not in SCHEMES:
+        raise ParameterError(f"scheme: expected one of {SCHEMES}, got {scheme!r}")
+    h = float(dt)
+    if not (math.isfinite(h) and h > 0):
+        raise ParameterError(f"dt: expected a step > 0 s, got {dt!r}")
+    return h
+
+
+def _substeps(n_substeps) -> int:
+    n = int(n_substeps)
+    if n < 1 or n != n_substeps:
+        raise ParameterError(f"n_substeps: expected an integer >= 1, got {n_substeps!r}")
+    return n
+
+
+class _Dopri5:
+    """The DOPRI5 scheme's Functions for one right-hand side and step (module docstring).
+
+    The steps carry ``xk = (x, f(x))``, the state with its derivative, so that each step's
+    last stage is the next one's first. The arithmetic is in SX Functions; the MX ones only
+    call them, and the stage Function takes the step length as an input, so every level of
+    bisection runs the same code. What depends on the parameters alone is computed once, by
+    ``step_constants``, and passed on as ``w``.
+    """
+
+    def __init__(self, model_or_rhs, dt: float):
+        rhs = _rhs_of(model_or_rhs)
+        self.dt = dt
+        nx, nu, n_p = rhs.size1_in(0), rhs.size1_in(1), rhs.size1_in(2)
+        scales = _error_scales(model_or_rhs, nx)
+        x, k, u, p, h = (ca.SX.sym(n, m) for n, m in (("x", nx), ("k", nx), ("u", nu),
+                                                      ("p", n_p), ("h", 1)))
+        def combined(weights, stages):
+            return h * sum((c * s for c, s in zip(weights, stages, strict=True) if c), 0)
+
+        stages = [k]
+        for row in _DP_A[1:]:
+            stages.append(rhs(x + combined(row, stages), u, p))
+        x_next = x + combined(_DP_B, stages)
+        stages.append(rhs(x_next, u, p))
+        error = combined(_DP_E, stages)
+        reject = ca.mmax(ca.fabs(error) / scales) > 1
+        joined, w, self.constants = _parametric(
+            ca.vertcat(rhs(x, u, p), x_next, stages[-1], reject), p)
+        first, x_next, k_next, reject = ca.vertsplit(joined, [0, nx, 2 * nx, 3 * nx, 3 * nx + 1])
+        xk = ca.vertcat(x, k)
+        self.first = ca.Function("dopri5_first", [x, u, p, w], [ca.vertcat(x, first)],
+                                 ["x", "u", "p", "w"], ["xk"])
+        self.stage = ca.Function("dopri5_stage", [xk, u, p, w, h],
+                                 [ca.vertcat(x_next, k_next), reject],
+                                 ["xk", "u", "p", "w", "h"], ["xk_next", "reject"])
+        self.state = ca.Function("dopri5_state", [xk], [x], ["xk"], ["x"])
+        self._symbols = lambda: [ca.MX.sym(n, m) for n, m in (
+            ("xk", 2 * nx), ("u", nu), ("p", n_p), ("w", w.numel()))]
+        self._x = lambda: ca.MX.sym("x", nx)
+
+    def level(self, depth: int = 0) -> ca.Function:
+        """``(xk, u, p, w) -> xk_next``: a step of ``dt / 2**depth``, bisected while its
+        error estimate exceeds the tolerance."""
+        args = self._symbols()
+        xk, u, p, w = args
+        tried, reject = self.stage(xk, u, p, w, self.dt / 2**depth)
+        names = ["xk", "u", "p", "w"]
+        if depth == DOPRI5_DEPTH:
+            return ca.Function(f"dopri5_level{depth}", args, [tried], names, ["xk_next"])
+        half = self.level(depth + 1)
+        kept = ca.MX.sym("xk_tried", tried.sparsity())
+        bisect = ca.Function(f"dopri5_bisect{depth}", [*args, kept],
+                             [half(half(xk, u, p, w), u, p, w)])
+        keep = ca.Function(f"dopri5_keep{depth}", [*args, kept], [kept])
+        choose = ca.Function.if_else(f"dopri5_choose{depth}", bisect, keep)
+        return ca.Function(f"dopri5_level{depth}", args, [choose(reject, *args, tried)], names,
+                           ["xk_next"])
+
+    def step(self) -> ca.Function:
+        return self.period(1, "step")
+
+    def period(self, n_substeps: int, name: str = "period") -> ca.Function:
+        x, (_, u, p, _) = self._x(), self._symbols()
+        w = self.constants(p)
+        level = self.level()
+        advance = level if n_substeps == 1 else level.fold(n_substeps)
+        x_end = self.state(advance(self.first(x, u, p, w), u, p, w))
+        return ca.Function(name, [x, u, p], [x_end], ["x", "u", "p"], ["x_next"])
+
+
+def _parametric(expr: ca.SX, p: ca.SX):
+    """``expr`` with what depends on the parameters ``p`` alone (the object's rotation, the
+    links' inertia terms) lifted into a symbol ``w``, and the Function ``p -> w``, so that
+    it is computed once per control period instead of once per stage of every step.
+
+    Returns
+    -------
+    expr_w : ca.SX
+    w : ca.SX
+    constants : ca.Function
+        ``step_constants(p) -> w``; its common subexpressions are merged, since each lifted
+        term repeats the trigonometry of the rotation it comes from (42 sines and cosines
+        per period for the planar finger instead of 6).
+    """
+    expr_w, lifted, values = ca.extract_parametric(expr, p)
+    w = ca.vertcat(*lifted)
+    constants = ca.Function("step_constants", [p], [ca.cse(ca.vertcat(*values))], ["p"],
+                            ["w"])
+    return expr_w, w, constants
+
+
+def _error_scales(model_or_rhs, nx) -> ca.DM:
+    units = getattr(model_or_rhs, "state_units", None)
+    if units is None:
+        return ca.DM.ones(nx) * ERROR_SCALES["rad"]
+    unknown = sorted(set(units) - set(ERROR_SCALES))
+    if unknown:
+        raise ParameterError(f"model_or_rhs: DOPRI5 has no error scale for states in "
+                             f"{unknown}; expected units among {sorted(ERROR_SCALES)}")
+    return ca.DM([ERROR_SCALES[unit] for unit in units])
+
+
+def plant_period(model_or_rhs, scheme: str, dt: float, n_substeps: int) -> ca.Function:
+    """``n_substeps`` steps of ``scheme`` with the input held: the plant over one control
+    period, as the plant block runs it.
+
+    Returns
+    -------
+    ca.Function
+        ``period(x, u, p) -> x_next`` (code-generable); for DOPRI5 the derivative at the
+        end of a step starts the next (:func:`fixed_step` cannot carry it).
+    """
+    n = _substeps(n_substeps)
+    if scheme == "dopri5":
+        return _Dopri5(model_or_rhs, _checked(scheme, dt)).period(n)
+    return period_function(fixed_step(model_or_rhs, scheme, dt), n)
+
+
 def period_function(step: ca.Function, n_substeps: int) -> ca.Function:
     """``n_substeps`` steps with the input held (zero-order hold over one control period).
 
@@ -119,18 +297,18 @@ def period_function(step: ca.Function, n_substeps: int) -> ca.Function:
     ca.Function
         ``period(x, u, p) -> x_next`` built on ``step.fold`` (no plugin, code-generable).
     """
-    n = int(n_substeps)
-    if n < 1 or n != n_substeps:
-        raise ParameterError(f"n_substeps: expected an integer >= 1, got {n_substeps!r}")
+    n = _substeps(n_substeps)
+    if not step.is_a("SXFunction"):
+        x = ca.MX.sym("x", step.size1_in(0))
+        u = ca.MX.sym("u", step.size1_in(1))
+        p = ca.MX.sym("p", step.size1_in(2))
+        return ca.Function("period", [x, u, p], [step.fold(n)(x, u, p)], ["x", "u", "p"],
+                           ["x_next"])
     xs = ca.SX.sym("x", step.size1_in(0))
     us = ca.SX.sym("u", step.size1_in(1))
     ps = ca.SX.sym("p", step.size1_in(2))
-    # What depends on the parameters alone (the object's rotation, the links' inertia terms)
-    # is computed once per period instead of once per stage of every substep.
-    x_next, lifted, values = ca.extract_parametric(step(xs, us, ps), ps)
-    w = ca.vertcat(*lifted)
+    x_next, w, derived = _parametric(step(xs, us, ps), ps)
     inner = ca.Function("substep", [xs, us, ps, w], [x_next], ["x", "u", "p", "w"], ["x_next"])
-    derived = ca.Function("step_constants", [ps], [ca.vertcat(*values)], ["p"], ["w"])
     x = ca.MX.sym("x", step.size1_in(0))
     u = ca.MX.sym("u", step.size1_in(1))
     p = ca.MX.sym("p", step.size1_in(2))

@@ -2,7 +2,8 @@
 
 The plant, the force/torque sensor and the hybrid controller are native blocks composed
 into one CasADi Function per control period. The runner advances it a chunk of periods per
-call (``mapaccum``, compiled to C once per model and cached), feeds the valid IT contacts to
+call (written as C by :mod:`~itsense_cosim.cosim.lanes`, one lane, compiled once per model
+and cached), feeds the valid IT contacts to
 the surface estimator between chunks, and stops with the time and the reason at the first
 non-finite or physically impossible state, keeping what it had computed. :func:`run_lanes`
 steps many loops of one structure together, in the SIMD lanes of one compiled call
@@ -16,7 +17,6 @@ import sys
 import time
 from dataclasses import dataclass, field
 
-import casadi as ca
 import numpy as np
 import pandas as pd
 
@@ -27,8 +27,7 @@ from ..control.hybrid import (
     sensor_frame_tip,
 )
 from ..cosim import Block, Connection, compose
-from ..cosim.codegen import BufferedCall, compiled
-from ..cosim.lanes import Lanes
+from ..cosim.lanes import LANES, Lanes
 from ..errors import ParameterError, ScenarioError, SimulationError
 from ..plant.block import plant_block
 from ..plant.chain import CHAINS
@@ -116,34 +115,36 @@ class Loop:
                                   self.controller.x0(theta0, hold, p_ctrl)])
         self.columns = columns_for(self.block.outputs)
         self.noise_std = 1.0 if v["sensor"]["noise"] else 0.0
-        self._chunks = built.chunks
-        self._advance = built.advance
         self._lanes = built.lanes
 
-    def chunk_function(self, periods: int, flags=None) -> ca.Function:
-        """The compiled Function advancing ``periods`` control periods per call:
-        ``(x0, noise (6 x periods), p) -> (states after each period, outputs at its start)``.
-        ``flags`` are compiler flags (:func:`~itsense_cosim.cosim.codegen.compiled`'s
-        default if None)."""
-        key = (periods, None if flags is None else tuple(flags))
-        if key not in self._chunks:
-            self._chunks[key] = _chunk(self.block, periods, key[1])
-        return self._chunks[key]
+    def advance(self, x0, noise, p):
+        """``noise.shape[1]`` control periods from state ``x0`` with parameters ``p``, in one
+        compiled call (one lane of :meth:`lanes`).
 
-    def advance(self, periods: int) -> BufferedCall:
-        """:meth:`chunk_function` bound to numpy arrays: ``advance(x0, noise, p) -> (xs,
-        ys)``, arrays of shapes ``(nx, periods)`` and ``(ny, periods)`` that the next call
-        overwrites, for this loop and every other of the same structure."""
-        if periods not in self._advance:
-            self._advance[periods] = BufferedCall(self.chunk_function(periods))
-        return self._advance[periods]
+        Parameters
+        ----------
+        x0 : numpy.ndarray, shape (nx,)
+        noise : numpy.ndarray, shape (6, periods)
+            Standardised sensor noise per period.
+        p : numpy.ndarray, shape (np,)
 
-    def lanes(self) -> Lanes:
-        """The loop's control period for :data:`~itsense_cosim.cosim.lanes.LANES` loops of
-        its structure at once (compiled on first use, shared like :meth:`advance`)."""
-        if not self._lanes:
-            self._lanes.append(Lanes(self.block.info["step"]))
-        return self._lanes[0]
+        Returns
+        -------
+        xs, ys : numpy.ndarray
+            States after each period and outputs at its start, ``(nx, periods)`` and
+            ``(ny, periods)``.
+        """
+        xs, ys = self.lanes(1)(np.asarray(x0, dtype=float)[:, None],
+                               np.asarray(noise, dtype=float).T[:, :, None],
+                               np.asarray(p, dtype=float)[:, None])
+        return xs[:, :, 0].T, ys[:, :, 0].T
+
+    def lanes(self, count: int = LANES) -> Lanes:
+        """The loop's control period for ``count`` loops of its structure at once
+        (compiled on first use and shared by every loop of the structure)."""
+        if count not in self._lanes:
+            self._lanes[count] = Lanes(self.block.info["step"], count)
+        return self._lanes[count]
 
 
 @dataclass(frozen=True)
@@ -154,9 +155,7 @@ class _Structure:
     blocks: tuple
     block: Block
     controller: HybridController
-    chunks: dict = field(default_factory=dict)
-    advance: dict = field(default_factory=dict)
-    lanes: list = field(default_factory=list)
+    lanes: dict = field(default_factory=dict)
 
 
 @functools.lru_cache(maxsize=8)
@@ -176,19 +175,6 @@ def forget_structures() -> None:
     """Drop the blocks and compiled chunks this process keeps for the loops it has built
     (the compiled libraries stay in the cache folder): the next loop builds anew."""
     _structure.cache_clear()
-
-
-def _chunk(block, periods, flags):
-    step = block.info["step"]
-    mapped = step.mapaccum("loop_periods", periods, ["x"], ["x_next"])
-    # The parameters are one column for the whole chunk, not one per period.
-    x = ca.MX.sym("x", step.sparsity_in("x"))
-    noise = ca.MX.sym("noise", step.size1_in(1), periods)
-    p = ca.MX.sym("p", step.sparsity_in("p"))
-    xs, ys = mapped(x, noise, ca.repmat(p, 1, periods))
-    chunk = ca.Function("loop_chunk", [x, noise, p], [xs, ys], ["x", "noise", "p"],
-                        ["x_next", "y"])
-    return compiled(chunk) if flags is None else compiled(chunk, flags)
 
 
 def plant_overrides(scenario: Scenario) -> dict:
@@ -340,10 +326,9 @@ def simulate(scenario, progress: bool | None = None, **overrides) -> SimulationR
 def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:
     """Step a built loop through its scenario's duration."""
     run = _Run(loop, progress)
-    advance = loop.advance(run.periods)
     while run.running:
-        xs, ys = advance(run.x, run.next_noise().T, run.p)
-        # Column-major outputs: the transposes are row-major views, not copies.
+        xs, ys = loop.advance(run.x, run.next_noise().T, run.p)
+        # The transposes are the lane's (periods, n) arrays, not copies.
         run.take(ys.T, xs.T, np.isfinite(xs).all(axis=0))
     return run.finish()
 

@@ -18,7 +18,7 @@ from ..estimation import METHODS
 from ..plant.chain import CHAINS
 from ..plant.contact import OBJECT_KINDS, TIP_KINDS
 from ..plant.finger import build_finger
-from ..plant.integrators import RECOMMENDED_STEP, SCHEMES
+from ..plant.integrators import RECOMMENDED_STEPS, SCHEMES
 from ..sensing.sensor_block import DEFAULT_MAX_LATENCY
 from ..sensing.sensor_model import ForceTorqueSensor
 from .exploration import STRATEGIES
@@ -158,6 +158,8 @@ def scenario_schema(raw: dict | None = None) -> Section:
     obj_kind = obj.get("kind") if obj.get("kind") in OBJECT_KINDS else "cylinder"
     tip_kind = finger.get("tip") if finger.get("tip") in TIP_KINDS else "sphere"
     chain = finger.get("chain") if finger.get("chain") in CHAINS else "planar_two_link"
+    sim = raw.get("simulation", {}) if isinstance(raw.get("simulation"), dict) else {}
+    scheme = sim.get("scheme") if sim.get("scheme") in SCHEMES else "dopri5"
     model = build_finger(CHAINS[chain](), tip=tip_kind, obj=obj_kind)
     plant_params = model.parameters
     by_name = {p.name: p for p in plant_params}
@@ -204,16 +206,20 @@ def scenario_schema(raw: dict | None = None) -> Section:
                                             "without it)"),
         }),
         "simulation": Section({
-            # RK4 at 1e-4 s: at the default parameters h max|lambda| is about 0.07 (stable to
-            # 2.8) and, over the 10 s stick-slip run, its normal force is within 9e-4 of a
-            # CVODES reference loop where ROS2 at the same step is within 0.17, at half the
-            # cost (make bench). ROS2 stays for stiff contacts and bristles.
-            "scheme": Field("str", "rk4", choices=SCHEMES, description="fixed-step scheme: "
-                            "rk4 (explicit), or ros2 (linearly implicit, L-stable) for stiff "
-                            "contact or friction parameters"),
-            "plant_step": Field("float", RECOMMENDED_STEP, "s", lower=0.0, upper=0.01,
-                                lower_open=True, description="plant integration step; the "
-                                "control period must be a whole multiple of it"),
+            # DOPRI5 at 5e-4 s, bisected where its error estimate asks: over the 10 s
+            # stick-slip run its normal force is within 5e-5 of a CVODES reference loop, at
+            # half the cost of RK4 at 1e-4 s, which is within 1e-4 (make bench). ROS2 stays
+            # for stiff contacts and bristles.
+            "scheme": Field("str", "dopri5", choices=SCHEMES, description="plant scheme: "
+                            "dopri5 (explicit, bisected where its error estimate exceeds "
+                            "the tolerance), rk4 (explicit, needs 1e-4 s), or ros2 (linearly "
+                            "implicit, L-stable, 1e-4 s) for stiff contact or friction "
+                            "parameters"),
+            "plant_step": Field("float", RECOMMENDED_STEPS[scheme], "s", lower=0.0,
+                                upper=0.01, lower_open=True, description="plant integration "
+                                "step (the longest for dopri5); the control period must be "
+                                "a whole multiple of it. Default: the scheme's recommended "
+                                "step, 5e-4 s for dopri5, 1e-4 s for the others"),
             "plant": Field("str", "native", choices=PLANT_RUNS, description="'native': the "
                            "plant is compiled into the loop; 'fmu': it runs as a "
                            "Co-Simulation FMU under the co-simulation master"),

@@ -1,0 +1,164 @@
+"""DOPRI5 on a fixed step, bisected where its error estimate fails: against analytic
+solutions, an independent implementation of the Dormand-Prince tableau, CVODES on the finger,
+and itself in CasADi's virtual machine, compiled and in the lanes."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+import itsense_cosim.plant.integrators as integrators
+from itsense_cosim.cosim.codegen import compiled
+from itsense_cosim.cosim.lanes import Lanes
+from itsense_cosim.errors import ParameterError
+from itsense_cosim.plant import build_finger
+from itsense_cosim.plant.integrators import fixed_step, plant_period, simulate_reference
+
+# The finger resting on the default cylinder (as in test_plant_integration).
+PRESSED_Q = (-0.30874482, -1.19166852)
+
+# Dormand & Prince (1980) in the Butcher form of Hairer, Norsett & Wanner, Solving ODEs I,
+# Table 5.2: written out here again, not taken from the module.
+_C = np.array([0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1])
+_A = np.array([[0, 0, 0, 0, 0],
+               [1 / 5, 0, 0, 0, 0],
+               [3 / 40, 9 / 40, 0, 0, 0],
+               [44 / 45, -56 / 15, 32 / 9, 0, 0],
+               [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0],
+               [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656]])
+_B5 = np.array([35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
+
+
+def _dp5_step(f, x, h):
+    ks = []
+    for i in range(6):
+        ks.append(f(x + h * sum(_A[i, j] * ks[j] for j in range(i))))
+    return x + h * sum(b * k for b, k in zip(_B5, ks, strict=True))
+
+
+def _oscillator(omega):
+    x = ca.SX.sym("x", 2)
+    u = ca.SX.sym("u", 1)
+    p = ca.SX.sym("p", 1)
+    return ca.Function("rhs", [x, u, p], [ca.vertcat(x[1], -omega**2 * x[0] + u + 0 * p)])
+
+
+def test_fifth_order_on_a_harmonic_oscillator():
+    """Against the analytic solution cos(w t): over 0.2 s with steps small enough that no
+    step is bisected, the error falls 2^5-fold when the step is halved (fifth order)."""
+    omega = 2 * np.pi * 5.0
+    rhs = _oscillator(omega)
+    errors = []
+    for n in (200, 400):
+        step = fixed_step(rhs, "dopri5", 0.2 / n)
+        x = np.array([1.0, 0.0])
+        for _ in range(n):
+            x = np.asarray(step(x, 0.0, 0.0)).ravel()
+        errors.append(abs(x[0] - np.cos(omega * 0.2)))
+    assert errors[0] < 1e-8
+    assert 25 < errors[0] / errors[1] < 40
+
+
+def test_an_accepted_step_is_the_dormand_prince_formula():
+    """On the finger pressing the cylinder (a smooth step, accepted as it is): the step is
+    the fifth-order Dormand-Prince formula written out independently, to round-off."""
+    model = build_finger()
+    p = model.p_default()
+    x0 = model.initial_state(PRESSED_Q, p)
+    u = model.holding_torque(PRESSED_Q, p) + [-0.01, 0.0]
+    h = 1e-5
+    want = _dp5_step(lambda x: np.asarray(model.rhs(x, u, p)).ravel(), x0, h)
+    got = np.asarray(fixed_step(model, "dopri5", h)(x0, u, p)).ravel()
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-15)
+
+
+def test_a_kink_inside_a_step_is_bisected():
+    """y' = sqrt(max(t - t0, 0)), t' = 1, the bend the Hertz force (depth^1.5) puts in the
+    right-hand side at first touch: against the analytic y = 2/3 (t - t0)^1.5, one step of
+    1 ms across t0 is 30 times closer with bisection than without (measured 4.7e-8 against
+    1.7e-6)."""
+    x = ca.SX.sym("x", 2)
+    u, p = ca.SX.sym("u", 1), ca.SX.sym("p", 1)
+    t0 = 3.3e-4
+    rhs = ca.Function("rhs", [x, u, p], [ca.vertcat(ca.sqrt(ca.fmax(x[1] - t0, 0)), 1 + 0 * u
+                                                    + 0 * p)])
+    want = 2 / 3 * (1e-3 - t0) ** 1.5
+    bisected = abs(float(fixed_step(rhs, "dopri5", 1e-3)([0.0, 0.0], 0.0, 0.0)[0]) - want)
+    assert bisected < 1e-7
+    depth = integrators.DOPRI5_DEPTH
+    integrators.DOPRI5_DEPTH = 0
+    try:
+        plain = abs(float(fixed_step(rhs, "dopri5", 1e-3)([0.0, 0.0], 0.0, 0.0)[0]) - want)
+    finally:
+        integrators.DOPRI5_DEPTH = depth
+    assert plain > 30 * bisected
+
+
+def test_finger_in_stick_slip_against_cvodes():
+    """Against CVODES (rtol 1e-10): the finger pushed to and fro along the cylinder for
+    50 ms, torque steps of 0.04 N m every 5 ms that make the tip slip and reverse. DOPRI5 at
+    5e-4 s is within 1e-6 rad of the reference in the link angles (measured 3.7e-7), less
+    than half RK4's error at 1e-4 s (1.4e-6)."""
+    model = build_finger()
+    p = model.p_default()
+    x = model.initial_state(PRESSED_Q, p)
+    hold = model.holding_torque(PRESSED_Q, p)
+    torques = [hold + [-0.04, 0.0], hold + [0.04, 0.0]] * 5
+    ref = simulate_reference(model, x, np.array(torques), p, np.linspace(0.0, 0.05, 11))
+    assert np.ptp(ref[:, 8]) > 1e-4  # m: the bristle went through sliding both ways
+    errors = {}
+    for scheme, step in (("dopri5", 5e-4), ("rk4", 1e-4)):
+        period = plant_period(model, scheme, step, round(5e-3 / step))
+        ours = [x]
+        for tau in torques:
+            ours.append(np.asarray(period(ours[-1], tau, p)).ravel())
+        errors[scheme] = np.abs(np.array(ours)[:, :2] - ref[:, :2]).max()
+    assert errors["dopri5"] < 1e-6
+    assert errors["dopri5"] < 0.5 * errors["rk4"]
+
+
+def test_period_is_the_same_in_the_virtual_machine_compiled_and_in_lanes():
+    """The period with its branches evaluated by CasADi's virtual machine, compiled from
+    CasADi's C and written as lanes whose members take different branches (one pressing
+    smoothly, others across torque steps): the same numbers to round-off (the lanes to the
+    last bits of their vector sin and cos), each lane its own."""
+    model = build_finger()
+    p = model.p_default()
+    x0 = model.initial_state(PRESSED_Q, p)
+    hold = model.holding_torque(PRESSED_Q, p)
+    period = plant_period(model, "dopri5", 5e-4, 2)
+    x = ca.MX.sym("x", model.nx)
+    u, pp = ca.MX.sym("u", model.nu), ca.MX.sym("p", model.np)
+    step = ca.Function("plant_step", [x, u, pp], [period(x, u, pp), x])
+    lanes = Lanes(step, 4)
+    us = np.stack([hold, hold + [-0.2, 0.1], hold + [0.3, -0.2], hold], axis=-1)
+    xs = np.column_stack([x0, x0, x0, x0 + 1e-4])
+    got = lanes(xs, us[None], np.tile(p[:, None], (1, 4)))[0][0]
+    depth = integrators.DOPRI5_DEPTH
+    integrators.DOPRI5_DEPTH = 0
+    try:
+        plain = plant_period(model, "dopri5", 5e-4, 2)
+    finally:
+        integrators.DOPRI5_DEPTH = depth
+    bisected = [not np.array_equal(np.asarray(plain(xs[:, k], us[:, k], p)).ravel(),
+                                   np.asarray(period(xs[:, k], us[:, k], p)).ravel())
+                for k in range(4)]
+    assert bisected == [False, True, True, True]
+    native = compiled(step)
+    for k in range(4):
+        want = np.asarray(step(xs[:, k], us[:, k], p)[0]).ravel()
+        np.testing.assert_allclose(np.asarray(native(xs[:, k], us[:, k], p)[0]).ravel(), want,
+                                   rtol=1e-13, atol=1e-16)
+        # The lanes' sin, cos and exp come from libmvec (4 ulp): 1e-12 of a rate after two
+        # steps of the stiff bristle.
+        np.testing.assert_allclose(got[:, k], want, rtol=1e-10, atol=1e-14)
+
+
+def test_a_model_state_without_an_error_scale_is_refused():
+    """A model whose states have a unit DOPRI5 has no tolerance for: the error names it."""
+
+    class Model:
+        rhs = _oscillator(1.0)
+        state_units = ("rad", "kg")
+
+    with pytest.raises(ParameterError, match="kg"):
+        fixed_step(Model(), "dopri5", 1e-3)
