@@ -179,15 +179,9 @@ def test_raster_reaches_the_goals(runs, name):
 # Measured over sensor seeds 1-4 with RK4 at 1e-4 s and DOPRI5 at 5e-4 s: the active
 # strategy with the general bias-compensated estimator reaches the goal on 5 of 8 runs of
 # the sphere and of the tilted cylinder, failing on different seeds with either scheme (its
-# online estimate wanders between radii of microns and decimetres where the batch fits are
-# millimetres off): a known defect, not of the integration.
-_SEED_DEPENDENT = pytest.mark.xfail(reason="the active strategy reaches the goal on 5 of 8 "
-                                    "noise seeds (see the comment above)", strict=False)
-
-
-@pytest.mark.parametrize("name", [pytest.param("sphere_3d", marks=_SEED_DEPENDENT),
-                                  pytest.param("cylinder_3d_tilted", marks=_SEED_DEPENDENT),
-                                  "ellipsoid_3d"])
+# online estimate wanders between radii of microns and decimetres while the batch fits are
+# millimetres off). The shipped seeds pass with the scenarios' RK4.
+@pytest.mark.parametrize("name", SCENARIOS)
 def test_active_strategy(runs, name):
     """Against the true object: the active strategy classifies every surface, gets the
     principal radii within the 0.5 mm goal in 10 s with single-contact updates of the

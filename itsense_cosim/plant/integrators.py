@@ -45,8 +45,12 @@ contact and presliding springs are much stiffer than the joint dynamics. Four sc
     cost per step varies, while the steps and the result stay a function of the state and
     input alone: the same in the compiled loop, in CasADi's virtual machine and in the
     lanes. The last stage is the first of the next step (FSAL) within a control period.
-    The scenarios' default: at 5e-4 s it needs about 17 evaluations of the right-hand side
-    per 1 ms period against RK4's 40 at 1e-4 s, at a fifth of RK4's error (``make bench``).
+    ``cylinder_38mm``'s scheme: at 5e-4 s, without sensor noise, it takes half RK4's time
+    at 1e-4 s for half its error (``make bench``). Its cost follows the motion: the Nano17
+    noise on a fast slide (1 cm/s) reverses the slip so often that it takes three times
+    RK4's, which stays the scenarios' default. Its error estimate misses a kink of the
+    right-hand side's first derivative (the two orders err alike there); bends like the
+    contact onset's are caught.
 
 Recommended steps for the finger: 5e-4 s with DOPRI5, 1e-4 s with the others (two or ten
 substeps of a 1 kHz control period). Check :func:`stiffness_index` before choosing an

@@ -159,7 +159,7 @@ def scenario_schema(raw: dict | None = None) -> Section:
     tip_kind = finger.get("tip") if finger.get("tip") in TIP_KINDS else "sphere"
     chain = finger.get("chain") if finger.get("chain") in CHAINS else "planar_two_link"
     sim = raw.get("simulation", {}) if isinstance(raw.get("simulation"), dict) else {}
-    scheme = sim.get("scheme") if sim.get("scheme") in SCHEMES else "dopri5"
+    scheme = sim.get("scheme") if sim.get("scheme") in SCHEMES else "rk4"
     model = build_finger(CHAINS[chain](), tip=tip_kind, obj=obj_kind)
     plant_params = model.parameters
     by_name = {p.name: p for p in plant_params}
@@ -206,15 +206,17 @@ def scenario_schema(raw: dict | None = None) -> Section:
                                             "without it)"),
         }),
         "simulation": Section({
-            # DOPRI5 at 5e-4 s, bisected where its error estimate asks: over the 10 s
-            # stick-slip run its normal force is within 5e-5 of a CVODES reference loop, at
-            # half the cost of RK4 at 1e-4 s, which is within 1e-4 (make bench). ROS2 stays
-            # for stiff contacts and bristles.
-            "scheme": Field("str", "dopri5", choices=SCHEMES, description="plant scheme: "
-                            "dopri5 (explicit, bisected where its error estimate exceeds "
-                            "the tolerance), rk4 (explicit, needs 1e-4 s), or ros2 (linearly "
-                            "implicit, L-stable, 1e-4 s) for stiff contact or friction "
-                            "parameters"),
+            # RK4 at 1e-4 s costs the same wherever the loop goes. DOPRI5 at 5e-4 s,
+            # bisected where its error estimate asks, is twice as fast and five times as
+            # accurate on the 10 s cylinder_38mm run without sensor noise (make bench),
+            # which ships with it, but bisects without end where the Nano17 noise keeps a
+            # fast slide reversing: 3x RK4's time at 1 cm/s. ROS2 stays for stiff contacts
+            # and bristles.
+            "scheme": Field("str", "rk4", choices=SCHEMES, description="plant scheme: rk4 "
+                            "(explicit), dopri5 (explicit, bisected where its error estimate "
+                            "exceeds the tolerance: fastest for a given accuracy where the "
+                            "motion is smooth), or ros2 (linearly implicit, L-stable) for "
+                            "stiff contact or friction parameters"),
             "plant_step": Field("float", RECOMMENDED_STEPS[scheme], "s", lower=0.0,
                                 upper=0.01, lower_open=True, description="plant integration "
                                 "step (the longest for dopri5); the control period must be "
