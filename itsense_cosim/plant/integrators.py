@@ -86,8 +86,8 @@ an error of the link angles about 5000-fold at breakaways (``make bench``), so 1
 leaves the normal force within about 1e-5 of its peak; 1e-6 rad/s is as tight on the rates.
 The bristle deflection (0.1 mm) sets most bisections: 3e-12 m keeps the 10 s
 ``cylinder_38mm`` run within 5e-5 of the CVODES reference loop, where 1e-12 m halves that
-error for 10 % more time and 3e-11 m doubles it. A Function without state units gets 1e-9
-on every state."""
+error for 10 % more time and 1e-11 m raises it to 1.3e-4. A Function without state units
+gets 1e-9 on every state."""
 
 # Dormand & Prince 1980, Table 2: nodes, stages, fifth-order weights and the difference of
 # the fifth- and fourth-order weights (the last weight belongs to f(x_next)).
