@@ -191,6 +191,7 @@ class _Dopri5:
         scales = _error_scales(model_or_rhs, nx)
         x, k, u, p, h = (ca.SX.sym(n, m) for n, m in (("x", nx), ("k", nx), ("u", nu),
                                                       ("p", n_p), ("h", 1)))
+
         def combined(weights, stages):
             return h * sum((c * s for c, s in zip(weights, stages, strict=True) if c), 0)
 
@@ -211,9 +212,11 @@ class _Dopri5:
                                  [ca.vertcat(x_next, k_next), reject],
                                  ["xk", "u", "p", "w", "h"], ["xk_next", "reject"])
         self.state = ca.Function("dopri5_state", [xk], [x], ["xk"], ["x"])
-        self._symbols = lambda: [ca.MX.sym(n, m) for n, m in (
-            ("xk", 2 * nx), ("u", nu), ("p", n_p), ("w", w.numel()))]
-        self._x = lambda: ca.MX.sym("x", nx)
+        self._sizes = {"xk": 2 * nx, "u": nu, "p": n_p, "w": w.numel()}
+
+    def _symbols(self) -> list:
+        """MX symbols ``xk, u, p, w`` for the Functions around the stage."""
+        return [ca.MX.sym(name, size) for name, size in self._sizes.items()]
 
     def level(self, depth: int = 0) -> ca.Function:
         """``(xk, u, p, w) -> xk_next``: a step of ``dt / 2**depth``, bisected while its
@@ -237,7 +240,8 @@ class _Dopri5:
         return self.period(1, "step")
 
     def period(self, n_substeps: int, name: str = "period") -> ca.Function:
-        x, (_, u, p, _) = self._x(), self._symbols()
+        x = ca.MX.sym("x", self._sizes["xk"] // 2)
+        _, u, p, _ = self._symbols()
         w = self.constants(p)
         level = self.level()
         advance = level if n_substeps == 1 else level.fold(n_substeps)
