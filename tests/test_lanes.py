@@ -125,6 +125,27 @@ def test_the_loop_step_on_lanes_equals_the_compiled_step(name):
             x = x_ref
 
 
+def test_a_switch_takes_each_lanes_own_case():
+    """A ``Function.conditional`` of three cases and a default, the case picked per lane by
+    ``floor(x0)``, NaN and out-of-range indices included: every lane equals CasADi's virtual
+    machine, which evaluates only the case taken (so its NaN-free cases stay NaN-free)."""
+    x, u, p = ca.SX.sym("x", 3), ca.SX.sym("u", 2), ca.SX.sym("p", 2)
+    cases = [ca.Function(f"case{i}", [x, u, p], [x + 1e-3 * ca.vertcat(f(x[1]), u[0], p[1])])
+             for i, f in enumerate((ca.sin, ca.exp, lambda v: v * v))]
+    default = ca.Function("default", [x, u, p], [ca.log(x)])  # NaN for the negative states
+    switch = ca.Function.conditional("pick", cases, default)
+    xm, um, pm = ca.MX.sym("x", 3), ca.MX.sym("u", 2), ca.MX.sym("p", 2)
+    index = ca.Function("index", [x], [ca.floor(x[0])])
+    x_next = switch(index(xm), xm, um, pm)
+    step = ca.Function("switched", [xm, um, pm], [x_next, index(xm)], ["x", "u", "p"],
+                       ["x_next", "y"])
+    x0, u, p0 = _inputs(6)
+    x0[0] = [0.5, 1.5, 2.5, 3.5, -0.5, np.nan, 1.2, 0.1]
+    x0[1:, 4] = -1.0
+    assert lane_source(step).count("any |=") == 4  # written as branches, not expanded
+    _assert_as_casadi(step, Lanes(step)(x0, u, p0), x0, u, p0, rtol=1e-15)
+
+
 def test_an_mx_step_with_operations_of_its_own_is_expanded_first():
     """An MX graph with arithmetic between its calls (not only calls, slices and
     repetitions) runs through its SX expansion: the same numbers as CasADi's."""

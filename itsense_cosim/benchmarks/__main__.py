@@ -228,7 +228,8 @@ def _scaling_rate(scheme, step, duration):
 
 def _table(out):
     lines = [f"{out['scenario']}, {out['duration_s']:g} s simulated "
-             f"(chosen {out['chosen']['scheme']} at {out['chosen']['plant_step']:g} s)",
+             f"(chosen {out['chosen']['scheme']} at {out['chosen']['plant_step']:g} s); the "
+             "loops with the scenario's sensor model, the schemes on an ideal sensor",
              f"{'loop':<12}{'wall (s)':>12}{'x fused':>10}"]
     for key, wall in out["wall_s"].items():
         if wall is None:
