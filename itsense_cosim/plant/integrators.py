@@ -46,7 +46,7 @@ contact and presliding springs are much stiffer than the joint dynamics. Four sc
     input alone: the same in the compiled loop, in CasADi's virtual machine and in the
     lanes. The last stage is the first of the next step (FSAL) within a control period.
     ``cylinder_38mm``'s scheme: at 5e-4 s, without sensor noise, it takes half RK4's time
-    at 1e-4 s for half its error (``make bench``). Its cost follows the motion: the Nano17
+    at 1e-4 s for a quarter of its error (``make bench``). Its cost follows the motion: the Nano17
     noise on a fast slide (1 cm/s) reverses the slip so often that it takes three times
     RK4's, which stays the scenarios' default. Its error estimate misses a kink of the
     right-hand side's first derivative (the two orders err alike there); bends like the
@@ -80,14 +80,15 @@ RECOMMENDED_STEPS = {"dopri5": 5e-4, "rk4": RECOMMENDED_STEP, "ros2": RECOMMENDE
                      "linearly_implicit_euler": RECOMMENDED_STEP}
 """Plant step (s) recommended for the finger per scheme: a scenario's default."""
 
-ERROR_SCALES = {"rad": 1e-9, "rad/s": 1e-6, "m": 3e-12, "m/s": 1e-9}
+ERROR_SCALES = {"rad": 1e-9, "rad/s": 1e-6, "m": 1e-12, "m/s": 1e-9}
 """Absolute local error (per unit of state) a DOPRI5 step accepts. The closed loop amplifies
 an error of the link angles about 5000-fold at breakaways (``make bench``), so 1e-9 rad
 leaves the normal force within about 1e-5 of its peak; 1e-6 rad/s is as tight on the rates.
-The bristle deflection (0.1 mm) sets most bisections: 3e-12 m keeps the 10 s
-``cylinder_38mm`` run within 5e-5 of the CVODES reference loop, where 1e-12 m halves that
-error for 10 % more time and 1e-11 m raises it to 1.3e-4. A Function without state units
-gets 1e-9 on every state."""
+The bristle deflection (0.1 mm) sets most bisections. On the 10 s ``cylinder_38mm`` run the
+normal force's error against the CVODES reference loop does not follow its tolerance
+smoothly, a breakaway resolved one way or the other: 2.2e-5 at 1e-12 m, 5e-5 to 6e-5 from
+1.5e-12 to 3e-12 m, then 1.7e-4 at 4e-12 m. 1e-12 m keeps a margin of four on both sides,
+for 8 % more time than 3e-12 m. A Function without state units gets 1e-9 on every state."""
 
 # Dormand & Prince 1980, Table 2: nodes, stages, fifth-order weights and the difference of
 # the fifth- and fourth-order weights (the last weight belongs to f(x_next)).
