@@ -11,7 +11,12 @@ from itsense_cosim.cosim.codegen import compiled
 from itsense_cosim.cosim.lanes import Lanes
 from itsense_cosim.errors import ParameterError
 from itsense_cosim.plant import build_finger
-from itsense_cosim.plant.integrators import fixed_step, plant_period, simulate_reference
+from itsense_cosim.plant.integrators import (
+    fixed_step,
+    period_function,
+    plant_period,
+    simulate_reference,
+)
 
 # The finger resting on the default cylinder (as in test_plant_integration).
 PRESSED_Q = (-0.30874482, -1.19166852)
@@ -151,6 +156,20 @@ def test_period_is_the_same_in_the_virtual_machine_compiled_and_in_lanes():
         # The lanes' sin, cos and exp come from libmvec (4 ulp): 1e-12 of a rate after two
         # steps of the stiff bristle.
         np.testing.assert_allclose(got[:, k], want, rtol=1e-10, atol=1e-14)
+
+
+def test_period_of_steps_equals_the_plant_period():
+    """``period_function`` folds the DOPRI5 step (an MX Function) as it does any step: two
+    steps of 5e-4 s equal ``plant_period``, which hands each step's last stage to the next
+    instead of evaluating it again, to round-off."""
+    model = build_finger()
+    p = model.p_default()
+    x0 = model.initial_state(PRESSED_Q, p)
+    u = model.holding_torque(PRESSED_Q, p) + [-0.02, 0.01]
+    folded = period_function(fixed_step(model, "dopri5", 5e-4), 2)
+    np.testing.assert_allclose(np.asarray(folded(x0, u, p)).ravel(),
+                               np.asarray(plant_period(model, "dopri5", 5e-4, 2)(x0, u, p))
+                               .ravel(), rtol=1e-12, atol=1e-15)
 
 
 def test_a_model_state_without_an_error_scale_is_refused():
