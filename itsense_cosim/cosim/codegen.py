@@ -27,8 +27,9 @@ from ..errors import ParameterError
 __all__ = ["compiled", "build_library", "has_compiler", "cache_dir", "BufferedCall"]
 
 # Hidden visibility lets GCC inline CasADi's small helpers (casadi_copy, casadi_sq), which
-# a shared library otherwise calls through the PLT: with -O3, 14 % off the fused loop. The
-# define makes the generated code mark its entry points visible.
+# a shared library otherwise calls through the PLT: with -O3, 14 % off the closed loop when
+# it still ran as a CasADi-generated chunk (the estimator's steps use this now). The define
+# makes the generated code mark its entry points visible.
 _FLAGS = ("-O3", "-fPIC", "-shared", "-fvisibility=hidden", "-DGCC_HASCLASSVISIBILITY")
 
 # One build at a time in a process: CasADi's code generation and library loading are not

@@ -11,12 +11,13 @@ The C is written from the Functions' instruction lists: each SX Function of the 
 graph becomes one C function over the lanes, one statement per operation with the operation
 CasADi's own code generation uses, and the MX Functions around them are inlined as calls,
 their slices and repetitions as pointers (so the plant's ten substeps call one substep, and
-a spatial finger compiles in seconds). A lane thus computes exactly what the scalar
-compiled loop computes, except in the transcendental functions: in lanes these come from
-glibc's vector math library (``libmvec``, within 4 ulp). On an ideal sensor a lane's
-trajectory therefore equals the scalar run to round-off amplified by the loop; with a
-quantising sensor a flipped reading can make the two part after a breakaway, with the same
-statistics. A lane's result never depends on what the other lanes hold.
+a spatial finger compiles in seconds). Switches (DOPRI5's bisections) become branches run
+when any lane takes them. A single run uses one lane, which calls libm and computes exactly
+what CasADi's own compiled code does. Several lanes differ only in the transcendental
+functions, which come from glibc's vector math library (``libmvec``, within 4 ulp): on an
+ideal sensor a sweep's lane therefore equals the single run to round-off amplified by the
+loop; with a quantising sensor a flipped reading can make the two part after a breakaway,
+with the same statistics. A lane's result never depends on what the other lanes hold.
 """
 
 import ctypes

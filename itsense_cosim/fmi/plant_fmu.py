@@ -123,13 +123,11 @@ def plant_exportable(model: FingerModel, scheme: str = "ros2", step: float = REC
     outs = outs if isinstance(outs, (list, tuple)) else [outs]
     outputs = ca.Function("outputs", [x, u, p], list(outs), io, list(model.output_names))
     plant_step = fixed_step(model, scheme, step)
-    if plant_step.is_a("SXFunction"):
-        step_fn = ca.Function("step", [x, u, p], [plant_step(x, tau, p_plant)], io, ["x_next"])
-    else:
-        # DOPRI5's bisections are branches: called on SX, every branch would be expanded.
-        xm, um, pm, tau_m, p_plant_m = _signals(ca.MX, model, pose, kept, index)
-        step_fn = ca.Function("step", [xm, um, pm], [plant_step(xm, tau_m, p_plant_m)], io,
-                              ["x_next"])
+    # DOPRI5's bisections are branches: called on SX, every branch would be expanded.
+    kind = ca.SX if plant_step.is_a("SXFunction") else ca.MX
+    xs, us, ps, tau_s, p_plant_s = _signals(kind, model, pose, kept, index)
+    step_fn = ca.Function("step", [xs, us, ps], [plant_step(xs, tau_s, p_plant_s)], io,
+                          ["x_next"])
 
     bristles = {f"z{i}" for i in range(1, 4)}
     states = [Variable(name, unit, float(x0[i]), f"state {name}",

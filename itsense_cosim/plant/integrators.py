@@ -46,9 +46,9 @@ contact and presliding springs are much stiffer than the joint dynamics. Four sc
     input alone: the same in the compiled loop, in CasADi's virtual machine and in the
     lanes. The last stage is the first of the next step (FSAL) within a control period.
     ``cylinder_38mm``'s scheme: at 5e-4 s, without sensor noise, it takes half RK4's time
-    at 1e-4 s for a quarter of its error (``make bench``). Its cost follows the motion: the Nano17
-    noise on a fast slide (1 cm/s) reverses the slip so often that it takes three times
-    RK4's, which stays the scenarios' default. Its error estimate misses a kink of the
+    at 1e-4 s for a quarter of its error (``make bench``). Its cost follows the motion: the
+    Nano17 noise on a fast slide (1 cm/s) reverses the slip so often that it takes three
+    times RK4's, which stays the scenarios' default. Its error estimate misses a kink of the
     right-hand side's first derivative (the two orders err alike there); bends like the
     contact onset's are caught.
 
@@ -65,9 +65,8 @@ import numpy as np
 from ..errors import ParameterError, SimulationError
 
 __all__ = ["SCHEMES", "RECOMMENDED_STEP", "RECOMMENDED_STEPS", "DOPRI5_DEPTH", "ERROR_SCALES",
-           "fixed_step",
-           "period_function", "plant_period", "simulate_fixed", "simulate_reference",
-           "stiffness_index"]
+           "fixed_step", "period_function", "plant_period", "simulate_fixed",
+           "simulate_reference", "stiffness_index"]
 
 SCHEMES = ("ros2", "linearly_implicit_euler", "rk4", "dopri5")
 RECOMMENDED_STEP = 1e-4
@@ -117,7 +116,7 @@ def fixed_step(model_or_rhs, scheme: str = "ros2", dt: float = RECOMMENDED_STEP)
     ----------
     model_or_rhs : FingerModel or ca.Function
         Anything with an ``rhs`` Function ``(x, u, p) -> xdot``, or that Function.
-    scheme : {"ros2", "linearly_implicit_euler", "rk4"}
+    scheme : {"ros2", "linearly_implicit_euler", "rk4", "dopri5"}
         See the module docstring.
     dt : float
         Step (s), > 0.
@@ -128,10 +127,10 @@ def fixed_step(model_or_rhs, scheme: str = "ros2", dt: float = RECOMMENDED_STEP)
         ``step(x, u, p) -> x_next``, code-generable: SX, MX for ``"dopri5"`` (whose
         bisections are branches).
     """
-    rhs = _rhs_of(model_or_rhs)
     h = _checked(scheme, dt)
     if scheme == "dopri5":
         return _Dopri5(model_or_rhs, h).step()
+    rhs = _rhs_of(model_or_rhs)
     x = ca.SX.sym("x", rhs.size1_in(0))
     u = ca.SX.sym("u", rhs.size1_in(1))
     p = ca.SX.sym("p", rhs.size1_in(2))

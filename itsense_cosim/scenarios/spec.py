@@ -209,8 +209,8 @@ def scenario_schema(raw: dict | None = None) -> Section:
             # RK4 at 1e-4 s costs the same wherever the loop goes. DOPRI5 at 5e-4 s,
             # bisected where its error estimate asks, is twice as fast and four times as
             # accurate on the 10 s cylinder_38mm run without sensor noise (make bench),
-            # which ships with it, but bisects without end where the Nano17 noise keeps a
-            # fast slide reversing: 3x RK4's time at 1 cm/s. ROS2 stays for stiff contacts
+            # which ships with it, but bisects at every reversal where the Nano17 noise
+            # keeps a fast slide reversing: 3x RK4's time at 1 cm/s. ROS2 stays for stiff contacts
             # and bristles.
             "scheme": Field("str", "rk4", choices=SCHEMES, description="plant scheme: rk4 "
                             "(explicit), dopri5 (explicit, bisected where its error estimate "
