@@ -414,6 +414,16 @@ def test_repeated_points_settled_as_one_at_a_time():
     assert got == want
     assert 50 < want.count(UpdateStatus.REPEATED) < 300
     np.testing.assert_allclose(many.estimate().p, one.estimate().p, rtol=1e-9)
+    # The definition in plain Python: both paths above run the same compiled rule.
+    last, repeated = None, []
+    for c in pts:
+        if np.isfinite(c).all():
+            near = last is not None and float(np.sum((c - last) ** 2)) <= spacing**2
+            repeated.append(near)
+            last = last if near else c
+        else:
+            repeated.append(False)
+    assert [s == UpdateStatus.REPEATED for s in want] == repeated
 
 
 @pytest.mark.parametrize("method", METHODS)

@@ -47,7 +47,7 @@ from ._frame import Frame
 from ._layout import Layout, check_options, tangent_bases
 from ._solve import guarded_solve
 from .estimate import QuadricEstimate, curvature_radii
-from .steps import projection_step, rls_step
+from .steps import projection_step, rls_step, spaced
 
 __all__ = ["METHODS", "QuadricEstimator", "UpdateStatus"]
 
@@ -188,25 +188,10 @@ class QuadricEstimator:
         codes = np.where(ok, _CODE[UpdateStatus.OK],
                          np.where(finite, _CODE[UpdateStatus.ZERO_NORMAL],
                                   _CODE[UpdateStatus.NOT_FINITE]))
-        # Repeated: within min_spacing of the previous accepted point. A candidate farther
-        # than that from the one before it is accepted when that one was, so only from a
-        # candidate close to its predecessor on is the previous accepted point followed one
-        # by one, up to the next accepted candidate.
+        # Repeated: within min_spacing of the previous accepted point.
         index = np.flatnonzero(ok)
-        near = self.min_spacing**2
-        steps = np.diff(c[index], axis=0)
-        gaps = np.einsum("ij,ij->i", steps, steps)
-        first = np.inf if self._last is None or not index.size else np.sum(
-            (c[index[0]] - self._last) ** 2)
-        settled = 0
-        for j in np.flatnonzero(np.r_[first, gaps] <= near):
-            if j < settled:
-                continue
-            last = c[index[j - 1]] if j else self._last
-            while j < index.size and np.sum((c[index[j]] - last) ** 2) <= near:
-                codes[index[j]] = _CODE[UpdateStatus.REPEATED]
-                j += 1
-            settled = j + 1
+        codes[index[~spaced(c[index], self._last, self.min_spacing)]] = \
+            _CODE[UpdateStatus.REPEATED]
         return c, n, codes
 
     def update(self, point, normal) -> UpdateStatus:

@@ -1,6 +1,7 @@
-"""One step of the online estimators: the paper's eq. 11 and recursive least squares.
+"""One step of the online estimators: the paper's eq. 11 and recursive least squares; and
+the spacing rule that decides which contacts they are given.
 
-Both act on a block of rows ``W`` (one measurement) with targets ``y``. Each is written once
+Both steps act on a block of rows ``W`` (one measurement) with targets ``y``. Each is written once
 as a symbolic CasADi step; given a stack of blocks, the step is folded over them in order in
 compiled code (stepping numpy through the ten thousand contacts of a run had cost some
 30 us each, most of a compared run's time). The functions are public so that the behaviour
@@ -15,7 +16,7 @@ import numpy as np
 from ..cosim.codegen import BufferedCall, compiled
 from ..errors import ParameterError
 
-__all__ = ["projection_step", "rls_step"]
+__all__ = ["projection_step", "rls_step", "spaced"]
 
 _FOLD = 128
 """Blocks per compiled call; a shorter stack is padded with blocks marked inactive."""
@@ -81,6 +82,47 @@ def rls_step(theta: np.ndarray, cov: np.ndarray, rows: np.ndarray, targets: np.n
     state = np.concatenate([theta, np.asarray(cov, dtype=float).ravel(order="F")])
     state = _stepped("rls", state, rows, targets, (forgetting, max_trace))
     return state[:n], state[n:].reshape((n, n), order="F")
+
+
+def spaced(points: np.ndarray, last, min_spacing: float) -> np.ndarray:
+    """Which of ``points`` (shape ``(N, dim)``, m), taken in order, lie farther than
+    ``min_spacing`` (m) from the last point kept before them, starting from ``last`` (None:
+    the first is kept). Sequential by nature, so compiled: a resting finger gives thousands of
+    candidates in a row, and numpy stepping through them one by one had cost more than the
+    estimators.
+
+    Returns
+    -------
+    numpy.ndarray of bool, shape ``(N,)``
+    """
+    points = np.asarray(points, dtype=float)
+    count, dim = points.shape
+    kept = np.zeros(count, dtype=bool)
+    state = np.full(dim, np.inf) if last is None else np.asarray(last, dtype=float)
+    fold = _spacing(dim)
+    for start in range(0, count, _FOLD):
+        piece = points[start:start + _FOLD]
+        active = np.zeros((1, _FOLD))
+        active[0, :len(piece)] = 1.0
+        padded = np.zeros((dim, _FOLD))
+        padded[:, :len(piece)] = piece.T
+        lasts, keep = fold(state, padded, min_spacing**2, active)
+        kept[start:start + len(piece)] = keep[0, :len(piece)] > 0.5
+        state = lasts[:, len(piece) - 1].copy()
+    return kept
+
+
+@functools.cache
+def _spacing(dim: int) -> BufferedCall:
+    """The spacing rule folded over :data:`_FOLD` candidates, compiled; ``last`` starts at
+    infinity when nothing was kept yet."""
+    last, point = ca.SX.sym("last", dim), ca.SX.sym("point", dim)
+    near, active = ca.SX.sym("near"), ca.SX.sym("active")
+    keep = ca.logic_and(active > 0, ca.sumsqr(point - last) > near)
+    rule = ca.Function("spacing", [last, point, near, active],
+                       [ca.if_else(keep, point, last), keep],
+                       ["last", "point", "near", "active"], ["last_next", "keep"])
+    return BufferedCall(compiled(rule.mapaccum("spacing_fold", _FOLD)))
 
 
 def _stepped(kind, state, rows, targets, options):
