@@ -139,3 +139,26 @@ def test_bad_friction_parameters(overrides, name):
     bench = mass_spring_lugre()
     with pytest.raises(ParameterError, match=name):
         bench.param_vector(**overrides)
+
+
+def test_elastoplastic_blend_is_duponts_half_sine():
+    """Compared with numpy's sine: the blend of alpha between z_ba and z_ss, written out from
+    Dupont et al. (2002) as 0.5 sin(pi (|z| - (z_ss + z_ba) / 2) / (z_ss - z_ba)) + 0.5,
+    0 below z_ba and 1 above z_ss, for a bristle loaded along the slip (z . v > 0)."""
+    c = FrictionCoefficients(0.7, 0.9, 1e-3, 4500.0, 10.0, 0.1, 1e-3, 0.7)
+    v = 2e-3
+    g = c.mu_c + (c.mu_s - c.mu_c) * np.exp(-((np.hypot(v, 1e-6) / c.v_s) ** 2))
+    z_ss, z_ba = g / c.sigma0, c.breakaway_ratio * c.mu_c / c.sigma0
+    zs = np.concatenate([np.linspace(0.0, 1.2 * z_ss, 4001), [z_ba, z_ss]])
+    z = ca.SX.sym("z")
+    zdot, _ = lugre(z, ca.DM(v), ca.DM(1.0), c)
+    rate = ca.Function("rate", [z], [zdot])
+    # zdot = v - alpha sigma0 |v| z / g, so alpha follows from the rate.
+    speed = np.hypot(v, 1e-6)
+    alpha = (v - np.asarray(rate(zs)).ravel()) * g / (c.sigma0 * speed * np.maximum(zs, 1e-300))
+    z_abs = np.sqrt(zs**2 + 1e-24)
+    want = np.where(z_abs <= z_ba, 0.0, np.where(
+        z_abs >= z_ss, 1.0,
+        0.5 * np.sin(np.pi * (z_abs - 0.5 * (z_ss + z_ba)) / (z_ss - z_ba)) + 0.5))
+    np.testing.assert_allclose(alpha[1:], want[1:], rtol=0, atol=1e-12)
+    assert 0.0 < want[(zs > z_ba) & (zs < z_ss)].min() and want.max() == 1.0

@@ -361,7 +361,9 @@ def _build(chain, tip, obj, friction, quadric_sign) -> FingerModel:
 
     energy = (ce.kinetic + ce.potential + 0.5 * ca.dot(rotor, dth * dth)
               + 0.5 * ca.dot(stiff, (th - q) ** 2)
-              + sym("contact_stiffness") * ca.fmax(pen, 0.0) ** 2.5 / 2.5)
+              # depth^2 sqrt(depth): pow was the costliest call of the plant's outputs.
+              + sym("contact_stiffness") * ca.fmax(pen, 0.0) ** 2 * ca.sqrt(ca.fmax(pen, 0.0))
+              / 2.5)
     torque_contact = ca.cross(contact - origin, f_world) + spin_torque * tip_normal
     outs = [
         ("force_sensor", ca.mtimes(rot.T, f_world), "N"),

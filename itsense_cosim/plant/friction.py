@@ -204,12 +204,34 @@ def stribeck(speed, c: FrictionCoefficients):
     return c.mu_c + (c.mu_s - c.mu_c) * ca.exp(-((speed / c.v_s) ** 2))
 
 
+_SINE_TERMS = tuple((-1) ** k / math.factorial(2 * k + 1) for k in range(12))
+"""Taylor coefficients of sin up to x^23: within 4e-16 of it on [-pi/2, pi/2]."""
+
+
+def _half_wave_sine(x):
+    """``sin(x)`` for ``x`` clamped to [-pi/2, pi/2], as a polynomial (Estrin's scheme).
+
+    The elasto-plastic blend needs the sine only between ``z_ba`` and ``z_ss``, but an SX
+    ``if_else`` evaluates both branches, so libm's sin ran at every evaluation of the
+    right-hand side: 8 % of the closed loop's time. The polynomial is the same arithmetic in
+    CasADi's virtual machine and in the compiled loop; clamped, it stays finite (and so do
+    its derivatives) where the blend is not used.
+    """
+    x = ca.fmin(ca.fmax(x, -0.5 * math.pi), 0.5 * math.pi)
+    x2 = x * x
+    x4 = x2 * x2
+    x8 = x4 * x4
+    pairs = [a + b * x2 for a, b in zip(_SINE_TERMS[::2], _SINE_TERMS[1::2], strict=True)]
+    quads = [a + b * x4 for a, b in zip(pairs[::2], pairs[1::2], strict=True)]
+    return x * (quads[0] + quads[1] * x8 + quads[2] * (x8 * x8))
+
+
 def _plasticity(z, v, speed, g, c: FrictionCoefficients):
     """Dupont's alpha(z, v) in [0, 1]; zero while the bristle is elastic."""
     z_abs = ca.sqrt(ca.dot(z, z) + _BRISTLE_EPS**2)
     z_ss = g / c.sigma0
     z_ba = c.breakaway_ratio * c.mu_c / c.sigma0
-    blend = 0.5 * ca.sin(ca.pi * (z_abs - 0.5 * (z_ss + z_ba)) / (z_ss - z_ba)) + 0.5
+    blend = 0.5 * _half_wave_sine(ca.pi * (z_abs - 0.5 * (z_ss + z_ba)) / (z_ss - z_ba)) + 0.5
     magnitude = ca.if_else(z_abs <= z_ba, 0.0, ca.if_else(z_abs >= z_ss, 1.0, blend))
     return ca.if_else(ca.dot(z, v) > 0, magnitude, 0.0)
 
