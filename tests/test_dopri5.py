@@ -12,7 +12,9 @@ from itsense_cosim.cosim.lanes import Lanes
 from itsense_cosim.errors import ParameterError
 from itsense_cosim.plant import build_finger
 from itsense_cosim.plant.integrators import (
+    ERROR_SCALES,
     fixed_step,
+    integrator_states,
     period_function,
     plant_period,
     simulate_reference,
@@ -31,6 +33,9 @@ _A = np.array([[0, 0, 0, 0, 0],
                [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0],
                [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656]])
 _B5 = np.array([35 / 384, 0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
+# The embedded fourth-order weights, the last one on f(x_next).
+_B4 = np.array([5179 / 57600, 0, 7571 / 16695, 393 / 640, -92097 / 339200, 187 / 2100,
+                1 / 40])
 
 
 def _dp5_step(f, x, h):
@@ -113,7 +118,7 @@ def test_finger_in_stick_slip_against_cvodes():
     errors = {}
     for scheme, step in (("dopri5", 5e-4), ("rk4", 1e-4)):
         period = plant_period(model, scheme, step, round(5e-3 / step))
-        ours = [x]
+        ours = [np.r_[x, np.zeros(len(integrator_states(scheme)))]]
         for tau in torques:
             ours.append(np.asarray(period(ours[-1], tau, p)).ravel())
         errors[scheme] = np.abs(np.array(ours)[:, :2] - ref[:, :2]).max()
@@ -124,20 +129,22 @@ def test_finger_in_stick_slip_against_cvodes():
 def test_period_is_the_same_in_the_virtual_machine_compiled_and_in_lanes():
     """The period with its branches evaluated by CasADi's virtual machine, compiled from
     CasADi's C and written as lanes whose members take different branches (one pressing
-    smoothly, others across torque steps): the same numbers to round-off (the lanes to the
-    last bits of their vector sin and cos), each lane its own."""
+    smoothly, others across torque steps, one starting two levels down): the same numbers
+    to round-off (the lanes to the last bits of their vector sin and cos), each lane its
+    own."""
     model = build_finger()
     p = model.p_default()
-    x0 = model.initial_state(PRESSED_Q, p)
+    x0 = np.r_[model.initial_state(PRESSED_Q, p), 0.0]
     hold = model.holding_torque(PRESSED_Q, p)
     period = plant_period(model, "dopri5", 5e-4, 2)
-    x = ca.MX.sym("x", model.nx)
+    x = ca.MX.sym("x", model.nx + 1)
     u, pp = ca.MX.sym("u", model.nu), ca.MX.sym("p", model.np)
     step = ca.Function("plant_step", [x, u, pp], [period(x, u, pp), x])
-    lanes = Lanes(step, 4)
-    us = np.stack([hold, hold + [-0.2, 0.1], hold + [0.3, -0.2], hold], axis=-1)
-    xs = np.column_stack([x0, x0, x0, x0 + 1e-4])
-    got = lanes(xs, us[None], np.tile(p[:, None], (1, 4)))[0][0]
+    lanes = Lanes(step, 5)
+    us = np.stack([hold, hold + [-0.2, 0.1], hold + [0.3, -0.2], hold, hold], axis=-1)
+    xs = np.column_stack([x0, x0, x0, x0 + 1e-4, x0])
+    xs[-1, 4] = 2.0  # the depth its first step starts at
+    got = lanes(xs, us[None], np.tile(p[:, None], (1, 5)))[0][0]
     depth = integrators.DOPRI5_DEPTH
     integrators.DOPRI5_DEPTH = 0
     try:
@@ -146,10 +153,10 @@ def test_period_is_the_same_in_the_virtual_machine_compiled_and_in_lanes():
         integrators.DOPRI5_DEPTH = depth
     bisected = [not np.array_equal(np.asarray(plain(xs[:, k], us[:, k], p)).ravel(),
                                    np.asarray(period(xs[:, k], us[:, k], p)).ravel())
-                for k in range(4)]
-    assert bisected == [False, True, True, True]
+                for k in range(5)]
+    assert bisected == [False, True, True, True, True]
     native = compiled(step)
-    for k in range(4):
+    for k in range(5):
         want = np.asarray(step(xs[:, k], us[:, k], p)[0]).ravel()
         np.testing.assert_allclose(np.asarray(native(xs[:, k], us[:, k], p)[0]).ravel(), want,
                                    rtol=1e-13, atol=1e-16)
@@ -158,18 +165,77 @@ def test_period_is_the_same_in_the_virtual_machine_compiled_and_in_lanes():
         np.testing.assert_allclose(got[:, k], want, rtol=1e-10, atol=1e-14)
 
 
+def _reference_periods(f, x, torques, h, n, scales):
+    """DOPRI5 bisected where it fails, each step starting at the depth the one before ended
+    at, written out from the module's description with the tableau above: the states after
+    each period and the depth each period's first step started at."""
+    memory, relax, deepest = (integrators.DOPRI5_MEMORY, integrators.DOPRI5_RELAX,
+                              integrators.DOPRI5_DEPTH)
+
+    def attempt(x, u, length):
+        ks = [f(x, u)]
+        for i in range(1, 6):
+            ks.append(f(x + length * sum(_A[i, j] * ks[j] for j in range(i)), u))
+        x5 = x + length * sum(b * k for b, k in zip(_B5, ks, strict=True))
+        ks.append(f(x5, u))
+        x4 = x + length * sum(b * k for b, k in zip(_B4, ks, strict=True))
+        return x5, np.max(np.abs(x5 - x4) / scales)
+
+    def level(x, u, depth, start):
+        if depth < start:
+            x, _ = level(x, u, depth + 1, start)
+            return level(x, u, depth + 1, start)
+        tried, ratio = attempt(x, u, h / 2**depth)
+        if ratio > 1 and depth < deepest:
+            x, _ = level(x, u, depth + 1, start)
+            return level(x, u, depth + 1, start)
+        return tried, (depth, ratio)
+
+    start, states, starts = 0, [], []
+    for u in torques:
+        starts.append(start)
+        for _ in range(n):
+            x, (depth, ratio) = level(x, u, 0, start)
+            start = min(max(depth - 1, 0) if ratio < relax else depth, memory)
+        states.append(x)
+    return np.array(states), starts
+
+
+def test_each_step_starts_at_the_depth_the_last_one_ended_at():
+    """Against DOPRI5 with bisection and the remembered start depth written out in numpy:
+    the finger pushed to and fro for 20 ms, so that steps bisect and later steps start split
+    (both seen), period after period with the depth carried in the state."""
+    model = build_finger()
+    p = model.p_default()
+    x0 = model.initial_state(PRESSED_Q, p)
+    hold = model.holding_torque(PRESSED_Q, p)
+    torques = [hold + [-0.04, 0.0]] * 10 + [hold + [0.04, 0.0]] * 10
+    scales = np.array([ERROR_SCALES[unit] for unit in model.state_units])
+    want, starts = _reference_periods(lambda x, u: np.asarray(model.rhs(x, u, p)).ravel(),
+                                      x0, torques, 5e-4, 2, scales)
+    assert max(starts) > 0 and starts.count(0) > 0
+    period = plant_period(model, "dopri5", 5e-4, 2)
+    state = np.r_[x0, 0.0]
+    for k, tau in enumerate(torques):
+        assert state[-1] == starts[k]
+        state = np.asarray(period(state, tau, p)).ravel()
+        np.testing.assert_allclose(state[:-1], want[k], rtol=1e-10, atol=1e-15)
+
+
 def test_period_of_steps_equals_the_plant_period():
     """``period_function`` folds the DOPRI5 step (an MX Function) as it does any step: two
-    steps of 5e-4 s equal ``plant_period``, which hands each step's last stage to the next
-    instead of evaluating it again, to round-off."""
+    steps of 1e-4 s that need no bisection (so that the plant period's remembered depth stays
+    0) equal ``plant_period``, which hands each step's last stage to the next instead of
+    evaluating it again, to round-off."""
     model = build_finger()
     p = model.p_default()
     x0 = model.initial_state(PRESSED_Q, p)
     u = model.holding_torque(PRESSED_Q, p) + [-0.02, 0.01]
-    folded = period_function(fixed_step(model, "dopri5", 5e-4), 2)
-    np.testing.assert_allclose(np.asarray(folded(x0, u, p)).ravel(),
-                               np.asarray(plant_period(model, "dopri5", 5e-4, 2)(x0, u, p))
-                               .ravel(), rtol=1e-12, atol=1e-15)
+    folded = period_function(fixed_step(model, "dopri5", 1e-4), 2)
+    whole = np.asarray(plant_period(model, "dopri5", 1e-4, 2)(np.r_[x0, 0.0], u, p)).ravel()
+    assert whole[-1] == 0.0
+    np.testing.assert_allclose(np.asarray(folded(x0, u, p)).ravel(), whole[:-1], rtol=1e-12,
+                               atol=1e-15)
 
 
 def test_a_model_state_without_an_error_scale_is_refused():

@@ -11,6 +11,7 @@ from itsense_cosim.errors import ParameterError
 from itsense_cosim.fmi.plant_fmu import export_plant_fmu, plant_exportable
 from itsense_cosim.fmi.units import base_unit_attributes, parse_unit
 from itsense_cosim.plant import NOMINAL_Q, build_finger, fixed_step, simulate_reference
+from itsense_cosim.plant.integrators import plant_period
 
 STEP = 1e-4  # s, the plant's recommended ROS2 step
 MODEL = build_finger()
@@ -60,22 +61,26 @@ def test_co_simulation_matches_native_fixed_step(fmus, version):
 
 def test_dopri5_co_simulation_matches_its_native_step(tmp_path):
     """A plant FMU built with DOPRI5 at 5e-4 s, whose bisections are branches in its C
-    (not every branch expanded): CS through fmpy equals the native DOPRI5 step iterated in
-    Python, through contact onset, to 1e-9 relative per state."""
+    (not every branch expanded): CS through fmpy equals the native DOPRI5 substep iterated in
+    Python, through contact onset, to 1e-9 relative per state, the depth a step starts at
+    carried as the FMU's state."""
     fmu = export_plant_fmu(tmp_path / "plant.fmu", scheme="dopri5", step=5e-4, fmi_version=2)
     result = simulate_fmu(str(fmu), fmi_type="CoSimulation", stop_time=0.2,
                           output_interval=1e-3, start_values=TORQUES,
-                          output=[*MODEL.state_names, "normal_force"])
-    step = fixed_step(MODEL, "dopri5", 5e-4)
-    x, expected = X0.copy(), [X0.copy()]
+                          output=[*MODEL.state_names, "dopri5_depth", "normal_force"])
+    step = plant_period(MODEL, "dopri5", 5e-4, 1)
+    x, expected = np.r_[X0, 0.0], [np.r_[X0, 0.0]]
     for k in range(1, 401):
         x = np.asarray(step(x, PUSH, P0)).ravel()
         if k % 2 == 0:
             expected.append(x)
     expected = np.array(expected)
+    assert expected[:, -1].max() > 0  # some steps started below the top level
+    np.testing.assert_array_equal(result["dopri5_depth"], expected[:, -1])
     got = np.column_stack([result[n] for n in MODEL.state_names])
     assert result["normal_force"].max() > 0.5
-    assert np.max(np.abs(got - expected) / np.abs(expected).max(axis=0)) < 1e-9
+    physical = expected[:, :-1]
+    assert np.max(np.abs(got - physical) / np.abs(physical).max(axis=0)) < 1e-9
 
 
 @pytest.mark.parametrize("version", [2, 3])

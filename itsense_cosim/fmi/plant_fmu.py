@@ -11,9 +11,12 @@ Every name, unit, start value and range comes from the plant (:mod:`itsense_cosi
 - outputs: every output of ``model.outputs``, vectors as ``force_sensor[1..3]``, the 3 x 3
   ``sensor_rotation`` column by column as ``sensor_rotation[i,j]``.
 
-Co-Simulation advances with the same fixed-step scheme as the native plant
-(:func:`~itsense_cosim.plant.integrators.fixed_step`, ROS2 by default), so an FMU and the
-native plant block agree to rounding at the same step.
+Co-Simulation advances with the same fixed-step scheme as the native plant, each internal step
+one substep of the plant block (:func:`~itsense_cosim.plant.integrators.plant_period`, ROS2
+by default), so an FMU and the native plant block agree to rounding at the same step. The
+scheme's own states (:func:`~itsense_cosim.plant.integrators.integrator_states`: DOPRI5's
+start depth ``dopri5_depth``, dimensionless) follow the model's; Model Exchange leaves them
+at their start value.
 """
 
 import math
@@ -25,7 +28,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..plant.chain import Chain
 from ..plant.finger import FingerModel, build_finger
-from ..plant.integrators import RECOMMENDED_STEP, fixed_step
+from ..plant.integrators import RECOMMENDED_STEP, integrator_states, plant_period
 from .export import export_fmu
 from .model import ExportableModel, Variable
 
@@ -60,10 +63,11 @@ def _upper(par) -> float | None:
     return par.upper if math.isfinite(par.upper) else None
 
 
-def _signals(kind, model, pose, kept, index):
-    """The FMU's state, input and parameter symbols of ``kind`` (SX or MX), with the
-    plant's torques and parameter vector rebuilt from them (the pose inputs in place)."""
-    x = kind.sym("x", model.nx)
+def _signals(kind, nx, model, pose, kept, index):
+    """The FMU's ``nx`` states, inputs and parameters as symbols of ``kind`` (SX or MX),
+    with the plant's torques and parameter vector rebuilt from them (the pose inputs in
+    place)."""
+    x = kind.sym("x", nx)
     u = kind.sym("u", model.nu + len(pose))
     p = kind.sym("p", len(kept))
     full = [None] * len(index)
@@ -84,7 +88,7 @@ def plant_exportable(model: FingerModel, scheme: str = "ros2", step: float = REC
         The finger and object (:func:`~itsense_cosim.plant.build_finger`).
     scheme : str
         Co-Simulation integration scheme of
-        :func:`~itsense_cosim.plant.integrators.fixed_step`.
+        :func:`~itsense_cosim.plant.integrators.plant_period`.
     step : float
         Internal Co-Simulation step (s); communication steps are whole multiples of it.
     q0 : array_like, optional
@@ -116,16 +120,19 @@ def plant_exportable(model: FingerModel, scheme: str = "ros2", step: float = REC
     pose = [par for par in params if pose_inputs and par.name in POSE_PARAMETERS]
     kept = [par for par in params if par not in pose]
     index = {par.name: i for i, par in enumerate(params)}
-    x, u, p, tau, p_plant = _signals(ca.SX, model, pose, kept, index)
+    memory = integrator_states(scheme)
+    nx = model.nx + len(memory)
+    x, u, p, tau, p_plant = _signals(ca.SX, nx, model, pose, kept, index)
     io = ["x", "u", "p"]
-    rhs = ca.Function("rhs", [x, u, p], [model.rhs(x, tau, p_plant)], io, ["xdot"])
-    outs = model.outputs(x, tau, p_plant)
+    rhs = ca.Function("rhs", [x, u, p], [ca.vertcat(model.rhs(x[:model.nx], tau, p_plant),
+                                                    ca.DM.zeros(len(memory)))], io, ["xdot"])
+    outs = model.outputs(x[:model.nx], tau, p_plant)
     outs = outs if isinstance(outs, (list, tuple)) else [outs]
     outputs = ca.Function("outputs", [x, u, p], list(outs), io, list(model.output_names))
-    plant_step = fixed_step(model, scheme, step)
+    plant_step = plant_period(model, scheme, step, 1)
     # DOPRI5's bisections are branches: called on SX, every branch would be expanded.
     kind = ca.SX if plant_step.is_a("SXFunction") else ca.MX
-    xs, us, ps, tau_s, p_plant_s = _signals(kind, model, pose, kept, index)
+    xs, us, ps, tau_s, p_plant_s = _signals(kind, nx, model, pose, kept, index)
     step_fn = ca.Function("step", [xs, us, ps], [plant_step(xs, tau_s, p_plant_s)], io,
                           ["x_next"])
 
@@ -134,6 +141,7 @@ def plant_exportable(model: FingerModel, scheme: str = "ros2", step: float = REC
                        nominal=_BRISTLE_NOMINAL if name in bristles else None)
               for i, (name, unit) in enumerate(zip(model.state_names, model.state_units,
                                                    strict=True))]
+    states += [Variable(name, unit, 0.0, description) for name, unit, description in memory]
     # tau_1 .. tau_n become the FMI vector tau[1] .. tau[n], which importers (and
     # FMUUnit) read as one port like the outputs force_sensor[1..3].
     base = model.input_names[0].rstrip("0123456789").rstrip("_")

@@ -4,7 +4,7 @@ import casadi as ca
 
 from ..cosim.block import Block, Port
 from ..errors import ParameterError
-from .integrators import plant_period
+from .integrators import integrator_states, plant_period
 
 __all__ = ["plant_block"]
 
@@ -29,23 +29,27 @@ def plant_block(model, period: float, plant_step: float, scheme: str = "ros2") -
     -----
     Input ``tau`` (actuator torques, N m). Outputs: every output of ``model.outputs`` at the
     start of the period (a 3 x 3 output is flattened column by column); they depend on the
-    state only, so the block has no direct feedthrough.
+    state only, so the block has no direct feedthrough. The state is the model's followed by
+    the scheme's own (:func:`~itsense_cosim.plant.integrators.integrator_states`, starting
+    at 0).
     """
     n_sub = round(period / plant_step)
     if n_sub < 1 or abs(n_sub * plant_step - period) > 1e-9 * period:
         raise ParameterError(f"simulation.plant_step: expected a whole fraction of the control "
                              f"period {period:g} s, got {plant_step:g} s")
     advance = plant_period(model, scheme, period / n_sub, n_sub)
-    x = ca.SX.sym("x", model.nx)
+    memory = integrator_states(scheme)
+    nx = model.nx + len(memory)
+    x = ca.SX.sym("x", nx)
     tau = ca.SX.sym("tau", model.nu)
     p = ca.SX.sym("p", model.np)
-    outs = model.outputs(x, tau, p)
+    outs = model.outputs(x[:model.nx], tau, p)
     if not isinstance(outs, (list, tuple)):
         outs = [outs]
     flat = [ca.vec(o) for o in outs]
     names = ["x", "tau", "p"]
     output = ca.Function("plant_output", [x, tau, p], flat, names, list(model.output_names))
-    xm, taum, pm = ca.MX.sym("x", model.nx), ca.MX.sym("tau", model.nu), ca.MX.sym("p", model.np)
+    xm, taum, pm = ca.MX.sym("x", nx), ca.MX.sym("tau", model.nu), ca.MX.sym("p", model.np)
     update = ca.Function("plant_update", [xm, taum, pm], [advance(xm, taum, pm)], names,
                          ["x_next"])
     out_ports = tuple(Port(name, f.numel(), unit, labels=_LABELS.get(f.numel(), ()))
@@ -54,6 +58,7 @@ def plant_block(model, period: float, plant_step: float, scheme: str = "ros2") -
     joints = tuple(str(i + 1) for i in range(model.nu))
     states = tuple(Port(name, 1, unit) for name, unit in zip(model.state_names,
                                                              model.state_units, strict=True))
+    states += tuple(Port(name, 1, unit, description) for name, unit, description in memory)
     return Block(
         name="plant",
         inputs=(Port("tau", model.nu, "N m", "actuator torques", joints),),

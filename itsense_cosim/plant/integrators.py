@@ -44,7 +44,10 @@ contact and presliding springs are much stiffer than the joint dynamics. Four sc
     the periods. Only the branch taken is evaluated (CasADi's ``Function.if_else``), so its
     cost per step varies, while the steps and the result stay a function of the state and
     input alone: the same in the compiled loop, in CasADi's virtual machine and in the
-    lanes. The last stage is the first of the next step (FSAL) within a control period.
+    lanes. The last stage is the first of the next step (FSAL) within a control period. A
+    step starts at the depth its predecessor ended at (:data:`DOPRI5_MEMORY`), split
+    without trying the longer step that would fail; across control periods that depth is
+    a state of the plant (:func:`integrator_states`).
     ``cylinder_38mm``'s scheme: at 5e-4 s, without sensor noise, it takes half RK4's time
     at 1e-4 s for a quarter of its error (``make bench``). Its cost follows the motion: the
     Nano17 noise on a fast slide (1 cm/s) reverses the slip so often that it takes three
@@ -64,7 +67,8 @@ import numpy as np
 
 from ..errors import ParameterError, SimulationError
 
-__all__ = ["SCHEMES", "RECOMMENDED_STEP", "RECOMMENDED_STEPS", "DOPRI5_DEPTH", "ERROR_SCALES",
+__all__ = ["SCHEMES", "RECOMMENDED_STEP", "RECOMMENDED_STEPS", "DOPRI5_DEPTH", "DOPRI5_MEMORY",
+           "DOPRI5_RELAX", "ERROR_SCALES", "integrator_states",
            "fixed_step", "period_function", "plant_period", "simulate_fixed",
            "simulate_reference", "stiffness_index"]
 
@@ -74,6 +78,17 @@ RECOMMENDED_STEP = 1e-4
 
 DOPRI5_DEPTH = 8
 """Bisections of a DOPRI5 step at most: 5e-4 s down to 2 us."""
+
+DOPRI5_MEMORY = 3
+"""Deepest level a DOPRI5 step starts at, split unseen (eight parts at most): the depth its
+predecessor ended at, which spares the attempts that would fail. With it the 10 s
+``cylinder_38mm`` run evaluates the right-hand side 8 % less often without sensor noise and
+18 % less with it (depth 2: 2 % more; unbounded: the same as 3)."""
+
+DOPRI5_RELAX = 0.02
+"""Error ratio below which the next DOPRI5 step starts a level up: a step twice as long
+errs about 32 times more (fifth order), so below 1/32 with a margin. 0.005 and 0.1 both
+cost 4-12 % more right-hand sides on ``cylinder_38mm``."""
 
 RECOMMENDED_STEPS = {"dopri5": 5e-4, "rk4": RECOMMENDED_STEP, "ros2": RECOMMENDED_STEP,
                      "linearly_implicit_euler": RECOMMENDED_STEP}
@@ -182,12 +197,18 @@ class _Dopri5:
     call them, and the stage Function takes the step length as an input, so every level of
     bisection runs the same code. What depends on the parameters alone is computed once, by
     ``step_constants``, and passed on as ``w``.
+
+    A step starts at the depth its predecessor ended at (:data:`DOPRI5_MEMORY`): the depth
+    of the last accepted part of the previous step, one less when that part's error was
+    below :data:`DOPRI5_RELAX`. Within a period the depth is handed on; across periods it is
+    a state of the plant, so a run stays a function of its states and inputs.
     """
 
     def __init__(self, model_or_rhs, dt: float):
         rhs = _rhs_of(model_or_rhs)
         self.dt = dt
         nx, nu, n_p = rhs.size1_in(0), rhs.size1_in(1), rhs.size1_in(2)
+        self.nx = nx
         scales = _error_scales(model_or_rhs, nx)
         x, k, u, p, h = (ca.SX.sym(n, m) for n, m in (("x", nx), ("k", nx), ("u", nu),
                                                       ("p", n_p), ("h", 1)))
@@ -200,52 +221,84 @@ class _Dopri5:
             stages.append(rhs(x + combined(row, stages), u, p))
         x_next = x + combined(_DP_B, stages)
         stages.append(rhs(x_next, u, p))
-        error = combined(_DP_E, stages)
-        reject = ca.mmax(ca.fabs(error) / scales) > 1
+        ratio = ca.mmax(ca.fabs(combined(_DP_E, stages)) / scales)
         joined, w, self.constants = _parametric(
-            ca.vertcat(rhs(x, u, p), x_next, stages[-1], reject), p)
-        first, x_next, k_next, reject = ca.vertsplit(joined, [0, nx, 2 * nx, 3 * nx, 3 * nx + 1])
+            ca.vertcat(rhs(x, u, p), x_next, stages[-1], ratio), p)
+        first, x_next, k_next, ratio = ca.vertsplit(joined, [0, nx, 2 * nx, 3 * nx, 3 * nx + 1])
         xk = ca.vertcat(x, k)
-        self.first = ca.Function("dopri5_first", [x, u, p, w], [ca.vertcat(x, first)],
-                                 ["x", "u", "p", "w"], ["xk"])
+        # The step's state: xk and the depth it starts at.
+        start = ca.SX.sym("start")
+        self.first = ca.Function("dopri5_first", [ca.vertcat(x, start), u, p, w],
+                                 [ca.vertcat(x, first, start)], ["x", "u", "p", "w"],
+                                 ["xks"])
         self.stage = ca.Function("dopri5_stage", [xk, u, p, w, h],
-                                 [ca.vertcat(x_next, k_next), reject],
-                                 ["xk", "u", "p", "w", "h"], ["xk_next", "reject"])
-        self.state = ca.Function("dopri5_state", [xk], [x], ["xk"], ["x"])
-        self._sizes = {"xk": 2 * nx, "u": nu, "p": n_p, "w": w.numel()}
+                                 [ca.vertcat(x_next, k_next), ratio > 1, ratio],
+                                 ["xk", "u", "p", "w", "h"], ["xk_next", "reject", "ratio"])
+        self.state = ca.Function("dopri5_state", [ca.vertcat(xk, start)], [ca.vertcat(x, start)],
+                                 ["xks"], ["x"])
+        depth, error = ca.SX.sym("depth"), ca.SX.sym("ratio")
+        self.split = ca.Function("dopri5_split", [ca.vertcat(xk, start)], [xk, start],
+                                 ["xks"], ["xk", "start"])
+        relaxed = ca.if_else(error < DOPRI5_RELAX, ca.fmax(depth - 1, 0), depth)
+        self.join = ca.Function("dopri5_join", [xk, ca.vertcat(depth, error)],
+                                [ca.vertcat(xk, ca.fmin(relaxed, DOPRI5_MEMORY))],
+                                ["xk", "last"], ["xks"])
+        self.forced = [ca.Function(f"dopri5_forced{d}", [start], [start > d], ["start"],
+                                   ["forced"]) for d in range(DOPRI5_DEPTH)]
+        self.kept = [ca.Function(f"dopri5_kept{d}", [xk, error], [xk, ca.vertcat(d, error)],
+                                 ["xk", "ratio"], ["xk_next", "last"])
+                     for d in range(DOPRI5_DEPTH + 1)]
+        self._sizes = {"xk": 2 * nx, "u": nu, "p": n_p, "w": w.numel(), "start": 1}
 
     def _symbols(self) -> list:
-        """MX symbols ``xk, u, p, w`` for the Functions around the stage."""
+        """MX symbols ``xk, u, p, w, start`` for the Functions around the stage."""
         return [ca.MX.sym(name, size) for name, size in self._sizes.items()]
 
     def level(self, depth: int = 0) -> ca.Function:
-        """``(xk, u, p, w) -> xk_next``: a step of ``dt / 2**depth``, bisected while its
-        error estimate exceeds the tolerance."""
+        """``(xk, u, p, w, start) -> (xk_next, last)``: a step of ``dt / 2**depth``, split
+        unseen down to depth ``start``, then bisected while its error estimate exceeds the
+        tolerance; ``last`` is the depth and error ratio of its last accepted part."""
         args = self._symbols()
-        xk, u, p, w = args
-        tried, reject = self.stage(xk, u, p, w, self.dt / 2**depth)
-        names = ["xk", "u", "p", "w"]
+        xk, u, p, w, start = args
+        names, outs = ["xk", "u", "p", "w", "start"], ["xk_next", "last"]
+        tried, reject, ratio = self.stage(xk, u, p, w, self.dt / 2**depth)
         if depth == DOPRI5_DEPTH:
-            return ca.Function(f"dopri5_level{depth}", args, [tried], names, ["xk_next"])
+            return ca.Function(f"dopri5_level{depth}", args, self.kept[depth](tried, ratio),
+                               names, outs)
         half = self.level(depth + 1)
+        middle, _ = half(*args)
+        bisect = ca.Function(f"dopri5_bisect{depth}", args, half(middle, u, p, w, start),
+                             names, outs)
         kept = ca.MX.sym("xk_tried", tried.sparsity())
-        bisect = ca.Function(f"dopri5_bisect{depth}", [*args, kept],
-                             [half(half(xk, u, p, w), u, p, w)])
-        keep = ca.Function(f"dopri5_keep{depth}", [*args, kept], [kept])
-        choose = ca.Function.if_else(f"dopri5_choose{depth}", bisect, keep)
-        return ca.Function(f"dopri5_level{depth}", args, [choose(reject, *args, tried)], names,
-                           ["xk_next"])
+        tried_ratio = ca.MX.sym("ratio")
+        keep = ca.Function(f"dopri5_keep{depth}", [*args, kept, tried_ratio],
+                           self.kept[depth](kept, tried_ratio))
+        judged = ca.Function.if_else(f"dopri5_judge{depth}", ca.Function(
+            f"dopri5_rebisect{depth}", [*args, kept, tried_ratio], bisect(*args)), keep)
+        attempt = ca.Function(f"dopri5_attempt{depth}", args,
+                              judged(reject, *args, tried, ratio), names, outs)
+        choose = ca.Function.if_else(f"dopri5_choose{depth}", bisect, attempt)
+        return ca.Function(f"dopri5_level{depth}", args,
+                           choose(self.forced[depth](start), *args), names, outs)
 
     def step(self) -> ca.Function:
-        return self.period(1, "step")
+        """One step from depth 0, with the signature of the other schemes' steps."""
+        x = ca.MX.sym("x", self.nx)
+        _, u, p, _, _ = self._symbols()
+        x_next = self.period(1)(ca.vertcat(x, 0), u, p)[:self.nx]
+        return ca.Function("step", [x, u, p], [x_next], ["x", "u", "p"], ["x_next"])
 
     def period(self, n_substeps: int, name: str = "period") -> ca.Function:
-        x = ca.MX.sym("x", self._sizes["xk"] // 2)
-        _, u, p, _ = self._symbols()
-        w = self.constants(p)
-        level = self.level()
-        advance = level if n_substeps == 1 else level.fold(n_substeps)
-        x_end = self.state(advance(self.first(x, u, p, w), u, p, w))
+        x = ca.MX.sym("x", self.nx + 1)
+        _, u, p, w, _ = self._symbols()
+        xks = ca.MX.sym("xks", self._sizes["xk"] + 1)
+        xk, start = self.split(xks)
+        substep = ca.Function("dopri5_substep", [xks, u, p, w],
+                              [self.join(*self.level()(xk, u, p, w, start))],
+                              ["xks", "u", "p", "w"], ["xks_next"])
+        advance = substep if n_substeps == 1 else substep.fold(n_substeps)
+        constants = self.constants(p)
+        x_end = self.state(advance(self.first(x, u, p, constants), u, p, constants))
         return ca.Function(name, [x, u, p], [x_end], ["x", "u", "p"], ["x_next"])
 
 
@@ -288,13 +341,25 @@ def plant_period(model_or_rhs, scheme: str, dt: float, n_substeps: int) -> ca.Fu
     Returns
     -------
     ca.Function
-        ``period(x, u, p) -> x_next`` (code-generable); for DOPRI5 the derivative at the
-        end of a step starts the next (:func:`fixed_step` cannot carry it).
+        ``period(x, u, p) -> x_next`` (code-generable). ``x`` is the model's state followed
+        by the scheme's own (:func:`integrator_states`): for DOPRI5 the depth its first step
+        starts at; there the derivative at the end of a step also starts the next
+        (:func:`fixed_step` carries neither).
     """
     n = _substeps(n_substeps)
     if scheme == "dopri5":
         return _Dopri5(model_or_rhs, _checked(scheme, dt)).period(n)
     return period_function(fixed_step(model_or_rhs, scheme, dt), n)
+
+
+def integrator_states(scheme: str) -> tuple:
+    """The states :func:`plant_period` of ``scheme`` carries after the model's, as
+    ``(name, unit, description)``; they start at 0."""
+    _checked(scheme, 1.0)
+    if scheme == "dopri5":
+        return (("dopri5_depth", "1", "depth the next DOPRI5 step starts at: the integrator's "
+                 "memory, not physics"),)
+    return ()
 
 
 def period_function(step: ca.Function, n_substeps: int) -> ca.Function:

@@ -209,7 +209,7 @@ def run_cosim(loop: Loop, progress: bool | None = None) -> SimulationResult:
     natives = [BlockUnit(b, loop.period, p=p, x0=x)
                for b, p, x in zip(others, p_parts[1:], x_parts[1:], strict=True)]
     start = dict(zip(loop.model.parameter_names, p_parts[0], strict=True))
-    start |= dict(zip(loop.model.state_names, x_parts[0], strict=True))
+    start |= dict(zip(plant_block.state_names(), x_parts[0], strict=True))
     noise = sensor_noise(loop, n_periods)
     guard = _Guard(loop.period)
     with FMUUnit(path, name=plant_block.name, start_values=start) as plant:

@@ -105,13 +105,14 @@ class Loop:
         built = _structure(self.model, self.period, v["simulation"]["plant_step"],
                            v["simulation"]["scheme"], v["sensor"]["max_latency"])
         self.blocks, self.block, self.controller = built.blocks, built.block, built.controller
-        _, sensor, ctrl = self.blocks
+        plant, sensor, ctrl = self.blocks
         p_sensor = sensor_parameters(sensor, sensor_from(scenario), v["sensor"]["latency"])
         p_ctrl = controller_vector(scenario, ctrl, self.model, self.p_plant)
         self.p = np.concatenate([self.p_plant, p_sensor, p_ctrl])
         theta0 = x0_plant[2 * self.model.n_joints:3 * self.model.n_joints]
         hold = self.model.holding_torque(q0, self.p_plant)
-        self.x0 = np.concatenate([x0_plant, np.zeros(sensor.nx),
+        # The plant block's states beyond the model's are its integrator's, which start at 0.
+        self.x0 = np.concatenate([x0_plant, np.zeros(plant.nx - x0_plant.size + sensor.nx),
                                   self.controller.x0(theta0, hold, p_ctrl)])
         self.columns = columns_for(self.block.outputs)
         self.noise_std = 1.0 if v["sensor"]["noise"] else 0.0
