@@ -1,7 +1,8 @@
 """``python -m itsense_cosim.benchmarks [--quick] [--out runs/bench/bench.json]``.
 
 Measures, in one process, the fused closed loop of ``cylinder_38mm`` (compiled, one call per
-run) against the unit-by-unit master, the plant as an FMU, a SciPy ``solve_ivp`` loop and
+run) and the whole run as ``simulate()`` makes it (with the online estimators and the result)
+against the unit-by-unit master, the plant as an FMU, a SciPy ``solve_ivp`` loop and
 MuJoCo (when installed); the fixed-step schemes against the CVODES reference loop; compile
 time, the cost of a cache hit, peak memory, scaling with duration and control rate, the
 IT-sensing benchmark, the loop in SIMD lanes (eight parameter sets per call, as sweeps run
@@ -30,6 +31,7 @@ from ..scenarios.runner import (
     Loop,
     forget_structures,
     plant_overrides,
+    run_loop,
 )
 from ..scenarios.scenario import load_scenario
 from . import sensing, sweeps
@@ -80,6 +82,18 @@ def scheme_study(duration: float, candidates=CANDIDATES, noise: bool = False,
         rows.append({"scheme": scheme, "plant_step": step, "compile_s": compile_s,
                      "wall_s": wall, "errors": trajectory_errors(loop.block, ys, reference)})
     return rows
+
+
+def _whole_runs(scheme, step, duration):
+    """Wall time (s) of the scenario as :func:`~itsense_cosim.scenarios.simulate` runs it:
+    the compiled loop chunk by chunk with the online estimators, the exploration strategy
+    and the result (time series, summary, batch fits), with and without its sensor noise."""
+    out = {}
+    for label, noise in (("scenario", True), ("ideal_sensor", False)):
+        loop = _loop(scheme, step, **{"sensor.noise": noise, "duration": duration})
+        run_loop(loop, progress=False)
+        out[label] = _best(lambda loop=loop: run_loop(loop, progress=False), 5)
+    return out
 
 
 def _compile_and_cache_hit(scheme, step, build):
@@ -161,6 +175,7 @@ def run(quick: bool = False) -> dict:
     out["lanes"] = _lanes(loop, duration, fused)
     out["lanes"]["compile_s"], out["lanes"]["cache_hit_s"] = _compile_and_cache_hit(
         scheme, step, lambda lp: lp.lanes())
+    out["whole_run_s"] = _whole_runs(scheme, step, duration)
     out["real_time_factor_fused"] = duration / fused
     out["compile_s"], out["cache_hit_s"], out["fmu_build_s"] = first, hit, build
     out["peak_memory_mb"] = _peak_memory_mb(scheme, step, duration)
@@ -242,6 +257,11 @@ def _table(out):
                  f"{la['lanes']} at once: {la['speedup_over_fused']:.1f}x the fused loop's "
                  f"throughput (compile {la['compile_s']:.1f} s, cache hit "
                  f"{la['cache_hit_s']:.3f} s)")
+    whole = out["whole_run_s"]
+    lines.append(f"{'whole run':<12}{whole['scenario']:>12.4g}"
+                 f"{whole['scenario'] / out['wall_s']['fused']:>10.2f}  the scenario as "
+                 f"simulate() runs it (estimators, strategy, result); ideal sensor "
+                 f"{whole['ideal_sensor']:.4g} s")
     lines.append(f"compile {out['compile_s']:.2f} s, cache hit {out['cache_hit_s']:.3f} s, "
                  f"peak memory {out['peak_memory_mb']:.0f} MB, "
                  f"{out['real_time_factor_fused']:.0f}x real time")
