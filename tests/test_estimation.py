@@ -434,7 +434,8 @@ def test_recorded_radii_equal_the_radius_read_at_each_record(method, name, shape
     where it raises or is not finite): the records solved together, one before the first
     measurement, some while the data are too few (rls before its start), a repeated record
     with no measurement in between, and a reset; and the same records made by one
-    update_many(record_at=...) over the whole batch."""
+    update_many(record_at=...) over the whole batch, to the last bit (its runs between
+    records are summed as the batches of the first way are)."""
     _, pts, nrm, dim = _case(name, n=120)
     rng = np.random.default_rng(4)
     pts = pts + rng.normal(scale=1e-4, size=pts.shape)
@@ -457,7 +458,7 @@ def test_recorded_radii_equal_the_radius_read_at_each_record(method, name, shape
     # The same records made by one update_many over the whole batch.
     whole = QuadricEstimator(dim, method, shape=shape)
     whole.update_many(pts, nrm, record_at=bounds)
-    np.testing.assert_allclose(whole.recorded_radii(), got, rtol=1e-12)
+    np.testing.assert_array_equal(whole.recorded_radii(), got)
     assert whole.counts == est.counts
     est.reset()
     assert est.recorded_radii().size == 0
@@ -528,10 +529,11 @@ def test_geometric_fit_equals_scipy_least_squares(name, shape):
 
 def test_folded_steps_equal_the_textbook_formulas_one_block_at_a_time():
     """Compared with eq. 11 and recursive least squares written out in numpy, applied to one
-    block after another: the compiled fold over 300 blocks (a padded last piece, a block of
-    zeros, forgetting suspended once the covariance's trace passes its bound)."""
+    block after another: the compiled fold over 700 blocks (more than one compiled call, a
+    padded last piece, a block of zeros, forgetting suspended once the covariance's trace
+    passes its bound)."""
     rng = np.random.default_rng(11)
-    rows = rng.normal(size=(300, 2, 5))
+    rows = rng.normal(size=(700, 2, 5))
     rows[7] = 0.0
     targets = np.array([1.0, 0.0])
     theta0 = rng.normal(size=5)
@@ -560,3 +562,27 @@ def test_folded_steps_equal_the_textbook_formulas_one_block_at_a_time():
     np.testing.assert_allclose(got_cov, cov, rtol=1e-10, atol=1e-12)
     with pytest.raises(ParameterError, match="rows"):
         projection_step(theta0, rows[0, 0], targets, 0.8)
+
+
+def test_states_at_positions_equal_the_states_stepped_to_each_one():
+    """Compared with the fold stepped to each position on its own (the blocks before it):
+    the states at ascending positions of one fold, with repeated positions, 0 (the start),
+    positions on both sides of the compiled calls' boundary at 512 blocks and the end;
+    and positions out of order or range refused."""
+    rng = np.random.default_rng(12)
+    rows = rng.normal(size=(600, 2, 4))
+    targets = np.array([1.0, 0.0])
+    theta0, cov0 = rng.normal(size=4), 5.0 * np.eye(4)
+    at = [0, 0, 1, 7, 7, 511, 512, 513, 600]
+    thetas = projection_step(theta0, rows, targets, 0.7, at=at)
+    rls_thetas, rls_covs = rls_step(theta0, cov0, rows, targets, 0.95, 50.0, at=at)
+    assert thetas.shape == (len(at), 4) and rls_covs.shape == (len(at), 4, 4)
+    for k, stop in enumerate(at):
+        np.testing.assert_array_equal(thetas[k], projection_step(theta0, rows[:stop], targets,
+                                                                 0.7))
+        theta, cov = rls_step(theta0, cov0, rows[:stop], targets, 0.95, 50.0)
+        np.testing.assert_array_equal(rls_thetas[k], theta)
+        np.testing.assert_array_equal(rls_covs[k], cov)
+    for bad in ([3, 2], [-1], [601]):
+        with pytest.raises(ParameterError, match="at"):
+            projection_step(theta0, rows, targets, 0.7, at=bad)

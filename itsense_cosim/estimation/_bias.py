@@ -50,7 +50,7 @@ __all__ = ["NoiseTerms", "compensated_solve"]
 
 
 class NoiseTerms:
-    """Running sums for the expected noise contribution of the rows.
+    """The expected noise contribution of the rows, from running sums over the contacts.
 
     Parameters
     ----------
@@ -58,39 +58,34 @@ class NoiseTerms:
         Parameter layout.
     ratio : float
         ``s_u / s_n``: point noise in the estimation frame over normal noise (rad).
+
+    Notes
+    -----
+    The sums are the caller's, kept with its other sums of the contacts: ``normal_gram`` the
+    sum of ``(J^T n)(J^T n)^T``, ``gram_q`` that of ``J_Q(n)^T J_Q(n)`` (see :meth:`rows`)
+    and ``count`` the number of contacts.
     """
 
     def __init__(self, layout: Layout, ratio: float):
         self.layout = layout
-        dim, n = layout.dim, layout.n_params
+        dim = layout.dim
         zero = layout.gradient_map(np.zeros(dim))
         grads = layout.gradient_map(np.eye(dim)) - zero  # G_i, shape (dim, dim, n)
         self._zero = zero
         self._ratio2 = float(ratio) ** 2
         self._gram = np.einsum("iak,ial->kl", grads, grads)
         self.trace_row = np.einsum("iik->k", grads)
-        self._normal_gram = np.zeros((n, n))
-        self._gram_q = np.zeros((n, n))
-        self.count = 0
 
-    def add(self, jn: np.ndarray, n: np.ndarray) -> None:
-        """Contacts: ``jn`` their ``n^T J(u)`` (shape ``(N, n_params)``), ``n`` their unit
-        normals (``(N, dim)``)."""
-        jq = self.layout.gradient_map(n) - self._zero
-        self._normal_gram += np.einsum("np,nq->pq", jn, jn)
-        self._gram_q += np.einsum("ndp,ndq->pq", jq, jq)
-        self.count += len(n)
-
-    @property
-    def sums(self) -> tuple[np.ndarray, np.ndarray, int]:
-        """The running sums :meth:`expected` needs of the contacts so far, ``(normal_gram,
-        gram_q, count)`` (the arrays themselves, which later contacts update)."""
-        return self._normal_gram, self._gram_q, self.count
+    def rows(self, n: np.ndarray) -> np.ndarray:
+        """``J_Q(n)`` of unit normals ``n`` (shape ``(N, dim)``), shape ``(N, dim,
+        n_params)``: ``gram_q`` sums the outer products of its rows."""
+        return self.layout.gradient_map(n) - self._zero
 
     def expected(self, phi_sum: np.ndarray, sums: tuple) -> tuple[np.ndarray, np.ndarray]:
         """The noise terms of the information matrix and right-hand side at the model's
-        level, given ``phi_sum``, the sum of the point rows (unweighted), and the
-        :attr:`sums` of the same contacts; for stacks of both (leading axes), stacks."""
+        level, given ``phi_sum``, the sum of the point rows (unweighted), and the sums
+        ``(normal_gram, gram_q, count)`` of the same contacts (see the class notes); for
+        stacks of both (leading axes), stacks."""
         normal_gram, gram_q, count = sums
         q, count = self.trace_row, np.asarray(count, dtype=float)[..., None]
         info = (self.layout.dim * normal_gram

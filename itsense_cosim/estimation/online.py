@@ -81,6 +81,35 @@ class UpdateStatus(enum.Enum):
 # per contact had cost more than building the contacts' rows.
 _STATUSES = tuple(UpdateStatus)
 _CODE = {status: code for code, status in enumerate(_STATUSES)}
+_STATUS_OF = np.array(_STATUSES, dtype=object)
+
+
+def _sum_plan(p: int, noise: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """How the running sums of ``p`` parameters are built: each is the sum, over the rows of
+    the contacts, of the product of two entries of a row extended to ``[w, a, 1, g]``, with
+    ``w`` the weighted row, ``a = n^T J(u)`` and 1 in a contact's first row (0 in the
+    others), and ``g`` the row of ``J_Q(n)`` (see :class:`~._bias.NoiseTerms`) when there
+    is ``noise``.
+
+    Returns
+    -------
+    first, second : numpy.ndarray of int
+        The two entries of each sum: the upper triangle of ``sum w w^T`` (the information
+        matrix); with noise that of ``sum a a^T`` and ``sum g g^T``; then ``sum a`` and
+        ``sum w`` (the right-hand side without its weight).
+    full : numpy.ndarray of int, shape ``(1 or 3, p, p)``
+        Where each element of the symmetric matrices lies among the sums.
+    """
+    upper = np.triu_indices(p)
+    size = len(upper[0])
+    index = np.empty((p, p), dtype=int)
+    index[upper] = index[upper[::-1]] = np.arange(size)
+    one = 2 * p
+    groups = [(0, 0)] + ([(p, p), (one + 1, one + 1)] if noise else [])
+    first = [offset + upper[0] for offset, _ in groups] + [p + np.arange(p), np.arange(p)]
+    second = ([offset + upper[1] for _, offset in groups] + [np.full(p, one)] * 2)
+    full = np.array([k * size + index for k in range(len(groups))])
+    return np.concatenate(first), np.concatenate(second), full
 
 
 class QuadricEstimator:
@@ -142,6 +171,8 @@ class QuadricEstimator:
         self.mu, self.forgetting = float(mu), float(forgetting)
         self.min_spacing = positive("min_spacing", min_spacing, allow_zero=True)
         self.min_excitation = positive("min_excitation", min_excitation)
+        self._plan = _sum_plan(self.layout.n_params, method == "bias_compensated")
+        self._width = int(max(self._plan[0].max(), self._plan[1].max())) + 1
         self.reset()
 
     def reset(self) -> None:
@@ -149,9 +180,10 @@ class QuadricEstimator:
         n = self.layout.n_params
         self._frame = None
         self._theta = np.zeros(n + (self.method == "paper"))
-        self._info = np.zeros((n, n))
-        self._rhs = np.zeros(n)
-        self._orient = np.zeros(n)
+        # The running sums of the contacts, in one array (see _split). This array, the
+        # parameters and the last point are replaced by each update, never changed in place,
+        # so that the records share them.
+        self._sums = np.zeros(len(self._plan[0]))
         self._cov = None
         self._last = None
         self._cache = {}
@@ -180,18 +212,25 @@ class QuadricEstimator:
             return None, None, None
         if c.ndim != 2 or c.shape[1] != self.dim or n.shape != c.shape:
             return None, None, None
-        finite = np.isfinite(c).all(axis=1) & np.isfinite(n).all(axis=1)
-        n = np.where(finite[:, None], n, 1.0)
+        # Whole batches are finite as a rule: rows are looked at only when one is not.
+        finite = None
+        if not (np.isfinite(c).all() and np.isfinite(n).all()):
+            finite = np.isfinite(c).all(axis=1) & np.isfinite(n).all(axis=1)
+            n = np.where(finite[:, None], n, 1.0)
         size = np.sqrt(np.einsum("ij,ij->i", n, n))
-        ok = finite & (size >= 1e-12)
+        ok = size >= 1e-12
+        codes = np.where(ok, _CODE[UpdateStatus.OK], _CODE[UpdateStatus.ZERO_NORMAL])
+        if finite is not None:
+            ok &= finite
+            codes[~finite] = _CODE[UpdateStatus.NOT_FINITE]
         n = n / np.where(ok, size, 1.0)[:, None]
-        codes = np.where(ok, _CODE[UpdateStatus.OK],
-                         np.where(finite, _CODE[UpdateStatus.ZERO_NORMAL],
-                                  _CODE[UpdateStatus.NOT_FINITE]))
         # Repeated: within min_spacing of the previous accepted point.
-        index = np.flatnonzero(ok)
-        codes[index[~spaced(c[index], self._last, self.min_spacing)]] = \
-            _CODE[UpdateStatus.REPEATED]
+        if ok.all():
+            codes[~spaced(c, self._last, self.min_spacing)] = _CODE[UpdateStatus.REPEATED]
+        else:
+            index = np.flatnonzero(ok)
+            codes[index[~spaced(c[index], self._last, self.min_spacing)]] = \
+                _CODE[UpdateStatus.REPEATED]
         return c, n, codes
 
     def update(self, point, normal) -> UpdateStatus:
@@ -246,91 +285,154 @@ class QuadricEstimator:
                                  f"{np.shape(normals)}")
         record_at = np.asarray(record_at, dtype=int).ravel()
         if record_at.size and (record_at[0] < 0 or record_at[-1] > len(codes)
-                               or np.any(np.diff(record_at) < 0)):
+                               or np.any(record_at[1:] < record_at[:-1])):
             raise ParameterError(f"record_at: expected ascending positions from 0 to "
                                  f"{len(codes)}, got {record_at.tolist()}")
         use = np.flatnonzero(codes == _CODE[UpdateStatus.OK])
         # Until dim * n_samples reaches the parameter count the data cannot determine them.
         short = max(0, -(-self.layout.n_params // self.dim) - 1 - self.n_samples)
-        self._accept(c[use], n[use], np.searchsorted(use, record_at))
+        if len(use) == len(codes):
+            self._accept(c, n, record_at)
+        else:
+            self._accept(c[use], n[use], np.searchsorted(use, record_at))
         codes[use[:short]] = _CODE[UpdateStatus.UNDERDETERMINED]
-        for code, count in enumerate(np.bincount(codes, minlength=len(_STATUSES))):
-            self.counts[_STATUSES[code]] += int(count)
-        status = [_STATUSES[code] for code in codes.tolist()]
+        for code, count in enumerate(np.bincount(codes, minlength=len(_STATUSES)).tolist()):
+            self.counts[_STATUSES[code]] += count
+        status = _STATUS_OF[codes].tolist()
         if status:
             self.last_status = status[-1]
         return status
 
     def _accept(self, c, n, cuts):
         """Accepted measurements ``c``, unit normals ``n`` (shapes ``(N, dim)``), recording
-        the estimate after the first ``k`` of them for each ``k`` of ``cuts``."""
-        if len(c) and self._frame is None:
+        the estimate after the first ``k`` of them for each ``k`` of ``cuts`` (ascending)."""
+        if not len(c):
+            self._records.extend([self._snapshot()] * len(cuts))
+            return
+        if self._frame is None:
             self._start(c[0], n[0])
-        rows = self._rows(c, n) if len(c) else None
-        start = 0
-        for k, stop in enumerate([*cuts, len(c)]):
-            if stop > start:
-                self._add(c[start:stop], n[start:stop], *(r[start:stop] for r in rows))
-                start = stop
-            if k < len(cuts):
-                self.record()
+        rows, extended, steps = self._rows(c, n)
+        count, reading, cuts = len(c), self._reading(), np.asarray(cuts).tolist()
+        # The contacts between two cuts are summed on their own and the sum added to the
+        # running sums, cut after cut (:meth:`_running_sums`).
+        ends = sorted({cut for cut in cuts if 0 < cut < count} | {count})
+        sums = self._running_sums(extended, ends)
+        # From which position in the batch on the records read the stepped parameters.
+        stepped = count + 1 if self.method in ("lsq", "bias_compensated") else 0
+        if self.method == "rls" and self._cov is None:
+            stepped = self._start_within(rows, sums, ends)
+        thetas = None
+        if stepped <= count:
+            at = [max(cut - stepped, 0) for cut in cuts] + [count - stepped]
+            if self.method == "rls":
+                thetas, covs = rls_step(self._theta, self._cov, steps[stepped:], self._targets,
+                                        self.forgetting, self._max_trace, at=at)
+                self._cov = covs[-1]
+            else:
+                paper = self.method == "paper"
+                thetas = projection_step(
+                    self._theta, steps, self._paper_targets if paper else self._targets,
+                    2.0 if paper else self.mu, at=at)
+            self._theta = thetas[-1]
+        for k, (cut, row) in enumerate(zip(cuts, np.searchsorted(ends, cuts, side="right"),
+                                           strict=True)):
+            self._records.append(self._entry(
+                None if cut >= stepped else reading, None if thetas is None else thetas[k],
+                sums[row], self.n_samples + cut, c[cut - 1] if cut else self._last))
+        self._sums = sums[-1]
+        self.n_samples += count
+        self._last = c[-1].copy()
+        self._cache = {}
+
+    def _running_sums(self, extended, ends):
+        """The running sums before the batch and after each of the runs of contacts ending
+        at ``ends`` (ascending, the last one the batch's size), one row each, from the
+        contacts' :meth:`_rows` ``extended``.
+
+        Each run is summed on its own, contact after contact and row after row, and its sum
+        added to the sums, as a batch of that run alone would be: at the start of a run the
+        normal equations of a few clustered contacts are nearly singular, and summing in
+        another order moved the radii recorded from them by 1e-9 relative.
+        """
+        first, second, _ = self._plan
+        # One sum per row, the contacts' rows along it: products and sums run along rows,
+        # and a cumulative sum adds in order (a sum along a row adds pairwise).
+        terms = extended[first] * extended[second]
+        sums = np.empty((len(ends) + 1, len(first)))
+        sums[0] = self._sums
+        bounds = (self.dim * np.r_[0, ends]).tolist()
+        for k in range(len(ends)):
+            sums[k + 1] = np.cumsum(terms[:, bounds[k]:bounds[k + 1]], axis=1)[:, -1]
+        p = self.layout.n_params
+        sums[1:, -p:] *= self._w_point  # sum W^T y: the point rows' target
+        return np.cumsum(sums, axis=0)
+
+    def _split(self, sums, count):
+        """``(info, rhs, orient, noise sums)`` of running sums (shape ``(..., F)``) of
+        ``count`` contacts: the normal equations ``sum W^T W`` and ``sum W^T y`` of the
+        weighted rows, the sum of ``n^T J(u)`` and, for ``"bias_compensated"``, the sums of
+        :class:`~._bias.NoiseTerms` (None otherwise)."""
+        full, p = self._plan[2], self.layout.n_params
+        info, orient, rhs = sums[..., full[0]], sums[..., -2 * p:-p], sums[..., -p:]
+        noise = None
+        if self._noise is not None:
+            noise = (sums[..., full[1]], sums[..., full[2]], count)
+        return info, rhs, orient, noise
 
     def _rows(self, c, n):
-        """``(rows, along, steps)`` of accepted measurements: the weighted point and tangent
-        rows, ``n^T J(u)``, and the rows of the projection step (eq. 9's for ``"paper"``)."""
-        layout, wp, wn = self.layout, self._w_point, self._w_normal
+        """``(rows, extended, steps)`` of accepted measurements: the weighted point and
+        tangent rows, shape ``(N, dim, n_params)``; the same extended by the entries their
+        running sums multiply (see :func:`_sum_plan`), entry by entry, shape ``(width,
+        N * dim)``; and the rows of the projection step (eq. 9's for ``"paper"``)."""
+        layout, p = self.layout, self.layout.n_params
         u = (c - self._frame.center) / self.length_scale
         jac = layout.gradient_map(u)                       # J(u), (N, dim, n_params)
         phi = layout.point_row(u, jac)
         # Point row and dim - 1 tangent rows t . (Q u + p) = 0, weighted by the noise.
         tangent = np.einsum("ndk,ndp->nkp", tangent_bases(n), jac)
-        rows = np.concatenate([wp * phi[:, None], wn * tangent], axis=1)
-        along = np.einsum("nd,ndp->np", n, jac)
-        if self.method != "paper":
-            return rows, along, rows
-        return rows, along, np.concatenate(
-            [np.concatenate([phi[:, None], np.zeros((len(c), 1, 1))], axis=2),
-             np.concatenate([jac, n[:, :, None]], axis=2)], axis=1)
-
-    def _add(self, c, n, rows, along, steps):
-        """Accepted measurements in order, with their :meth:`_rows`."""
-        wp = self._w_point
-        self._info += np.einsum("nkp,nkq->pq", rows, rows)
-        self._rhs += wp * rows[:, 0].sum(axis=0)
-        self._orient += along.sum(axis=0)
+        rows = np.concatenate([self._w_point * phi[:, None], self._w_normal * tangent], axis=1)
+        extended = np.zeros((self._width,) + rows.shape[:2])
+        extended[:p] = rows.transpose(2, 0, 1)
+        extended[p:2 * p, :, 0] = np.einsum("nd,ndp->pn", n, jac)  # n^T J(u)
+        extended[2 * p, :, 0] = 1.0
         if self._noise is not None:
-            self._noise.add(along, n)
-        first = self.n_samples
-        self.n_samples += len(c)
-        self._last = c[-1].copy()
-        self._cache = {}
-        if self.method == "paper":
-            self._theta = projection_step(self._theta, steps, self._paper_targets, 2.0)
-        elif self.method == "gradient":
-            self._theta = projection_step(self._theta, steps, self._targets, self.mu)
-        elif self.method == "rls":
-            k = 0
-            while self._cov is None and k < len(rows):
-                if (first + k + 1) * self.dim >= self.layout.n_params:
-                    # The batch solution of the rows up to this one (those after it are
-                    # already in the sums: take them out again for the start).
-                    later = rows[k + 1:]
-                    self._start_rls(self._info - np.einsum("nkp,nkq->pq", later, later),
-                                    self._rhs - wp * later[:, 0].sum(axis=0))
-                k += 1
-            if self._cov is not None and k < len(rows):
-                self._theta, self._cov = rls_step(self._theta, self._cov, rows[k:],
-                                                  self._targets, self.forgetting,
-                                                  self._max_trace)
+            extended[2 * p + 1:] = self._noise.rows(n).transpose(2, 0, 1)
+        extended = extended.reshape(self._width, -1)
+        if self.method != "paper":
+            return rows, extended, rows
+        steps = np.zeros((len(c), self.dim + 1, p + 1))
+        steps[:, 0, :p] = phi
+        steps[:, 1:, :p] = jac
+        steps[:, 1:, p] = n
+        return rows, extended, steps
+
+    def _start_within(self, rows, sums, ends):
+        """``"rls"``: start from the batch solution at the first contact of the batch whose
+        rows determine every parameter (see :meth:`_start_rls`); the position after it, from
+        which on the rows are stepped (one more than the batch's size when none does)."""
+        wp, start = self._w_point, 0
+        first = max(0, -(-self.layout.n_params // self.dim) - 1 - self.n_samples)
+        for k in range(len(ends)):
+            stop = ends[k]
+            info, rhs = self._split(sums[k + 1], None)[:2]
+            for at in range(max(first, start), stop):
+                # The batch solution of the rows up to this one: those after it in its run
+                # are already in the sums, and are taken out again.
+                later = rows[at + 1:stop]
+                self._start_rls(info - np.einsum("nkp,nkq->pq", later, later),
+                                rhs - wp * later[:, 0].sum(axis=0))
+                if self._cov is not None:
+                    return at + 1
+            start = stop
+        return len(rows) + 1
 
     def _start(self, c, n):
         """Frame from the first contact; prior: the tangent plane there, ``-n . u = 1``."""
         self._frame = Frame.from_contact(np.array(c), np.array(n), self.length_scale)
         q, p = np.zeros((self.dim, self.dim)), -0.5 * np.array(n)
-        self._theta[:self.layout.n_params] = self.layout.pack(q, p)
-        if self.method == "paper":
-            self._theta[-1] = 0.5  # J(u1) theta + k n = -n / 2 + k n = 0
-        self._prior = self._theta[:self.layout.n_params].copy()
+        self._prior = self.layout.pack(q, p)
+        # J(u1) theta + k n = -n / 2 + k n = 0 for "paper"'s k
+        self._theta = np.r_[self._prior, 0.5] if self.method == "paper" else self._prior.copy()
 
     def _start_rls(self, info, rhs):
         """Exact initialisation: the batch solution of ``info``, ``rhs`` and the inverse
@@ -350,8 +452,9 @@ class QuadricEstimator:
         if self._frame is None:
             raise ITSenseError("QuadricEstimator: no measurement accepted yet")
         if compensated not in self._cache:
-            self._cache[compensated] = self._solve(self._info, self._rhs, self.n_samples,
-                                                   self._noise.sums if compensated else None)
+            info, rhs, _, noise = self._split(self._sums, self.n_samples)
+            self._cache[compensated] = self._solve(info, rhs, self.n_samples,
+                                                   noise if compensated else None)
         return self._cache[compensated]
 
     def _solve(self, info, rhs, count, sums):
@@ -406,7 +509,8 @@ class QuadricEstimator:
     def _make(self, theta, excitation) -> QuadricEstimate:
         if self._frame is None:
             raise ITSenseError("QuadricEstimator: no measurement accepted yet")
-        orientation = float(np.sign(self._orient @ theta[:self.layout.n_params]))
+        orient = self._split(self._sums, None)[2]
+        orientation = float(np.sign(orient @ theta[:self.layout.n_params]))
         return QuadricEstimate(self.layout, self._frame, theta[:self.layout.n_params],
                                orientation, excitation=excitation,
                                determined=excitation >= self.min_excitation,
@@ -455,20 +559,26 @@ class QuadricEstimator:
     def record(self) -> None:
         """Keep the current estimate for :meth:`recorded_radii`.
 
-        Only what it is read from is copied (a few small arrays); the records are solved
+        Only what it is read from is kept (a few small arrays); the records are solved
         together when their radii are asked for, at a fraction of the cost of solving each
         one here.
         """
-        if not self.n_samples:
-            self._records.append(None)
-            return
-        reading = self._reading()
-        if reading is None:
-            state = self._theta[:self.layout.n_params].copy()
-        else:
-            sums = tuple(np.copy(a) for a in self._noise.sums) if reading else None
-            state = (self._info.copy(), self._rhs.copy(), self.n_samples, sums)
-        self._records.append((reading, state, self._orient.copy(), self._last.copy()))
+        self._records.append(self._snapshot())
+
+    def _snapshot(self):
+        """The record of the current state (see :meth:`_entry`)."""
+        return self._entry(self._reading(), self._theta, self._sums, self.n_samples,
+                           self._last)
+
+    def _entry(self, reading, theta, sums, count, last):
+        """A record: None before the first measurement, else ``(reading, parameters,
+        sums, count, last)``, of the state whose :meth:`_reading` is ``reading``, stepped
+        parameters ``theta`` (kept only when ``reading`` is None, as they are read then),
+        running sums ``sums`` of ``count`` contacts, and last accepted point ``last``."""
+        if not count:
+            return None
+        return (reading, theta[:self.layout.n_params] if reading is None else None, sums,
+                count, last)
 
     def recorded_radii(self) -> np.ndarray:
         """Equivalent radius (m) of the estimate at each :meth:`record`, at the point last
@@ -489,21 +599,20 @@ class QuadricEstimator:
         kept = [k for k, r in enumerate(records) if r is not None]
         if not kept:
             return radii
+        readings = [records[k][0] for k in kept]
+        count = np.array([records[k][3] for k in kept])
+        info, rhs, orient, noise = self._split(np.array([records[k][2] for k in kept]), count)
+        anchor = np.array([records[k][4] for k in kept])
         theta = np.empty((len(kept), self.layout.n_params))
         for reading in (None, False, True):
-            rows = [i for i, k in enumerate(kept) if records[k][0] is reading]
+            rows = [i for i, value in enumerate(readings) if value is reading]
             if not rows:
                 continue
-            states = [records[kept[i]][1] for i in rows]
             if reading is None:
-                theta[rows] = states
+                theta[rows] = [records[kept[i]][1] for i in rows]
                 continue
-            info, rhs, count = (np.array([state[j] for state in states]) for j in range(3))
-            sums = (tuple(np.array([state[3][j] for state in states]) for j in range(3))
-                    if reading else None)
-            theta[rows] = self._solve(info, rhs, count, sums)[0]
-        orient = np.array([records[k][2] for k in kept])
-        anchor = np.array([records[k][3] for k in kept])
+            theta[rows] = self._solve(info[rows], rhs[rows], count[rows],
+                                      tuple(a[rows] for a in noise) if reading else None)[0]
         orientation = np.where(np.einsum("kp,kp->k", orient, theta) >= 0, 1.0, -1.0)
         q, p = self.layout.unpack(theta)
         found = curvature_radii(q, p, orientation, self._frame.scale,

@@ -3,9 +3,11 @@ the spacing rule that decides which contacts they are given.
 
 Both steps act on a block of rows ``W`` (one measurement) with targets ``y``. Each is written once
 as a symbolic CasADi step; given a stack of blocks, the step is folded over them in order in
-compiled code (stepping numpy through the ten thousand contacts of a run had cost some
-30 us each, most of a compared run's time). The functions are public so that the behaviour
-of the paper's gain can be examined on its own (see :func:`projection_step`).
+compiled code, which also gives the state after every block, so that the states a batch's
+records ask for come from the same one call (stepping numpy through the ten thousand contacts
+of a run had cost some 30 us each, most of a compared run's time). The functions are public so
+that the behaviour of the paper's gain can be examined on its own (see
+:func:`projection_step`).
 """
 
 import functools
@@ -18,12 +20,14 @@ from ..errors import ParameterError
 
 __all__ = ["projection_step", "rls_step", "spaced"]
 
-_FOLD = 128
-"""Blocks per compiled call; a shorter stack is padded with blocks marked inactive."""
+_FOLD = 512
+"""Blocks (or spacing candidates) per compiled call; a shorter stack is padded with blocks
+marked inactive. A run's batches of 500 contacts fit one call: in pieces of 128 the calls'
+overhead had cost more than the steps, and a padded step costs less than a tenth of a call."""
 
 
 def projection_step(theta: np.ndarray, rows: np.ndarray, targets: np.ndarray,
-                    mu: float) -> np.ndarray:
+                    mu: float, *, at=None) -> np.ndarray:
     """Eq. 11 with ``P = c I`` and ``c = mu / trace(W W^T)``; eq. 15 is ``mu = 2``.
 
     The error ``theta - theta*`` is multiplied by ``B = I - c W^T W``. Since
@@ -44,17 +48,20 @@ def projection_step(theta: np.ndarray, rows: np.ndarray, targets: np.ndarray,
         ``y``, shape ``(m,)``, the same for every step.
     mu : float
         Gain numerator.
+    at : sequence of int, optional
+        Ascending positions ``k``, ``0 <= k <= N``: return the estimates after the first ``k``
+        steps instead, one row each.
 
     Returns
     -------
     numpy.ndarray
-        The new estimate.
+        The new estimate, shape ``(n,)``; with ``at``, shape ``(len(at), n)``.
     """
-    return _stepped("projection", theta, rows, targets, (mu,))
+    return _stepped("projection", theta, rows, targets, (mu,), at)
 
 
 def rls_step(theta: np.ndarray, cov: np.ndarray, rows: np.ndarray, targets: np.ndarray,
-             forgetting: float, max_trace: float) -> tuple[np.ndarray, np.ndarray]:
+             forgetting: float, max_trace: float, *, at=None) -> tuple[np.ndarray, np.ndarray]:
     """Recursive least squares with exponential forgetting on a block of rows.
 
     Minimises ``sum_k forgetting^(N-k) |W_k theta - y_k|^2``. Forgetting inflates the
@@ -72,16 +79,20 @@ def rls_step(theta: np.ndarray, cov: np.ndarray, rows: np.ndarray, targets: np.n
         Factor in (0, 1]; 1 is ordinary least squares.
     max_trace : float
         Bound on ``trace(cov)`` above which forgetting is suspended.
+    at : sequence of int, optional
+        As for :func:`projection_step`.
 
     Returns
     -------
     theta, cov : numpy.ndarray
-        Updated estimate and matrix.
+        Updated estimate and matrix; with ``at``, stacks of them, shapes ``(len(at), n)``
+        and ``(len(at), n, n)``.
     """
     n = len(theta)
     state = np.concatenate([theta, np.asarray(cov, dtype=float).ravel(order="F")])
-    state = _stepped("rls", state, rows, targets, (forgetting, max_trace))
-    return state[:n], state[n:].reshape((n, n), order="F")
+    state = _stepped("rls", state, rows, targets, (forgetting, max_trace), at)
+    # The state holds the matrix column-major.
+    return state[..., :n], np.swapaxes(state[..., n:].reshape(state.shape[:-1] + (n, n)), -1, -2)
 
 
 def spaced(points: np.ndarray, last, min_spacing: float) -> np.ndarray:
@@ -125,8 +136,9 @@ def _spacing(dim: int) -> BufferedCall:
     return BufferedCall(compiled(rule.mapaccum("spacing_fold", _FOLD)))
 
 
-def _stepped(kind, state, rows, targets, options):
-    """``state`` after the steps of ``kind`` for each block of ``rows`` in order."""
+def _stepped(kind, state, rows, targets, options, at):
+    """``state`` after the steps of ``kind`` for each block of ``rows`` in order; with ``at``,
+    the states after the first ``k`` blocks for each ``k`` of it, one row each."""
     state = np.asarray(state, dtype=float)
     rows = np.asarray(rows, dtype=float)
     if rows.ndim not in (2, 3):
@@ -134,30 +146,34 @@ def _stepped(kind, state, rows, targets, options):
                              f"got shape {rows.shape}")
     blocks = rows[None] if rows.ndim == 2 else rows
     count, m, n = blocks.shape
-    if count == 1:
-        step = _step(kind, m, n)
-        args = (state, blocks[0].ravel(order="F"), targets, 1.0, *options)
-        return np.asarray(step(*args), dtype=float).ravel()
+    ends = np.array([count]) if at is None else np.asarray(at, dtype=int).ravel()
+    if ends.size and (ends[0] < 0 or ends[-1] > count or np.any(ends[1:] < ends[:-1])):
+        raise ParameterError(f"at: expected ascending positions from 0 to {count}, got "
+                             f"{ends.tolist()}")
+    states = np.empty((ends.size, state.size))
+    states[ends == 0] = state
     fold = _folded(kind, m, n)
-    flat = blocks.transpose(0, 2, 1).reshape(count, m * n)  # each block column-major
-    constants = np.tile(np.r_[np.asarray(targets, dtype=float), options][:, None],
-                        (1, _FOLD))
+    flat = blocks.reshape(count, m * n)
     for start in range(0, count, _FOLD):
-        piece = flat[start:start + _FOLD]
-        active = np.zeros((1, _FOLD))
-        active[0, :len(piece)] = 1.0
-        padded = np.zeros((m * n, _FOLD))
-        padded[:, :len(piece)] = piece.T
-        state = fold(state, padded, constants[:m], active, *constants[m:, None, :])[0]
-        state = state.ravel().copy()
-    return state
+        size = min(count - start, _FOLD)
+        padded = np.zeros((_FOLD, m * n))
+        padded[:size] = flat[start:start + size]
+        active = np.zeros(_FOLD)
+        active[:size] = 1.0
+        after = fold(state, padded.T, targets, active, *options)[0]
+        here = slice(*np.searchsorted(ends, [start, start + size], side="right"))
+        states[here] = after[:, ends[here] - start - 1].T
+        state = after[:, size - 1].copy()
+    return states if at is not None else states[0]
 
 
 @functools.cache
 def _step(kind: str, m: int, n: int) -> ca.Function:
-    """The symbolic step on a block of ``m`` rows and ``n`` parameters; ``active`` 0 leaves
-    the state unchanged (the padding of a compiled fold)."""
-    w = ca.reshape(ca.SX.sym("rows", m * n), m, n)
+    """The symbolic step on a block of ``m`` rows and ``n`` parameters, given row after row
+    (as numpy stores a stack of blocks); ``active`` 0 leaves the state unchanged (the
+    padding of a compiled fold)."""
+    flat = ca.SX.sym("rows", m * n)
+    w = ca.reshape(flat, n, m).T
     y = ca.SX.sym("targets", m)
     active = ca.SX.sym("active")
     if kind == "projection":
@@ -177,11 +193,21 @@ def _step(kind: str, m: int, n: int) -> ca.Function:
         theta = theta + ca.mtimes(gain, y - ca.mtimes(w, theta))
         cov = (cov - ca.mtimes(gain, pw.T)) / lam
         new, options = ca.vertcat(theta, ca.vec(0.5 * (cov + cov.T))), [forgetting, max_trace]
-    return ca.Function(f"{kind}_step_{m}x{n}", [state, ca.vec(w), y, active, *options],
+    return ca.Function(f"{kind}_step_{m}x{n}", [state, flat, y, active, *options],
                        [ca.if_else(active > 0, new, state)])
 
 
 @functools.cache
 def _folded(kind: str, m: int, n: int) -> BufferedCall:
-    """:func:`_step` folded over :data:`_FOLD` blocks, compiled."""
-    return BufferedCall(compiled(_step(kind, m, n).fold(_FOLD)))
+    """:func:`_step` over :data:`_FOLD` blocks (one column each), compiled: the state after
+    each block, one column each; the targets and options are the same for every block."""
+    step = _step(kind, m, n)
+    state, _, targets, _, *options = (ca.MX.sym(f"in{i}", step.sparsity_in(i))
+                                      for i in range(step.n_in()))
+    rows, active = ca.MX.sym("rows", m * n, _FOLD), ca.MX.sym("active", 1, _FOLD)
+    states = step.mapaccum(f"{step.name()}_each", _FOLD)(
+        state, rows, ca.repmat(targets, 1, _FOLD), active,
+        *(ca.repmat(option, 1, _FOLD) for option in options))
+    return BufferedCall(compiled(ca.Function(f"{kind}_fold_{m}x{n}",
+                                             [state, rows, targets, active, *options],
+                                             [states])))
