@@ -564,25 +564,125 @@ def test_folded_steps_equal_the_textbook_formulas_one_block_at_a_time():
         projection_step(theta0, rows[0, 0], targets, 0.8)
 
 
-def test_states_at_positions_equal_the_states_stepped_to_each_one():
-    """Compared with the fold stepped to each position on its own (the blocks before it):
-    the states at ascending positions of one fold, with repeated positions, 0 (the start),
-    positions on both sides of the compiled calls' boundary at 512 blocks and the end;
-    and positions out of order or range refused."""
+@pytest.mark.parametrize("count", [1, 20, 520, 600])
+def test_fold_states_equal_the_steps_to_each_block(count):
+    """Compared with projection_step and rls_step over the first k blocks, for every k: the
+    states after each block of one fold_states (one block, short stacks, a long stack's
+    pieces at the boundary of the compiled calls, their padded last piece short or not)."""
+    from itsense_cosim.estimation.steps import compiled_fold, fold_states, step_function
+
     rng = np.random.default_rng(12)
-    rows = rng.normal(size=(600, 2, 4))
+    rows = rng.normal(size=(count, 2, 4))
     targets = np.array([1.0, 0.0])
     theta0, cov0 = rng.normal(size=4), 5.0 * np.eye(4)
-    at = [0, 0, 1, 7, 7, 511, 512, 513, 600]
-    thetas = projection_step(theta0, rows, targets, 0.7, at=at)
-    rls_thetas, rls_covs = rls_step(theta0, cov0, rows, targets, 0.95, 50.0, at=at)
-    assert thetas.shape == (len(at), 4) and rls_covs.shape == (len(at), 4, 4)
-    for k, stop in enumerate(at):
-        np.testing.assert_array_equal(thetas[k], projection_step(theta0, rows[:stop], targets,
-                                                                 0.7))
-        theta, cov = rls_step(theta0, cov0, rows[:stop], targets, 0.95, 50.0)
-        np.testing.assert_array_equal(rls_thetas[k], theta)
-        np.testing.assert_array_equal(rls_covs[k], cov)
-    for bad in ([3, 2], [-1], [601]):
-        with pytest.raises(ParameterError, match="at"):
-            projection_step(theta0, rows, targets, 0.7, at=bad)
+    blocks = np.concatenate([rows.reshape(count, 8), np.ones((count, 1))], axis=1)
+    for kind, state, options in [("projection", theta0, [0.7]),
+                                 ("rls", np.r_[theta0, cov0.ravel()], [0.95, 50.0])]:
+        fold = compiled_fold(step_function(kind, 2, 4), 2)
+        states = fold_states(fold, state, blocks, np.r_[targets, options])
+        assert states.shape == (len(state), count + 1)
+        np.testing.assert_array_equal(states[:, 0], state)
+        for k in sorted({1, 2, count // 2, count - 1, count} & set(range(1, count + 1))):
+            if kind == "projection":
+                want = projection_step(theta0, rows[:k], targets, *options)
+            else:
+                theta, cov = rls_step(theta0, cov0, rows[:k], targets, *options)
+                want = np.r_[theta, cov.ravel(order="F")]
+            np.testing.assert_array_equal(states[:, k], want)
+
+
+@pytest.mark.parametrize("dim,shape", [(2, "sphere"), (2, "general"), (3, "sphere"),
+                                       (3, "general")])
+def test_running_sums_equal_the_normal_equations_summed_here(dim, shape):
+    """Against the sums written out in numpy here, contact by contact, from the layout's J(u)
+    and point row, with the tangent rows' Gram matrix as J^T (I - n n^T) J (whatever the
+    tangent basis): the information matrix, right-hand side, orientation sum and the noise
+    terms' sums of "bias_compensated" after batches with records inside them, a NaN and a
+    repeated point (neither summed) among them."""
+    from itsense_cosim.estimation._frame import Frame
+    from itsense_cosim.estimation._layout import Layout
+
+    _, pts, nrm, _ = _case("circle" if dim == 2 else "ellipsoid", n=60)
+    pts = pts + np.random.default_rng(9).normal(scale=1e-4, size=pts.shape)
+    pts[10] = np.nan
+    pts[25] = pts[24]
+    scale, point_noise, normal_noise = 0.02, 1e-4, 0.005
+    est = QuadricEstimator(dim, "bias_compensated", shape=shape, length_scale=scale,
+                           point_noise=point_noise, normal_noise=normal_noise)
+    est.update_many(pts[:40], nrm[:40], record_at=[0, 7, 7, 26])
+    est.update_many(pts[40:], nrm[40:], record_at=[20])
+    used = np.ones(len(pts), dtype=bool)
+    used[[10, 25]] = False
+    layout = Layout(dim, shape)
+    u = Frame.from_contact(pts[0], nrm[0], scale).to_internal(pts)
+    wp, wn = scale / (2 * point_noise), 1 / normal_noise
+    p = layout.n_params
+    info, rhs, orient = np.zeros((p, p)), np.zeros(p), np.zeros(p)
+    normal_gram, gram_q = np.zeros((p, p)), np.zeros((p, p))
+    zero = layout.gradient_map(np.zeros(dim))
+    for k in np.flatnonzero(used):
+        jac = layout.gradient_map(u[k])
+        phi, along = layout.point_row(u[k], jac), nrm[k] @ jac
+        info += wp**2 * np.outer(phi, phi) + wn**2 * jac.T @ (
+            np.eye(dim) - np.outer(nrm[k], nrm[k])) @ jac
+        rhs += wp**2 * phi
+        orient += along
+        normal_gram += np.outer(along, along)
+        jq = layout.gradient_map(nrm[k]) - zero
+        gram_q += jq.T @ jq
+    assert est.n_samples == used.sum()
+    got_info, got_rhs, got_orient, (got_normal, got_q, count) = est._split(est._sums,
+                                                                           est.n_samples)
+    for got, want in [(got_info, info), (got_rhs, rhs), (got_orient, orient),
+                      (got_normal, normal_gram), (got_q, gram_q)]:
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+    assert count == used.sum()
+
+
+@pytest.mark.parametrize("dim,excitation", [(2, 1e-6), (3, 1e-3)])
+def test_rls_start_inside_a_run_as_in_batches_of_the_runs(dim, excitation):
+    """Compared with the same contacts given batch by batch, one batch per run between
+    records, to the last bit, and with update() one at a time (the statuses, counts and
+    estimate to 1e-9): "rls" started from the batch solution at a contact inside a run of
+    one update_many(record_at=...), with repeated points before and after it, and its
+    records before and after the start."""
+    rng = np.random.default_rng(7)
+    if dim == 2:
+        t = np.pi / 2 + np.linspace(0, 1.0, 80)
+        nrm = np.c_[np.cos(t), np.sin(t)]
+        pts = 0.03 * nrm
+    else:
+        v = rng.normal(size=(80, 3)) + [0.0, 3.0, 0.0]  # a cap, swept along x
+        v = v[np.argsort(v[:, 0])]
+        v /= np.linalg.norm(v, axis=1)[:, None]
+        semi = np.array([0.04, 0.03, 0.02])
+        pts, nrm = semi * v, v / semi**2
+        nrm /= np.linalg.norm(nrm, axis=1)[:, None]
+    pts = pts + rng.normal(scale=1e-5, size=pts.shape)
+    pts[[8, 39, 41]] = pts[[7, 38, 40]]
+    bounds = [0, 5, 20, 30, 50, 80]
+
+    def estimator():
+        return QuadricEstimator(dim, "rls", shape="general", min_excitation=excitation)
+
+    one = estimator()
+    want, started = [], None
+    for k, (c, n) in enumerate(zip(pts, nrm, strict=True)):
+        want.append(one.update(c, n))
+        started = k if started is None and one._cov is not None else started
+    assert any(a < started < b - 1 for a, b in zip(bounds[:-1], bounds[1:], strict=True))
+    whole = estimator()
+    got = whole.update_many(pts, nrm, record_at=bounds)
+    pieces = estimator()
+    pieces.record()
+    for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
+        pieces.update_many(pts[start:stop], nrm[start:stop])
+        pieces.record()
+    assert got == want and whole.counts == one.counts == pieces.counts
+    assert UpdateStatus.REPEATED in got
+    np.testing.assert_array_equal(whole.recorded_radii(), pieces.recorded_radii())
+    np.testing.assert_array_equal(whole.estimate().Q, pieces.estimate().Q)
+    np.testing.assert_array_equal(whole.estimate().p, pieces.estimate().p)
+    for name in ("Q", "p"):
+        ours, theirs = getattr(whole.estimate(), name), getattr(one.estimate(), name)
+        np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-9 * np.abs(theirs).max())

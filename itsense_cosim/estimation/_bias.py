@@ -62,8 +62,8 @@ class NoiseTerms:
     Notes
     -----
     The sums are the caller's, kept with its other sums of the contacts: ``normal_gram`` the
-    sum of ``(J^T n)(J^T n)^T``, ``gram_q`` that of ``J_Q(n)^T J_Q(n)`` (see :meth:`rows`)
-    and ``count`` the number of contacts.
+    sum of ``(J^T n)(J^T n)^T``, ``gram_q`` that of ``J_Q(n)^T J_Q(n)`` (``J_Q(n) = J(n) -
+    J(0)``) and ``count`` the number of contacts.
     """
 
     def __init__(self, layout: Layout, ratio: float):
@@ -71,15 +71,9 @@ class NoiseTerms:
         dim = layout.dim
         zero = layout.gradient_map(np.zeros(dim))
         grads = layout.gradient_map(np.eye(dim)) - zero  # G_i, shape (dim, dim, n)
-        self._zero = zero
         self._ratio2 = float(ratio) ** 2
         self._gram = np.einsum("iak,ial->kl", grads, grads)
         self.trace_row = np.einsum("iik->k", grads)
-
-    def rows(self, n: np.ndarray) -> np.ndarray:
-        """``J_Q(n)`` of unit normals ``n`` (shape ``(N, dim)``), shape ``(N, dim,
-        n_params)``: ``gram_q`` sums the outer products of its rows."""
-        return self.layout.gradient_map(n) - self._zero
 
     def expected(self, phi_sum: np.ndarray, sums: tuple) -> tuple[np.ndarray, np.ndarray]:
         """The noise terms of the information matrix and right-hand side at the model's

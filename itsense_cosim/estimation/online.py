@@ -37,7 +37,9 @@ a normal error ``alpha``, so the weights are ``(scale / (2 point_noise))^2`` and
 """
 
 import enum
+import functools
 
+import casadi as ca
 import numpy as np
 
 from .._checks import positive
@@ -47,7 +49,7 @@ from ._frame import Frame
 from ._layout import Layout, check_options, tangent_bases
 from ._solve import guarded_solve
 from .estimate import QuadricEstimate, curvature_radii
-from .steps import projection_step, rls_step, spaced
+from .steps import blank_blocks, compiled_fold, fold_states, step_function
 
 __all__ = ["METHODS", "QuadricEstimator", "UpdateStatus"]
 
@@ -110,6 +112,72 @@ def _sum_plan(p: int, noise: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     second = ([offset + upper[1] for _, offset in groups] + [np.full(p, one)] * 2)
     full = np.array([k * size + index for k in range(len(groups))])
     return np.concatenate(first), np.concatenate(second), full
+
+
+@functools.cache
+def _contact_fold(dim: int, shape: str, method: str):
+    """The spacing rule, a contact's rows, their run sums and the step of ``method``, folded
+    over blocks of candidates and compiled (:func:`~.steps.compiled_fold`).
+
+    A block is a candidate: its point (m) and unit normal, its tangent basis (``dim - 1``
+    columns, row after row), and three flags: it starts a run of contacts summed on their
+    own, it is stepped, it is a candidate (0 for the padding). The state is the last point
+    kept, whether the candidate was (farther than ``min_spacing`` from the last point kept
+    before it: the spacing rule, sequential by nature; a resting finger gives thousands of
+    candidates in a row), the run's sums of :func:`_sum_plan` (each added to in order,
+    contact after contact and row after row), then the stepped parameters (``"rls"``: and
+    its covariance, column-major). The constants are the estimation frame's centre (m) and
+    scale (m), the weights of the point and tangent rows, ``min_spacing**2`` (m^2), then the
+    step's targets and options (:func:`~.steps.step_function`).
+
+    The rows are those of the module docstring; ``J(u)`` is linear in ``u``, taken from the
+    layout at the origin and the axes.
+    """
+    layout = Layout(dim, shape)
+    p, noise = layout.n_params, method == "bias_compensated"
+    first, second, _ = _sum_plan(p, noise)
+    origin = layout.gradient_map(np.zeros(dim))
+    base = ca.sparsify(ca.DM(origin))
+    axes = [ca.sparsify(ca.DM(layout.gradient_map(axis) - origin)) for axis in np.eye(dim)]
+
+    def linear(v):
+        """``J(v) - J(0)``, sparse: its structural zeros cost no operations."""
+        return sum((v[i] * axes[i] for i in range(1, dim)), v[0] * axes[0])
+
+    state = ca.SX.sym("state", dim + 1 + len(first))
+    last, sums = state[:dim], state[dim + 1:]
+    contact = ca.SX.sym("contact", 2 * dim + dim * (dim - 1) + 3)
+    point, normal = contact[:dim], contact[dim:2 * dim]
+    tangents = ca.reshape(contact[2 * dim:-3], dim - 1, dim).T
+    start, stepped, candidate = contact[-3], contact[-2], contact[-1]
+    center, scale = ca.SX.sym("center", dim), ca.SX.sym("scale")
+    w_point, w_normal, near = ca.SX.sym("w_point"), ca.SX.sym("w_normal"), ca.SX.sym("near")
+    keep = ca.logic_and(candidate > 0, ca.sumsqr(point - last) > near)
+    u = (point - center) / scale
+    jac = base + linear(u)
+    phi = ca.mtimes(u.T, jac) + ca.mtimes(u.T, base)  # u^T Q u + 2 p^T u, p^T u = u^T J(0)
+    rows = ca.vertcat(w_point * phi, w_normal * ca.mtimes(tangents.T, jac))
+    # The entries the sums multiply, zero for a contact not kept (times 1 or 0 exactly).
+    along, gram = keep * ca.mtimes(normal.T, jac), keep * linear(normal) if noise else None
+    run = ca.if_else(start > 0, ca.DM.zeros(len(first)), sums)
+    for k in range(dim):
+        head = [along, keep] if k == 0 else [ca.DM.zeros(1, p), ca.DM.zeros(1, 1)]
+        extended = ca.horzcat(keep * rows[k, :], *head, *([gram[k, :]] if noise else [])).T
+        run = run + extended[first.tolist()] * extended[second.tolist()]
+    outputs, constants = [ca.if_else(keep, point, last), keep, run], []
+    if method in ("paper", "gradient", "rls"):
+        kind = "rls" if method == "rls" else "projection"
+        block = (ca.vertcat(ca.horzcat(phi, 0), ca.horzcat(jac, normal))
+                 if method == "paper" else rows)
+        step = step_function(kind, *block.shape)
+        inner = ca.SX.sym("stepped", step.numel_in(0))
+        constants = [ca.SX.sym(step.name_in(i), step.sparsity_in(i))
+                     for i in range(3, step.n_in())]
+        state = ca.vertcat(state, inner)
+        outputs.append(step(inner, ca.vec(block.T), keep * stepped, *constants))
+    return compiled_fold(ca.Function(f"contacts_{method}_{dim}d_{shape}",
+                                     [state, contact, center, scale, w_point, w_normal, near,
+                                      *constants], [ca.vertcat(*outputs)]), 1)
 
 
 class QuadricEstimator:
@@ -204,7 +272,8 @@ class QuadricEstimator:
     def _checked(self, points, normals):
         """``(points, unit normals, status codes)`` of a batch: shapes ``(N, dim)`` twice and
         ``(N,)`` indices into :data:`_STATUSES` (all None when the arrays are not numbers of
-        shape ``(N, dim)``); the ones not ``OK`` are not used."""
+        shape ``(N, dim)``); the ones not ``OK`` are not used, the others are candidates for
+        the spacing rule (:func:`_contact_fold`)."""
         try:
             c = np.array(points, dtype=float, ndmin=2)
             n = np.array(normals, dtype=float, ndmin=2)
@@ -219,19 +288,13 @@ class QuadricEstimator:
             n = np.where(finite[:, None], n, 1.0)
         size = np.sqrt(np.einsum("ij,ij->i", n, n))
         ok = size >= 1e-12
+        if finite is None and ok.all():
+            return c, n / size[:, None], np.full(len(c), _CODE[UpdateStatus.OK])
         codes = np.where(ok, _CODE[UpdateStatus.OK], _CODE[UpdateStatus.ZERO_NORMAL])
         if finite is not None:
             ok &= finite
             codes[~finite] = _CODE[UpdateStatus.NOT_FINITE]
-        n = n / np.where(ok, size, 1.0)[:, None]
-        # Repeated: within min_spacing of the previous accepted point.
-        if ok.all():
-            codes[~spaced(c, self._last, self.min_spacing)] = _CODE[UpdateStatus.REPEATED]
-        else:
-            index = np.flatnonzero(ok)
-            codes[index[~spaced(c[index], self._last, self.min_spacing)]] = \
-                _CODE[UpdateStatus.REPEATED]
-        return c, n, codes
+        return c, n / np.where(ok, size, 1.0)[:, None], codes
 
     def update(self, point, normal) -> UpdateStatus:
         """Add one measurement; never raises on bad data.
@@ -283,86 +346,134 @@ class QuadricEstimator:
             raise ParameterError(f"points, normals: expected two arrays of shape (N, "
                                  f"{self.dim}), got {np.shape(points)} and "
                                  f"{np.shape(normals)}")
-        record_at = np.asarray(record_at, dtype=int).ravel()
-        if record_at.size and (record_at[0] < 0 or record_at[-1] > len(codes)
-                               or np.any(record_at[1:] < record_at[:-1])):
+        cuts = np.asarray(record_at, dtype=int).ravel().tolist()
+        if cuts and (cuts[0] < 0 or cuts[-1] > len(codes) or cuts != sorted(cuts)):
             raise ParameterError(f"record_at: expected ascending positions from 0 to "
-                                 f"{len(codes)}, got {record_at.tolist()}")
-        use = np.flatnonzero(codes == _CODE[UpdateStatus.OK])
+                                 f"{len(codes)}, got {cuts}")
         # Until dim * n_samples reaches the parameter count the data cannot determine them.
         short = max(0, -(-self.layout.n_params // self.dim) - 1 - self.n_samples)
+        use = np.flatnonzero(codes == _CODE[UpdateStatus.OK])
         if len(use) == len(codes):
-            self._accept(c, n, record_at)
+            kept = self._accept(c, n, cuts)
         else:
-            self._accept(c[use], n[use], np.searchsorted(use, record_at))
-        codes[use[:short]] = _CODE[UpdateStatus.UNDERDETERMINED]
-        for code, count in enumerate(np.bincount(codes, minlength=len(_STATUSES)).tolist()):
-            self.counts[_STATUSES[code]] += count
-        status = _STATUS_OF[codes].tolist()
-        if status:
-            self.last_status = status[-1]
+            kept = self._accept(c[use], n[use], np.searchsorted(use, cuts).tolist())
+        if not kept.all():
+            codes[use[~kept]] = _CODE[UpdateStatus.REPEATED]
+            use = use[kept]
+        if short:
+            codes[use[:short]] = _CODE[UpdateStatus.UNDERDETERMINED]
+        met = np.bincount(codes, minlength=len(_STATUSES)).tolist()
+        for code, count in enumerate(met):
+            if count:
+                self.counts[_STATUSES[code]] += count
+        if not len(codes):
+            return []
+        # A batch of one status, as a rule, is a list of it.
+        first = int(codes[0])
+        status = ([_STATUSES[first]] * len(codes) if met[first] == len(codes)
+                  else _STATUS_OF[codes].tolist())
+        self.last_status = status[-1]
         return status
 
     def _accept(self, c, n, cuts):
-        """Accepted measurements ``c``, unit normals ``n`` (shapes ``(N, dim)``), recording
-        the estimate after the first ``k`` of them for each ``k`` of ``cuts`` (ascending)."""
-        if not len(c):
+        """Candidates ``c``, unit normals ``n`` (shapes ``(N, dim)``) in order, recording the
+        estimate after the first ``k`` of them for each ``k`` of ``cuts`` (an ascending list);
+        which the spacing rule kept, shape ``(N,)``."""
+        count = len(c)
+        if not count:
             self._records.extend([self._snapshot()] * len(cuts))
-            return
+            return np.zeros(0, dtype=bool)
         if self._frame is None:
-            self._start(c[0], n[0])
-        rows, extended, steps = self._rows(c, n)
-        count, reading, cuts = len(c), self._reading(), np.asarray(cuts).tolist()
-        # The contacts between two cuts are summed on their own and the sum added to the
-        # running sums, cut after cut (:meth:`_running_sums`).
+            self._start(c[0], n[0])  # kept: nothing was before it
+        reading = self._reading()
+        # Each run of contacts between two cuts is summed on its own, contact after contact
+        # and row after row, and its sum added to the running sums, as a batch of that run
+        # alone would be: at the start of a run the normal equations of a few clustered
+        # contacts are nearly singular, and summing in another order moved the radii
+        # recorded from them by 1e-9 relative.
         ends = sorted({cut for cut in cuts if 0 < cut < count} | {count})
-        sums = self._running_sums(extended, ends)
-        # From which position in the batch on the records read the stepped parameters.
+        blocks = self._blocks(c, n, [0, *ends[:-1]])
+        # From which candidate on the parameters are stepped.
         stepped = count + 1 if self.method in ("lsq", "bias_compensated") else 0
         if self.method == "rls" and self._cov is None:
-            stepped = self._start_within(rows, sums, ends)
-        thetas = None
-        if stepped <= count:
-            at = [max(cut - stepped, 0) for cut in cuts] + [count - stepped]
-            if self.method == "rls":
-                thetas, covs = rls_step(self._theta, self._cov, steps[stepped:], self._targets,
-                                        self.forgetting, self._max_trace, at=at)
-                self._cov = covs[-1]
-            else:
-                paper = self.method == "paper"
-                thetas = projection_step(
-                    self._theta, steps, self._paper_targets if paper else self._targets,
-                    2.0 if paper else self.mu, at=at)
-            self._theta = thetas[-1]
+            # Not started: the sums alone, up to the contact from which on it can be.
+            blocks[:count, -2] = 0.0
+            stepped = self._start_within(blocks, self._fold(blocks, count), ends)
+            blocks[stepped:count, -2] = 1.0
+        states = self._fold(blocks, count)
+        dim, size = self.dim, self._sums.size
+        kept = states[dim, 1:] > 0.5
+        total = np.cumsum(kept)
+        sums = self._running_sums(states[dim + 1:dim + 1 + size, ends].T)
+        # The records' states, as rows of a small array of their own.
+        at = states[:, cuts].T
         for k, (cut, row) in enumerate(zip(cuts, np.searchsorted(ends, cuts, side="right"),
                                            strict=True)):
+            read = cut >= stepped
             self._records.append(self._entry(
-                None if cut >= stepped else reading, None if thetas is None else thetas[k],
-                sums[row], self.n_samples + cut, c[cut - 1] if cut else self._last))
+                None if read else reading, at[k, dim + 1 + size:] if read else None,
+                sums[row], self.n_samples + (int(total[cut - 1]) if cut else 0), at[k, :dim]))
+        if stepped <= count:
+            self._set_stepped(states[dim + 1 + size:, -1].copy())
         self._sums = sums[-1]
-        self.n_samples += count
-        self._last = c[-1].copy()
+        self.n_samples += int(total[-1])
+        self._last = states[:dim, -1].copy()
         self._cache = {}
+        return kept
 
-    def _running_sums(self, extended, ends):
-        """The running sums before the batch and after each of the runs of contacts ending
-        at ``ends`` (ascending, the last one the batch's size), one row each, from the
-        contacts' :meth:`_rows` ``extended``.
+    def _blocks(self, c, n, starts):
+        """The blocks of :func:`_contact_fold` of candidates ``c``, unit normals ``n``, the
+        runs of contacts starting at positions ``starts``, stepped from the first on; with
+        the padding after them (:func:`~.steps.blank_blocks`)."""
+        count, dim = c.shape
+        blocks = blank_blocks(count, 2 * dim + dim * (dim - 1) + 3)
+        blocks[:count, :dim], blocks[:count, dim:2 * dim] = c, n
+        blocks[:count, 2 * dim:-3] = tangent_bases(n).reshape(count, -1)
+        blocks[:count, -2:] = 1.0
+        blocks[starts, -3] = 1.0
+        return blocks
 
-        Each run is summed on its own, contact after contact and row after row, and its sum
-        added to the sums, as a batch of that run alone would be: at the start of a run the
-        normal equations of a few clustered contacts are nearly singular, and summing in
-        another order moved the radii recorded from them by 1e-9 relative.
-        """
-        first, second, _ = self._plan
-        # One sum per row, the contacts' rows along it: products and sums run along rows,
-        # and a cumulative sum adds in order (a sum along a row adds pairwise).
-        terms = extended[first] * extended[second]
-        sums = np.empty((len(ends) + 1, len(first)))
+    def _fold(self, blocks, count, state=None):
+        """The states of :func:`_contact_fold` over the first ``count`` of padded ``blocks``
+        (:meth:`_blocks`), one column each, the first ``state`` (by default: the estimator's
+        last point, no contact summed yet, its stepped parameters)."""
+        if state is None:
+            p = self.layout.n_params
+            parts = [np.full(self.dim, np.inf) if self._last is None else self._last,
+                     np.zeros(1 + self._sums.size)]
+            if self.method in ("paper", "gradient", "rls"):
+                parts.append(self._theta)
+            if self.method == "rls":  # and its covariance, zero before the start
+                parts.append(np.zeros(p * p) if self._cov is None
+                             else self._cov.ravel(order="F"))
+            state = np.concatenate(parts)
+        constants = [*self._frame.center, self.length_scale, self._w_point, self._w_normal,
+                     self.min_spacing**2]
+        if self.method == "paper":
+            constants += [*self._paper_targets, 2.0]
+        elif self.method == "gradient":
+            constants += [*self._targets, self.mu]
+        elif self.method == "rls":
+            constants += [*self._targets, self.forgetting,
+                          self._max_trace if self._cov is not None else np.inf]
+        return fold_states(_contact_fold(self.dim, self.layout.shape, self.method), state,
+                           blocks, np.array(constants), count)
+
+    def _set_stepped(self, stepped):
+        """The stepped parameters (and ``"rls"``'s covariance) from the end of a state of
+        :meth:`_fold`."""
+        if self.method == "rls":
+            p = self.layout.n_params
+            self._theta, self._cov = stepped[:p], stepped[p:].reshape(p, p).T
+        else:
+            self._theta = stepped
+
+    def _running_sums(self, runs):
+        """The running sums before the batch and after each run of contacts, one row each,
+        from the runs' sums ``runs`` (one row each)."""
+        sums = np.empty((len(runs) + 1, self._sums.size))
         sums[0] = self._sums
-        bounds = (self.dim * np.r_[0, ends]).tolist()
-        for k in range(len(ends)):
-            sums[k + 1] = np.cumsum(terms[:, bounds[k]:bounds[k + 1]], axis=1)[:, -1]
+        sums[1:] = runs
         p = self.layout.n_params
         sums[1:, -p:] *= self._w_point  # sum W^T y: the point rows' target
         return np.cumsum(sums, axis=0)
@@ -379,52 +490,35 @@ class QuadricEstimator:
             noise = (sums[..., full[1]], sums[..., full[2]], count)
         return info, rhs, orient, noise
 
-    def _rows(self, c, n):
-        """``(rows, extended, steps)`` of accepted measurements: the weighted point and
-        tangent rows, shape ``(N, dim, n_params)``; the same extended by the entries their
-        running sums multiply (see :func:`_sum_plan`), entry by entry, shape ``(width,
-        N * dim)``; and the rows of the projection step (eq. 9's for ``"paper"``)."""
-        layout, p = self.layout, self.layout.n_params
-        u = (c - self._frame.center) / self.length_scale
-        jac = layout.gradient_map(u)                       # J(u), (N, dim, n_params)
-        phi = layout.point_row(u, jac)
-        # Point row and dim - 1 tangent rows t . (Q u + p) = 0, weighted by the noise.
-        tangent = np.einsum("ndk,ndp->nkp", tangent_bases(n), jac)
-        rows = np.concatenate([self._w_point * phi[:, None], self._w_normal * tangent], axis=1)
-        extended = np.zeros((self._width,) + rows.shape[:2])
-        extended[:p] = rows.transpose(2, 0, 1)
-        extended[p:2 * p, :, 0] = np.einsum("nd,ndp->pn", n, jac)  # n^T J(u)
-        extended[2 * p, :, 0] = 1.0
-        if self._noise is not None:
-            extended[2 * p + 1:] = self._noise.rows(n).transpose(2, 0, 1)
-        extended = extended.reshape(self._width, -1)
-        if self.method != "paper":
-            return rows, extended, rows
-        steps = np.zeros((len(c), self.dim + 1, p + 1))
-        steps[:, 0, :p] = phi
-        steps[:, 1:, :p] = jac
-        steps[:, 1:, p] = n
-        return rows, extended, steps
-
-    def _start_within(self, rows, sums, ends):
+    def _start_within(self, blocks, states, ends):
         """``"rls"``: start from the batch solution at the first contact of the batch whose
-        rows determine every parameter (see :meth:`_start_rls`); the position after it, from
-        which on the rows are stepped (one more than the batch's size when none does)."""
-        wp, start = self._w_point, 0
-        first = max(0, -(-self.layout.n_params // self.dim) - 1 - self.n_samples)
-        for k in range(len(ends)):
-            stop = ends[k]
+        rows determine every parameter (see :meth:`_start_rls`), given the states of
+        :meth:`_fold` over ``blocks`` (the runs ending at ``ends``); the candidate after it,
+        from which on the rows are stepped (one more than the batch's size when none)."""
+        dim, size = self.dim, self._sums.size
+        sums = self._running_sums(states[dim + 1:dim + 1 + size, ends].T)
+        kept = states[dim, 1:] > 0.5
+        taken = self.n_samples + np.cumsum(kept)
+        start = 0
+        for k, stop in enumerate(ends):
             info, rhs = self._split(sums[k + 1], None)[:2]
-            for at in range(max(first, start), stop):
+            for at in range(start, stop):
+                if not kept[at] or taken[at] * self.dim < self.layout.n_params:
+                    continue
                 # The batch solution of the rows up to this one: those after it in its run
-                # are already in the sums, and are taken out again.
-                later = rows[at + 1:stop]
-                self._start_rls(info - np.einsum("nkp,nkq->pq", later, later),
-                                rhs - wp * later[:, 0].sum(axis=0))
+                # are already in the sums, and are taken out again (summed on their own,
+                # from this contact as the last kept).
+                later = np.zeros_like(blocks)
+                later[:stop - at - 1] = blocks[at + 1:stop]
+                later[0, -3] = 1.0
+                run = self._fold(later, stop - at - 1, np.r_[blocks[at, :dim], 0.0, np.zeros(
+                    states.shape[0] - dim - 1)])[dim + 1:dim + 1 + size, -1]
+                later_info, later_rhs = self._split(run, None)[:2]
+                self._start_rls(info - later_info, rhs - self._w_point * later_rhs)
                 if self._cov is not None:
                     return at + 1
             start = stop
-        return len(rows) + 1
+        return ends[-1] + 1
 
     def _start(self, c, n):
         """Frame from the first contact; prior: the tangent plane there, ``-n . u = 1``."""

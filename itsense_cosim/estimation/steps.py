@@ -1,13 +1,14 @@
 """One step of the online estimators: the paper's eq. 11 and recursive least squares; and
-the spacing rule that decides which contacts they are given.
+the compiled folds that run steps over blocks in order.
 
 Both steps act on a block of rows ``W`` (one measurement) with targets ``y``. Each is written once
 as a symbolic CasADi step; given a stack of blocks, the step is folded over them in order in
-compiled code, which also gives the state after every block, so that the states a batch's
-records ask for come from the same one call (stepping numpy through the ten thousand contacts
-of a run had cost some 30 us each, most of a compared run's time). The functions are public so
-that the behaviour of the paper's gain can be examined on its own (see
-:func:`projection_step`).
+compiled code (stepping numpy through the ten thousand contacts of a run had cost some 30 us
+each, most of a compared run's time), which gives the state after every block: the states a
+batch's records ask for come from the same one call. The functions are public so that the
+behaviour of the paper's gain can be examined on its own (see :func:`projection_step`);
+:func:`compiled_fold` and :func:`fold_states` also run the estimator's whole update of a
+contact (``online``).
 """
 
 import functools
@@ -18,16 +19,20 @@ import numpy as np
 from ..cosim.codegen import BufferedCall, compiled
 from ..errors import ParameterError
 
-__all__ = ["projection_step", "rls_step", "spaced"]
+__all__ = ["projection_step", "rls_step"]
 
 _FOLD = 512
-"""Blocks (or spacing candidates) per compiled call; a shorter stack is padded with blocks
-marked inactive. A run's batches of 500 contacts fit one call: in pieces of 128 the calls'
-overhead had cost more than the steps, and a padded step costs less than a tenth of a call."""
+"""Blocks per compiled call; a shorter stack is padded with blocks marked inactive. A run's
+batches of 500 contacts fit one call: in pieces of 128 the calls' overhead had cost more than
+the steps, and a padded step costs less than a tenth of a call."""
+
+_SHORT = 16
+"""Blocks per compiled call for the last few of a stack: ``QuadricEstimator.update`` gives
+one, and padded to :data:`_FOLD` one 3-D contact had cost twice as much as in numpy."""
 
 
 def projection_step(theta: np.ndarray, rows: np.ndarray, targets: np.ndarray,
-                    mu: float, *, at=None) -> np.ndarray:
+                    mu: float) -> np.ndarray:
     """Eq. 11 with ``P = c I`` and ``c = mu / trace(W W^T)``; eq. 15 is ``mu = 2``.
 
     The error ``theta - theta*`` is multiplied by ``B = I - c W^T W``. Since
@@ -48,20 +53,17 @@ def projection_step(theta: np.ndarray, rows: np.ndarray, targets: np.ndarray,
         ``y``, shape ``(m,)``, the same for every step.
     mu : float
         Gain numerator.
-    at : sequence of int, optional
-        Ascending positions ``k``, ``0 <= k <= N``: return the estimates after the first ``k``
-        steps instead, one row each.
 
     Returns
     -------
     numpy.ndarray
-        The new estimate, shape ``(n,)``; with ``at``, shape ``(len(at), n)``.
+        The new estimate.
     """
-    return _stepped("projection", theta, rows, targets, (mu,), at)
+    return _stepped("projection", theta, rows, targets, (mu,))
 
 
 def rls_step(theta: np.ndarray, cov: np.ndarray, rows: np.ndarray, targets: np.ndarray,
-             forgetting: float, max_trace: float, *, at=None) -> tuple[np.ndarray, np.ndarray]:
+             forgetting: float, max_trace: float) -> tuple[np.ndarray, np.ndarray]:
     """Recursive least squares with exponential forgetting on a block of rows.
 
     Minimises ``sum_k forgetting^(N-k) |W_k theta - y_k|^2``. Forgetting inflates the
@@ -79,99 +81,122 @@ def rls_step(theta: np.ndarray, cov: np.ndarray, rows: np.ndarray, targets: np.n
         Factor in (0, 1]; 1 is ordinary least squares.
     max_trace : float
         Bound on ``trace(cov)`` above which forgetting is suspended.
-    at : sequence of int, optional
-        As for :func:`projection_step`.
 
     Returns
     -------
     theta, cov : numpy.ndarray
-        Updated estimate and matrix; with ``at``, stacks of them, shapes ``(len(at), n)``
-        and ``(len(at), n, n)``.
+        Updated estimate and matrix.
     """
     n = len(theta)
     state = np.concatenate([theta, np.asarray(cov, dtype=float).ravel(order="F")])
-    state = _stepped("rls", state, rows, targets, (forgetting, max_trace), at)
-    # The state holds the matrix column-major.
-    return state[..., :n], np.swapaxes(state[..., n:].reshape(state.shape[:-1] + (n, n)), -1, -2)
+    state = _stepped("rls", state, rows, targets, (forgetting, max_trace))
+    return state[:n], state[n:].reshape((n, n), order="F")
 
 
-def spaced(points: np.ndarray, last, min_spacing: float) -> np.ndarray:
-    """Which of ``points`` (shape ``(N, dim)``, m), taken in order, lie farther than
-    ``min_spacing`` (m) from the last point kept before them, starting from ``last`` (None:
-    the first is kept). Sequential by nature, so compiled: a resting finger gives thousands of
-    candidates in a row, and numpy stepping through them one by one had cost more than the
-    estimators.
+def fold_states(fold, state: np.ndarray, blocks: np.ndarray, constants,
+                count: int | None = None) -> np.ndarray:
+    """The states of a compiled fold (:func:`compiled_fold`) from ``state`` over ``blocks``
+    in order.
+
+    Parameters
+    ----------
+    fold : callable
+        From :func:`compiled_fold`; a block of zeros must leave the state as it is (its
+        entry that marks a block active is 0): the last call's blocks are padded with them.
+    state : numpy.ndarray
+        The state before the first block.
+    blocks : numpy.ndarray
+        Shape ``(N, width)``: one block a row, its per-block inputs one after the other.
+    constants : numpy.ndarray
+        The step's other inputs, the same for every block, one after the other.
+    count : int, optional
+        How many of the rows of ``blocks`` are blocks, when it already holds the padding
+        (:func:`blank_blocks`); all by default.
 
     Returns
     -------
-    numpy.ndarray of bool, shape ``(N,)``
+    numpy.ndarray
+        Shape ``(state size, N + 1)``: column ``k`` is the state after the first ``k``
+        blocks.
     """
-    points = np.asarray(points, dtype=float)
-    count, dim = points.shape
-    kept = np.zeros(count, dtype=bool)
-    state = np.full(dim, np.inf) if last is None else np.asarray(last, dtype=float)
-    fold = _spacing(dim)
-    for start in range(0, count, _FOLD):
-        piece = points[start:start + _FOLD]
-        active = np.zeros((1, _FOLD))
-        active[0, :len(piece)] = 1.0
-        padded = np.zeros((dim, _FOLD))
-        padded[:, :len(piece)] = piece.T
-        lasts, keep = fold(state, padded, min_spacing**2, active)
-        kept[start:start + len(piece)] = keep[0, :len(piece)] > 0.5
-        state = lasts[:, len(piece) - 1].copy()
-    return kept
-
-
-@functools.cache
-def _spacing(dim: int) -> BufferedCall:
-    """The spacing rule folded over :data:`_FOLD` candidates, compiled; ``last`` starts at
-    infinity when nothing was kept yet."""
-    last, point = ca.SX.sym("last", dim), ca.SX.sym("point", dim)
-    near, active = ca.SX.sym("near"), ca.SX.sym("active")
-    keep = ca.logic_and(active > 0, ca.sumsqr(point - last) > near)
-    rule = ca.Function("spacing", [last, point, near, active],
-                       [ca.if_else(keep, point, last), keep],
-                       ["last", "point", "near", "active"], ["last_next", "keep"])
-    return BufferedCall(compiled(rule.mapaccum("spacing_fold", _FOLD)))
-
-
-def _stepped(kind, state, rows, targets, options, at):
-    """``state`` after the steps of ``kind`` for each block of ``rows`` in order; with ``at``,
-    the states after the first ``k`` blocks for each ``k`` of it, one row each."""
     state = np.asarray(state, dtype=float)
+    if count is None:
+        count = len(blocks)
+        padded = blank_blocks(count, blocks.shape[1])
+        padded[:count] = blocks
+        blocks = padded
+    states = np.empty((state.size, count + 1))
+    states[:, 0] = state
+    for start in range(0, count, _FOLD):
+        size = min(count - start, _FOLD)
+        width = _SHORT if size <= _SHORT else _FOLD
+        states[:, start + 1:start + size + 1] = fold(width)(
+            states[:, start], blocks[start:start + width].T, constants)[0][:, :size]
+    return states
+
+
+def blank_blocks(count: int, width: int) -> np.ndarray:
+    """Zeros for ``count`` blocks of ``width`` entries and the padding of :func:`fold_states`
+    after them (up to a whole number of compiled calls), one block a row."""
+    return np.zeros((-(-count // _FOLD) * _FOLD, width))
+
+
+def compiled_fold(step: ca.Function, blocks: int):
+    """``step`` folded over :data:`_FOLD` or :data:`_SHORT` blocks, compiled on first use.
+
+    Parameters
+    ----------
+    step : casadi.Function
+        Inputs: the state, ``blocks`` inputs that change from block to block, then inputs
+        that do not (constants); output: the state after the block.
+    blocks : int
+        How many of its inputs change from block to block.
+
+    Returns
+    -------
+    callable
+        Of the number of blocks per call, the compiled fold (a :class:`BufferedCall`):
+        inputs the state, the blocks (one column each, its per-block inputs one after the
+        other) and the constants (one after the other); output the state after each block,
+        one column each.
+    """
+    sizes = [step.numel_in(i) for i in range(1, step.n_in())]
+
+    @functools.cache
+    def fold(width):
+        state = ca.MX.sym("state", step.sparsity_in(0))
+        stacked = ca.MX.sym("blocks", sum(sizes[:blocks]), width)
+        constants = ca.MX.sym("constants", sum(sizes[blocks:]))
+        each = ca.vertsplit(constants, np.cumsum([0, *sizes[blocks:]]).tolist())
+        states = step.mapaccum(f"{step.name()}_each", width)(
+            state, *ca.vertsplit(stacked, np.cumsum([0, *sizes[:blocks]]).tolist()),
+            *(ca.repmat(constant, 1, width) for constant in each))
+        return BufferedCall(compiled(ca.Function(f"{step.name()}_fold{width}",
+                                                 [state, stacked, constants], [states])))
+
+    return fold
+
+
+def _stepped(kind, state, rows, targets, options):
+    """``state`` after the steps of ``kind`` for each block of ``rows`` in order."""
     rows = np.asarray(rows, dtype=float)
     if rows.ndim not in (2, 3):
         raise ParameterError(f"rows: expected a block (m, n) or a stack of blocks (N, m, n), "
                              f"got shape {rows.shape}")
     blocks = rows[None] if rows.ndim == 2 else rows
     count, m, n = blocks.shape
-    ends = np.array([count]) if at is None else np.asarray(at, dtype=int).ravel()
-    if ends.size and (ends[0] < 0 or ends[-1] > count or np.any(ends[1:] < ends[:-1])):
-        raise ParameterError(f"at: expected ascending positions from 0 to {count}, got "
-                             f"{ends.tolist()}")
-    states = np.empty((ends.size, state.size))
-    states[ends == 0] = state
-    fold = _folded(kind, m, n)
-    flat = blocks.reshape(count, m * n)
-    for start in range(0, count, _FOLD):
-        size = min(count - start, _FOLD)
-        padded = np.zeros((_FOLD, m * n))
-        padded[:size] = flat[start:start + size]
-        active = np.zeros(_FOLD)
-        active[:size] = 1.0
-        after = fold(state, padded.T, targets, active, *options)[0]
-        here = slice(*np.searchsorted(ends, [start, start + size], side="right"))
-        states[here] = after[:, ends[here] - start - 1].T
-        state = after[:, size - 1].copy()
-    return states if at is not None else states[0]
+    active = np.concatenate([blocks.reshape(count, m * n), np.ones((count, 1))], axis=1)
+    constants = np.concatenate([np.asarray(targets, dtype=float), options])
+    return fold_states(_folded(kind, m, n), state, active, constants)[:, -1]
 
 
 @functools.cache
-def _step(kind: str, m: int, n: int) -> ca.Function:
-    """The symbolic step on a block of ``m`` rows and ``n`` parameters, given row after row
-    (as numpy stores a stack of blocks); ``active`` 0 leaves the state unchanged (the
-    padding of a compiled fold)."""
+def step_function(kind: str, m: int, n: int) -> ca.Function:
+    """The symbolic step of ``kind`` (``"projection"`` or ``"rls"``) on a block of ``m`` rows
+    and ``n`` parameters: inputs the state, the rows (row after row, as numpy stores a stack
+    of blocks), ``active`` (0 leaves the state unchanged: the padding of a compiled fold),
+    the targets, then ``mu`` or the forgetting factor and the bound on the covariance's
+    trace; output the next state."""
     flat = ca.SX.sym("rows", m * n)
     w = ca.reshape(flat, n, m).T
     y = ca.SX.sym("targets", m)
@@ -193,21 +218,11 @@ def _step(kind: str, m: int, n: int) -> ca.Function:
         theta = theta + ca.mtimes(gain, y - ca.mtimes(w, theta))
         cov = (cov - ca.mtimes(gain, pw.T)) / lam
         new, options = ca.vertcat(theta, ca.vec(0.5 * (cov + cov.T))), [forgetting, max_trace]
-    return ca.Function(f"{kind}_step_{m}x{n}", [state, flat, y, active, *options],
+    return ca.Function(f"{kind}_step_{m}x{n}", [state, flat, active, y, *options],
                        [ca.if_else(active > 0, new, state)])
 
 
 @functools.cache
-def _folded(kind: str, m: int, n: int) -> BufferedCall:
-    """:func:`_step` over :data:`_FOLD` blocks (one column each), compiled: the state after
-    each block, one column each; the targets and options are the same for every block."""
-    step = _step(kind, m, n)
-    state, _, targets, _, *options = (ca.MX.sym(f"in{i}", step.sparsity_in(i))
-                                      for i in range(step.n_in()))
-    rows, active = ca.MX.sym("rows", m * n, _FOLD), ca.MX.sym("active", 1, _FOLD)
-    states = step.mapaccum(f"{step.name()}_each", _FOLD)(
-        state, rows, ca.repmat(targets, 1, _FOLD), active,
-        *(ca.repmat(option, 1, _FOLD) for option in options))
-    return BufferedCall(compiled(ca.Function(f"{kind}_fold_{m}x{n}",
-                                             [state, rows, targets, active, *options],
-                                             [states])))
+def _folded(kind: str, m: int, n: int):
+    """:func:`step_function` folded over :data:`_FOLD` blocks, compiled."""
+    return compiled_fold(step_function(kind, m, n), 2)
