@@ -36,6 +36,7 @@ a normal error ``alpha``, so the weights are ``(scale / (2 point_noise))^2`` and
 ``1 / normal_noise^2`` (the common factor ``|Q c + p|`` is constant on a circle or sphere).
 """
 
+import bisect
 import enum
 import functools
 
@@ -407,12 +408,12 @@ class QuadricEstimator:
         sums = self._running_sums(states[dim + 1:dim + 1 + size, ends].T)
         # The records' states, as rows of a small array of their own.
         at = states[:, cuts].T
-        for k, (cut, row) in enumerate(zip(cuts, np.searchsorted(ends, cuts, side="right"),
-                                           strict=True)):
+        for k, cut in enumerate(cuts):
             read = cut >= stepped
             self._records.append(self._entry(
                 None if read else reading, at[k, dim + 1 + size:] if read else None,
-                sums[row], self.n_samples + (int(total[cut - 1]) if cut else 0), at[k, :dim]))
+                sums[bisect.bisect_right(ends, cut)],
+                self.n_samples + (int(total[cut - 1]) if cut else 0), at[k, :dim]))
         if stepped <= count:
             self._set_stepped(states[dim + 1 + size:, -1].copy())
         self._sums = sums[-1]
