@@ -36,8 +36,11 @@ a normal error ``alpha``, so the weights are ``(scale / (2 point_noise))^2`` and
 ``1 / normal_noise^2`` (the common factor ``|Q c + p|`` is constant on a circle or sphere).
 """
 
+import bisect
 import enum
+import functools
 
+import casadi as ca
 import numpy as np
 
 from .._checks import positive
@@ -47,7 +50,7 @@ from ._frame import Frame
 from ._layout import Layout, check_options, tangent_bases
 from ._solve import guarded_solve
 from .estimate import QuadricEstimate, curvature_radii
-from .steps import projection_step, rls_step, spaced
+from .steps import blank_blocks, compiled_fold, fold_states, step_function
 
 __all__ = ["METHODS", "QuadricEstimator", "UpdateStatus"]
 
@@ -81,6 +84,101 @@ class UpdateStatus(enum.Enum):
 # per contact had cost more than building the contacts' rows.
 _STATUSES = tuple(UpdateStatus)
 _CODE = {status: code for code, status in enumerate(_STATUSES)}
+_STATUS_OF = np.array(_STATUSES, dtype=object)
+
+
+def _sum_plan(p: int, noise: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """How the running sums of ``p`` parameters are built: each is the sum, over the rows of
+    the contacts, of the product of two entries of a row extended to ``[w, a, 1, g]``, with
+    ``w`` the weighted row, ``a = n^T J(u)`` and 1 in a contact's first row (0 in the
+    others), and ``g`` the row of ``J_Q(n)`` (see :class:`~._bias.NoiseTerms`) when there
+    is ``noise``.
+
+    Returns
+    -------
+    first, second : numpy.ndarray of int
+        The two entries of each sum: the upper triangle of ``sum w w^T`` (the information
+        matrix); with noise that of ``sum a a^T`` and ``sum g g^T``; then ``sum a`` and
+        ``sum w`` (the right-hand side without its weight).
+    full : numpy.ndarray of int, shape ``(1 or 3, p, p)``
+        Where each element of the symmetric matrices lies among the sums.
+    """
+    upper = np.triu_indices(p)
+    size = len(upper[0])
+    index = np.empty((p, p), dtype=int)
+    index[upper] = index[upper[::-1]] = np.arange(size)
+    one = 2 * p
+    groups = [(0, 0)] + ([(p, p), (one + 1, one + 1)] if noise else [])
+    first = [offset + upper[0] for offset, _ in groups] + [p + np.arange(p), np.arange(p)]
+    second = ([offset + upper[1] for _, offset in groups] + [np.full(p, one)] * 2)
+    full = np.array([k * size + index for k in range(len(groups))])
+    return np.concatenate(first), np.concatenate(second), full
+
+
+@functools.cache
+def _contact_fold(dim: int, shape: str, method: str):
+    """The spacing rule, a contact's rows, their run sums and the step of ``method``, folded
+    over blocks of candidates and compiled (:func:`~.steps.compiled_fold`).
+
+    A block is a candidate: its point (m) and unit normal, its tangent basis (``dim - 1``
+    columns, row after row), and three flags: it starts a run of contacts summed on their
+    own, it is stepped, it is a candidate (0 for the padding). The state is the last point
+    kept, whether the candidate was (farther than ``min_spacing`` from the last point kept
+    before it: the spacing rule, sequential by nature; a resting finger gives thousands of
+    candidates in a row), the run's sums of :func:`_sum_plan` (each added to in order,
+    contact after contact and row after row), then the stepped parameters (``"rls"``: and
+    its covariance, column-major). The constants are the estimation frame's centre (m) and
+    scale (m), the weights of the point and tangent rows, ``min_spacing**2`` (m^2), then the
+    step's targets and options (:func:`~.steps.step_function`).
+
+    The rows are those of the module docstring; ``J(u)`` is linear in ``u``, taken from the
+    layout at the origin and the axes.
+    """
+    layout = Layout(dim, shape)
+    p, noise = layout.n_params, method == "bias_compensated"
+    first, second, _ = _sum_plan(p, noise)
+    origin = layout.gradient_map(np.zeros(dim))
+    base = ca.sparsify(ca.DM(origin))
+    axes = [ca.sparsify(ca.DM(layout.gradient_map(axis) - origin)) for axis in np.eye(dim)]
+
+    def linear(v):
+        """``J(v) - J(0)``, sparse: its structural zeros cost no operations."""
+        return sum((v[i] * axes[i] for i in range(1, dim)), v[0] * axes[0])
+
+    state = ca.SX.sym("state", dim + 1 + len(first))
+    last, sums = state[:dim], state[dim + 1:]
+    contact = ca.SX.sym("contact", 2 * dim + dim * (dim - 1) + 3)
+    point, normal = contact[:dim], contact[dim:2 * dim]
+    tangents = ca.reshape(contact[2 * dim:-3], dim - 1, dim).T
+    start, stepped, candidate = contact[-3], contact[-2], contact[-1]
+    center, scale = ca.SX.sym("center", dim), ca.SX.sym("scale")
+    w_point, w_normal, near = ca.SX.sym("w_point"), ca.SX.sym("w_normal"), ca.SX.sym("near")
+    keep = ca.logic_and(candidate > 0, ca.sumsqr(point - last) > near)
+    u = (point - center) / scale
+    jac = base + linear(u)
+    phi = ca.mtimes(u.T, jac) + ca.mtimes(u.T, base)  # u^T Q u + 2 p^T u, p^T u = u^T J(0)
+    rows = ca.vertcat(w_point * phi, w_normal * ca.mtimes(tangents.T, jac))
+    # The entries the sums multiply, zero for a contact not kept (times 1 or 0 exactly).
+    along, gram = keep * ca.mtimes(normal.T, jac), keep * linear(normal) if noise else None
+    run = ca.if_else(start > 0, ca.DM.zeros(len(first)), sums)
+    for k in range(dim):
+        head = [along, keep] if k == 0 else [ca.DM.zeros(1, p), ca.DM.zeros(1, 1)]
+        extended = ca.horzcat(keep * rows[k, :], *head, *([gram[k, :]] if noise else [])).T
+        run = run + extended[first.tolist()] * extended[second.tolist()]
+    outputs, constants = [ca.if_else(keep, point, last), keep, run], []
+    if method in ("paper", "gradient", "rls"):
+        kind = "rls" if method == "rls" else "projection"
+        block = (ca.vertcat(ca.horzcat(phi, 0), ca.horzcat(jac, normal))
+                 if method == "paper" else rows)
+        step = step_function(kind, *block.shape)
+        inner = ca.SX.sym("stepped", step.numel_in(0))
+        constants = [ca.SX.sym(step.name_in(i), step.sparsity_in(i))
+                     for i in range(3, step.n_in())]
+        state = ca.vertcat(state, inner)
+        outputs.append(step(inner, ca.vec(block.T), keep * stepped, *constants))
+    return compiled_fold(ca.Function(f"contacts_{method}_{dim}d_{shape}",
+                                     [state, contact, center, scale, w_point, w_normal, near,
+                                      *constants], [ca.vertcat(*outputs)]), 1)
 
 
 class QuadricEstimator:
@@ -142,6 +240,8 @@ class QuadricEstimator:
         self.mu, self.forgetting = float(mu), float(forgetting)
         self.min_spacing = positive("min_spacing", min_spacing, allow_zero=True)
         self.min_excitation = positive("min_excitation", min_excitation)
+        self._plan = _sum_plan(self.layout.n_params, method == "bias_compensated")
+        self._width = int(max(self._plan[0].max(), self._plan[1].max())) + 1
         self.reset()
 
     def reset(self) -> None:
@@ -149,9 +249,10 @@ class QuadricEstimator:
         n = self.layout.n_params
         self._frame = None
         self._theta = np.zeros(n + (self.method == "paper"))
-        self._info = np.zeros((n, n))
-        self._rhs = np.zeros(n)
-        self._orient = np.zeros(n)
+        # The running sums of the contacts, in one array (see _split). This array, the
+        # parameters and the last point are replaced by each update, never changed in place,
+        # so that the records share them.
+        self._sums = np.zeros(len(self._plan[0]))
         self._cov = None
         self._last = None
         self._cache = {}
@@ -172,7 +273,8 @@ class QuadricEstimator:
     def _checked(self, points, normals):
         """``(points, unit normals, status codes)`` of a batch: shapes ``(N, dim)`` twice and
         ``(N,)`` indices into :data:`_STATUSES` (all None when the arrays are not numbers of
-        shape ``(N, dim)``); the ones not ``OK`` are not used."""
+        shape ``(N, dim)``); the ones not ``OK`` are not used, the others are candidates for
+        the spacing rule (:func:`_contact_fold`)."""
         try:
             c = np.array(points, dtype=float, ndmin=2)
             n = np.array(normals, dtype=float, ndmin=2)
@@ -180,19 +282,20 @@ class QuadricEstimator:
             return None, None, None
         if c.ndim != 2 or c.shape[1] != self.dim or n.shape != c.shape:
             return None, None, None
-        finite = np.isfinite(c).all(axis=1) & np.isfinite(n).all(axis=1)
-        n = np.where(finite[:, None], n, 1.0)
+        # Whole batches are finite as a rule: rows are looked at only when one is not.
+        finite = None
+        if not (np.isfinite(c).all() and np.isfinite(n).all()):
+            finite = np.isfinite(c).all(axis=1) & np.isfinite(n).all(axis=1)
+            n = np.where(finite[:, None], n, 1.0)
         size = np.sqrt(np.einsum("ij,ij->i", n, n))
-        ok = finite & (size >= 1e-12)
-        n = n / np.where(ok, size, 1.0)[:, None]
-        codes = np.where(ok, _CODE[UpdateStatus.OK],
-                         np.where(finite, _CODE[UpdateStatus.ZERO_NORMAL],
-                                  _CODE[UpdateStatus.NOT_FINITE]))
-        # Repeated: within min_spacing of the previous accepted point.
-        index = np.flatnonzero(ok)
-        codes[index[~spaced(c[index], self._last, self.min_spacing)]] = \
-            _CODE[UpdateStatus.REPEATED]
-        return c, n, codes
+        ok = size >= 1e-12
+        if finite is None and ok.all():
+            return c, n / size[:, None], np.full(len(c), _CODE[UpdateStatus.OK])
+        codes = np.where(ok, _CODE[UpdateStatus.OK], _CODE[UpdateStatus.ZERO_NORMAL])
+        if finite is not None:
+            ok &= finite
+            codes[~finite] = _CODE[UpdateStatus.NOT_FINITE]
+        return c, n / np.where(ok, size, 1.0)[:, None], codes
 
     def update(self, point, normal) -> UpdateStatus:
         """Add one measurement; never raises on bad data.
@@ -244,93 +347,187 @@ class QuadricEstimator:
             raise ParameterError(f"points, normals: expected two arrays of shape (N, "
                                  f"{self.dim}), got {np.shape(points)} and "
                                  f"{np.shape(normals)}")
-        record_at = np.asarray(record_at, dtype=int).ravel()
-        if record_at.size and (record_at[0] < 0 or record_at[-1] > len(codes)
-                               or np.any(np.diff(record_at) < 0)):
+        cuts = np.asarray(record_at, dtype=int).ravel().tolist()
+        if cuts and (cuts[0] < 0 or cuts[-1] > len(codes) or cuts != sorted(cuts)):
             raise ParameterError(f"record_at: expected ascending positions from 0 to "
-                                 f"{len(codes)}, got {record_at.tolist()}")
-        use = np.flatnonzero(codes == _CODE[UpdateStatus.OK])
+                                 f"{len(codes)}, got {cuts}")
         # Until dim * n_samples reaches the parameter count the data cannot determine them.
         short = max(0, -(-self.layout.n_params // self.dim) - 1 - self.n_samples)
-        self._accept(c[use], n[use], np.searchsorted(use, record_at))
-        codes[use[:short]] = _CODE[UpdateStatus.UNDERDETERMINED]
-        for code, count in enumerate(np.bincount(codes, minlength=len(_STATUSES))):
-            self.counts[_STATUSES[code]] += int(count)
-        status = [_STATUSES[code] for code in codes.tolist()]
-        if status:
-            self.last_status = status[-1]
+        use = np.flatnonzero(codes == _CODE[UpdateStatus.OK])
+        if len(use) == len(codes):
+            kept = self._accept(c, n, cuts)
+        else:
+            kept = self._accept(c[use], n[use], np.searchsorted(use, cuts).tolist())
+        if not kept.all():
+            codes[use[~kept]] = _CODE[UpdateStatus.REPEATED]
+            use = use[kept]
+        if short:
+            codes[use[:short]] = _CODE[UpdateStatus.UNDERDETERMINED]
+        met = np.bincount(codes, minlength=len(_STATUSES)).tolist()
+        for code, count in enumerate(met):
+            if count:
+                self.counts[_STATUSES[code]] += count
+        if not len(codes):
+            return []
+        # A batch of one status, as a rule, is a list of it.
+        first = int(codes[0])
+        status = ([_STATUSES[first]] * len(codes) if met[first] == len(codes)
+                  else _STATUS_OF[codes].tolist())
+        self.last_status = status[-1]
         return status
 
     def _accept(self, c, n, cuts):
-        """Accepted measurements ``c``, unit normals ``n`` (shapes ``(N, dim)``), recording
-        the estimate after the first ``k`` of them for each ``k`` of ``cuts``."""
-        if len(c) and self._frame is None:
-            self._start(c[0], n[0])
-        rows = self._rows(c, n) if len(c) else None
-        start = 0
-        for k, stop in enumerate([*cuts, len(c)]):
-            if stop > start:
-                self._add(c[start:stop], n[start:stop], *(r[start:stop] for r in rows))
-                start = stop
-            if k < len(cuts):
-                self.record()
-
-    def _rows(self, c, n):
-        """``(rows, along, steps)`` of accepted measurements: the weighted point and tangent
-        rows, ``n^T J(u)``, and the rows of the projection step (eq. 9's for ``"paper"``)."""
-        layout, wp, wn = self.layout, self._w_point, self._w_normal
-        u = (c - self._frame.center) / self.length_scale
-        jac = layout.gradient_map(u)                       # J(u), (N, dim, n_params)
-        phi = layout.point_row(u, jac)
-        # Point row and dim - 1 tangent rows t . (Q u + p) = 0, weighted by the noise.
-        tangent = np.einsum("ndk,ndp->nkp", tangent_bases(n), jac)
-        rows = np.concatenate([wp * phi[:, None], wn * tangent], axis=1)
-        along = np.einsum("nd,ndp->np", n, jac)
-        if self.method != "paper":
-            return rows, along, rows
-        return rows, along, np.concatenate(
-            [np.concatenate([phi[:, None], np.zeros((len(c), 1, 1))], axis=2),
-             np.concatenate([jac, n[:, :, None]], axis=2)], axis=1)
-
-    def _add(self, c, n, rows, along, steps):
-        """Accepted measurements in order, with their :meth:`_rows`."""
-        wp = self._w_point
-        self._info += np.einsum("nkp,nkq->pq", rows, rows)
-        self._rhs += wp * rows[:, 0].sum(axis=0)
-        self._orient += along.sum(axis=0)
-        if self._noise is not None:
-            self._noise.add(along, n)
-        first = self.n_samples
-        self.n_samples += len(c)
-        self._last = c[-1].copy()
+        """Candidates ``c``, unit normals ``n`` (shapes ``(N, dim)``) in order, recording the
+        estimate after the first ``k`` of them for each ``k`` of ``cuts`` (an ascending list);
+        which the spacing rule kept, shape ``(N,)``."""
+        count = len(c)
+        if not count:
+            self._records.extend([self._snapshot()] * len(cuts))
+            return np.zeros(0, dtype=bool)
+        if self._frame is None:
+            self._start(c[0], n[0])  # kept: nothing was before it
+        reading = self._reading()
+        # Each run of contacts between two cuts is summed on its own, contact after contact
+        # and row after row, and its sum added to the running sums, as a batch of that run
+        # alone would be: at the start of a run the normal equations of a few clustered
+        # contacts are nearly singular, and summing in another order moved the radii
+        # recorded from them by 1e-9 relative.
+        ends = sorted({cut for cut in cuts if 0 < cut < count} | {count})
+        blocks = self._blocks(c, n, [0, *ends[:-1]])
+        # From which candidate on the parameters are stepped.
+        stepped = count + 1 if self.method in ("lsq", "bias_compensated") else 0
+        if self.method == "rls" and self._cov is None:
+            # Not started: the sums alone, up to the contact from which on it can be.
+            blocks[:count, -2] = 0.0
+            stepped = self._start_within(blocks, self._fold(blocks, count), ends)
+            blocks[stepped:count, -2] = 1.0
+        states = self._fold(blocks, count)
+        dim, size = self.dim, self._sums.size
+        kept = states[dim, 1:] > 0.5
+        total = np.cumsum(kept)
+        sums = self._running_sums(states[dim + 1:dim + 1 + size, ends].T)
+        # The records' states, as rows of a small array of their own.
+        at = states[:, cuts].T
+        for k, cut in enumerate(cuts):
+            read = cut >= stepped
+            self._records.append(self._entry(
+                None if read else reading, at[k, dim + 1 + size:] if read else None,
+                sums[bisect.bisect_right(ends, cut)],
+                self.n_samples + (int(total[cut - 1]) if cut else 0), at[k, :dim]))
+        if stepped <= count:
+            self._set_stepped(states[dim + 1 + size:, -1].copy())
+        self._sums = sums[-1]
+        self.n_samples += int(total[-1])
+        self._last = states[:dim, -1].copy()
         self._cache = {}
+        return kept
+
+    def _blocks(self, c, n, starts):
+        """The blocks of :func:`_contact_fold` of candidates ``c``, unit normals ``n``, the
+        runs of contacts starting at positions ``starts``, stepped from the first on; with
+        the padding after them (:func:`~.steps.blank_blocks`)."""
+        count, dim = c.shape
+        blocks = blank_blocks(count, 2 * dim + dim * (dim - 1) + 3)
+        blocks[:count, :dim], blocks[:count, dim:2 * dim] = c, n
+        blocks[:count, 2 * dim:-3] = tangent_bases(n).reshape(count, -1)
+        blocks[:count, -2:] = 1.0
+        blocks[starts, -3] = 1.0
+        return blocks
+
+    def _fold(self, blocks, count, state=None):
+        """The states of :func:`_contact_fold` over the first ``count`` of padded ``blocks``
+        (:meth:`_blocks`), one column each, the first ``state`` (by default: the estimator's
+        last point, no contact summed yet, its stepped parameters)."""
+        if state is None:
+            p = self.layout.n_params
+            parts = [np.full(self.dim, np.inf) if self._last is None else self._last,
+                     np.zeros(1 + self._sums.size)]
+            if self.method in ("paper", "gradient", "rls"):
+                parts.append(self._theta)
+            if self.method == "rls":  # and its covariance, zero before the start
+                parts.append(np.zeros(p * p) if self._cov is None
+                             else self._cov.ravel(order="F"))
+            state = np.concatenate(parts)
+        constants = [*self._frame.center, self.length_scale, self._w_point, self._w_normal,
+                     self.min_spacing**2]
         if self.method == "paper":
-            self._theta = projection_step(self._theta, steps, self._paper_targets, 2.0)
+            constants += [*self._paper_targets, 2.0]
         elif self.method == "gradient":
-            self._theta = projection_step(self._theta, steps, self._targets, self.mu)
+            constants += [*self._targets, self.mu]
         elif self.method == "rls":
-            k = 0
-            while self._cov is None and k < len(rows):
-                if (first + k + 1) * self.dim >= self.layout.n_params:
-                    # The batch solution of the rows up to this one (those after it are
-                    # already in the sums: take them out again for the start).
-                    later = rows[k + 1:]
-                    self._start_rls(self._info - np.einsum("nkp,nkq->pq", later, later),
-                                    self._rhs - wp * later[:, 0].sum(axis=0))
-                k += 1
-            if self._cov is not None and k < len(rows):
-                self._theta, self._cov = rls_step(self._theta, self._cov, rows[k:],
-                                                  self._targets, self.forgetting,
-                                                  self._max_trace)
+            constants += [*self._targets, self.forgetting,
+                          self._max_trace if self._cov is not None else np.inf]
+        return fold_states(_contact_fold(self.dim, self.layout.shape, self.method), state,
+                           blocks, np.array(constants), count)
+
+    def _set_stepped(self, stepped):
+        """The stepped parameters (and ``"rls"``'s covariance) from the end of a state of
+        :meth:`_fold`."""
+        if self.method == "rls":
+            p = self.layout.n_params
+            self._theta, self._cov = stepped[:p], stepped[p:].reshape(p, p).T
+        else:
+            self._theta = stepped
+
+    def _running_sums(self, runs):
+        """The running sums before the batch and after each run of contacts, one row each,
+        from the runs' sums ``runs`` (one row each)."""
+        sums = np.empty((len(runs) + 1, self._sums.size))
+        sums[0] = self._sums
+        sums[1:] = runs
+        p = self.layout.n_params
+        sums[1:, -p:] *= self._w_point  # sum W^T y: the point rows' target
+        return np.cumsum(sums, axis=0)
+
+    def _split(self, sums, count):
+        """``(info, rhs, orient, noise sums)`` of running sums (shape ``(..., F)``) of
+        ``count`` contacts: the normal equations ``sum W^T W`` and ``sum W^T y`` of the
+        weighted rows, the sum of ``n^T J(u)`` and, for ``"bias_compensated"``, the sums of
+        :class:`~._bias.NoiseTerms` (None otherwise)."""
+        full, p = self._plan[2], self.layout.n_params
+        info, orient, rhs = sums[..., full[0]], sums[..., -2 * p:-p], sums[..., -p:]
+        noise = None
+        if self._noise is not None:
+            noise = (sums[..., full[1]], sums[..., full[2]], count)
+        return info, rhs, orient, noise
+
+    def _start_within(self, blocks, states, ends):
+        """``"rls"``: start from the batch solution at the first contact of the batch whose
+        rows determine every parameter (see :meth:`_start_rls`), given the states of
+        :meth:`_fold` over ``blocks`` (the runs ending at ``ends``); the candidate after it,
+        from which on the rows are stepped (one more than the batch's size when none)."""
+        dim, size = self.dim, self._sums.size
+        sums = self._running_sums(states[dim + 1:dim + 1 + size, ends].T)
+        kept = states[dim, 1:] > 0.5
+        taken = self.n_samples + np.cumsum(kept)
+        start = 0
+        for k, stop in enumerate(ends):
+            info, rhs = self._split(sums[k + 1], None)[:2]
+            for at in range(start, stop):
+                if not kept[at] or taken[at] * self.dim < self.layout.n_params:
+                    continue
+                # The batch solution of the rows up to this one: those after it in its run
+                # are already in the sums, and are taken out again (summed on their own,
+                # from this contact as the last kept).
+                later = np.zeros_like(blocks)
+                later[:stop - at - 1] = blocks[at + 1:stop]
+                later[0, -3] = 1.0
+                run = self._fold(later, stop - at - 1, np.r_[blocks[at, :dim], 0.0, np.zeros(
+                    states.shape[0] - dim - 1)])[dim + 1:dim + 1 + size, -1]
+                later_info, later_rhs = self._split(run, None)[:2]
+                self._start_rls(info - later_info, rhs - self._w_point * later_rhs)
+                if self._cov is not None:
+                    return at + 1
+            start = stop
+        return ends[-1] + 1
 
     def _start(self, c, n):
         """Frame from the first contact; prior: the tangent plane there, ``-n . u = 1``."""
         self._frame = Frame.from_contact(np.array(c), np.array(n), self.length_scale)
         q, p = np.zeros((self.dim, self.dim)), -0.5 * np.array(n)
-        self._theta[:self.layout.n_params] = self.layout.pack(q, p)
-        if self.method == "paper":
-            self._theta[-1] = 0.5  # J(u1) theta + k n = -n / 2 + k n = 0
-        self._prior = self._theta[:self.layout.n_params].copy()
+        self._prior = self.layout.pack(q, p)
+        # J(u1) theta + k n = -n / 2 + k n = 0 for "paper"'s k
+        self._theta = np.r_[self._prior, 0.5] if self.method == "paper" else self._prior.copy()
 
     def _start_rls(self, info, rhs):
         """Exact initialisation: the batch solution of ``info``, ``rhs`` and the inverse
@@ -350,8 +547,9 @@ class QuadricEstimator:
         if self._frame is None:
             raise ITSenseError("QuadricEstimator: no measurement accepted yet")
         if compensated not in self._cache:
-            self._cache[compensated] = self._solve(self._info, self._rhs, self.n_samples,
-                                                   self._noise.sums if compensated else None)
+            info, rhs, _, noise = self._split(self._sums, self.n_samples)
+            self._cache[compensated] = self._solve(info, rhs, self.n_samples,
+                                                   noise if compensated else None)
         return self._cache[compensated]
 
     def _solve(self, info, rhs, count, sums):
@@ -406,7 +604,8 @@ class QuadricEstimator:
     def _make(self, theta, excitation) -> QuadricEstimate:
         if self._frame is None:
             raise ITSenseError("QuadricEstimator: no measurement accepted yet")
-        orientation = float(np.sign(self._orient @ theta[:self.layout.n_params]))
+        orient = self._split(self._sums, None)[2]
+        orientation = float(np.sign(orient @ theta[:self.layout.n_params]))
         return QuadricEstimate(self.layout, self._frame, theta[:self.layout.n_params],
                                orientation, excitation=excitation,
                                determined=excitation >= self.min_excitation,
@@ -455,20 +654,26 @@ class QuadricEstimator:
     def record(self) -> None:
         """Keep the current estimate for :meth:`recorded_radii`.
 
-        Only what it is read from is copied (a few small arrays); the records are solved
+        Only what it is read from is kept (a few small arrays); the records are solved
         together when their radii are asked for, at a fraction of the cost of solving each
         one here.
         """
-        if not self.n_samples:
-            self._records.append(None)
-            return
-        reading = self._reading()
-        if reading is None:
-            state = self._theta[:self.layout.n_params].copy()
-        else:
-            sums = tuple(np.copy(a) for a in self._noise.sums) if reading else None
-            state = (self._info.copy(), self._rhs.copy(), self.n_samples, sums)
-        self._records.append((reading, state, self._orient.copy(), self._last.copy()))
+        self._records.append(self._snapshot())
+
+    def _snapshot(self):
+        """The record of the current state (see :meth:`_entry`)."""
+        return self._entry(self._reading(), self._theta, self._sums, self.n_samples,
+                           self._last)
+
+    def _entry(self, reading, theta, sums, count, last):
+        """A record: None before the first measurement, else ``(reading, parameters,
+        sums, count, last)``, of the state whose :meth:`_reading` is ``reading``, stepped
+        parameters ``theta`` (kept only when ``reading`` is None, as they are read then),
+        running sums ``sums`` of ``count`` contacts, and last accepted point ``last``."""
+        if not count:
+            return None
+        return (reading, theta[:self.layout.n_params] if reading is None else None, sums,
+                count, last)
 
     def recorded_radii(self) -> np.ndarray:
         """Equivalent radius (m) of the estimate at each :meth:`record`, at the point last
@@ -489,21 +694,20 @@ class QuadricEstimator:
         kept = [k for k, r in enumerate(records) if r is not None]
         if not kept:
             return radii
+        readings = [records[k][0] for k in kept]
+        count = np.array([records[k][3] for k in kept])
+        info, rhs, orient, noise = self._split(np.array([records[k][2] for k in kept]), count)
+        anchor = np.array([records[k][4] for k in kept])
         theta = np.empty((len(kept), self.layout.n_params))
         for reading in (None, False, True):
-            rows = [i for i, k in enumerate(kept) if records[k][0] is reading]
+            rows = [i for i, value in enumerate(readings) if value is reading]
             if not rows:
                 continue
-            states = [records[kept[i]][1] for i in rows]
             if reading is None:
-                theta[rows] = states
+                theta[rows] = [records[kept[i]][1] for i in rows]
                 continue
-            info, rhs, count = (np.array([state[j] for state in states]) for j in range(3))
-            sums = (tuple(np.array([state[3][j] for state in states]) for j in range(3))
-                    if reading else None)
-            theta[rows] = self._solve(info, rhs, count, sums)[0]
-        orient = np.array([records[k][2] for k in kept])
-        anchor = np.array([records[k][3] for k in kept])
+            theta[rows] = self._solve(info[rows], rhs[rows], count[rows],
+                                      tuple(a[rows] for a in noise) if reading else None)[0]
         orientation = np.where(np.einsum("kp,kp->k", orient, theta) >= 0, 1.0, -1.0)
         q, p = self.layout.unpack(theta)
         found = curvature_radii(q, p, orientation, self._frame.scale,
