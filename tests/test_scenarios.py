@@ -168,3 +168,57 @@ def test_save_writes_units_in_header_and_json(tmp_path):
     assert summary["sim_time_s"] == pytest.approx(0.299)
     assert {"contacts", "normal_force", "slip_speed"} <= set(written)
     assert not list(tmp_path.glob(".*"))  # no temporary files left behind
+
+
+def _same(a, b) -> bool:
+    """Equal, NaN equal to NaN, through dicts and lists."""
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    if isinstance(a, float) and np.isnan(a):
+        return isinstance(b, float) and np.isnan(b)
+    return a == b
+
+
+def test_time_series_equals_the_frame_of_the_recorded_rows():
+    """Compared with the DataFrame of the recorded rows with the time inserted first and the
+    slip speed appended (as the result was assembled before the run recorded it column by
+    column), and with summarise() reading that DataFrame: the same columns, dtypes and
+    numbers, bit for bit. make_result of the rows (the co-simulated plant's path) gives the
+    same time series."""
+    from itsense_cosim.scenarios.metrics import summarise
+    from itsense_cosim.scenarios.reconstruction import Reconstruction
+    from itsense_cosim.scenarios.runner import build_loop, make_result
+
+    result = simulate("cylinder_38mm", duration=0.6)
+    loop = build_loop(result.scenario)
+    names = [c[0] for c in loop.columns]
+    data = result.timeseries[names].to_numpy()
+    want = pd.DataFrame(data, columns=names)
+    want.insert(0, "time", np.arange(len(want)) * loop.period)
+    want["true_slip_speed"] = np.sqrt(sum(want[f"true_slip_velocity_{a}"] ** 2 for a in "xyz"))
+    pd.testing.assert_frame_equal(result.timeseries, want, check_exact=True)
+    metrics = summarise(want, 1.0, 0.002, result.summary["wall_time_s"])
+    assert _same({k: result.summary[k] for k in metrics}, metrics)
+    tracker = Reconstruction.for_loop(loop)
+    tracker.update(data, loop.columns, want["time"].to_numpy())
+    again = make_result(loop, data, 0.1, tracker, "")
+    pd.testing.assert_frame_equal(again.timeseries, want, check_exact=True)
+    assert again.units == result.units
+
+
+@pytest.mark.parametrize("bad", [None, np.nan, np.inf, -np.inf])
+def test_finiteness_per_period_equals_the_elementwise_test(bad):
+    """Compared with numpy.isfinite(values).all(axis) along every axis: finite values, and a
+    NaN or an infinity at the first, a middle and the last element."""
+    from itsense_cosim.scenarios.runner import _all_finite
+
+    for where in [(0, 0, 0), (2, 1, 0), (4, 2, 1)]:
+        values = np.random.default_rng(0).normal(size=(5, 3, 2))
+        if bad is not None:
+            values[where] = bad
+        for axis in range(3):
+            got = _all_finite(values, axis)
+            np.testing.assert_array_equal(got, np.isfinite(values).all(axis=axis))
+            assert got.dtype == bool

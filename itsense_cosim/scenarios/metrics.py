@@ -1,5 +1,7 @@
 """Summary metrics of a run, computed from its time series."""
 
+from collections.abc import Mapping
+
 import numpy as np
 import pandas as pd
 
@@ -10,15 +12,15 @@ STICK_SPEED_RATIO = 0.1
 commanded tangential speed."""
 
 
-def summarise(ts: pd.DataFrame, normal_force: float, tangential_speed: float | None,
-              wall_time: float) -> dict:
+def summarise(ts: pd.DataFrame | Mapping, normal_force: float,
+              tangential_speed: float | None, wall_time: float) -> dict:
     """Scalar metrics of a run.
 
     Parameters
     ----------
-    ts : DataFrame
-        The run's time series (``time``, ``phase``, ``true_normal_force``,
-        ``true_slip_speed`` ...).
+    ts : DataFrame or mapping
+        The run's time series (``time`` (s), ``phase``, ``true_normal_force`` (N),
+        ``true_slip_speed`` (m/s) ...), or its columns by name as arrays.
     normal_force : float
         Desired normal force f_d (N).
     tangential_speed : float or None
@@ -37,8 +39,8 @@ def summarise(ts: pd.DataFrame, normal_force: float, tangential_speed: float | N
         ``wall_time_s``, ``real_time_factor``, ``exploration_time_s``; the force and slip
         metrics are NaN (``null`` in JSON) when the run never reached exploration.
     """
-    time = ts["time"].to_numpy()
-    exploring = ts["phase"].to_numpy() >= 2
+    time = np.asarray(ts["time"])
+    exploring = np.asarray(ts["phase"]) >= 2
     sim_time = float(time[-1]) if len(time) else 0.0
     period = float(np.median(np.diff(time))) if len(time) > 1 else 0.0
     summary = {
@@ -51,8 +53,8 @@ def summarise(ts: pd.DataFrame, normal_force: float, tangential_speed: float | N
     threshold = nan if tangential_speed is None else STICK_SPEED_RATIO * tangential_speed
     summary["stick_speed_threshold_m_per_s"] = threshold
     if exploring.any():
-        err = ts["true_normal_force"].to_numpy()[exploring] - normal_force
-        speed = ts["true_slip_speed"].to_numpy()[exploring]
+        err = np.asarray(ts["true_normal_force"])[exploring] - normal_force
+        speed = np.asarray(ts["true_slip_speed"])[exploring]
         mean = float(np.mean(speed))
         summary.update(
             normal_force_rms_error_N=float(np.sqrt(np.mean(err**2))),

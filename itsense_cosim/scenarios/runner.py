@@ -329,7 +329,7 @@ def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:
     while run.running:
         xs, ys = loop.advance(run.x, run.next_noise().T, run.p)
         # The transposes are the lane's (periods, n) arrays, not copies.
-        run.take(ys.T, xs.T, np.isfinite(xs).all(axis=0))
+        run.take(ys.T, xs.T, _all_finite(xs, 0))
     return run.finish()
 
 
@@ -383,7 +383,7 @@ def run_lanes(loops, progress: bool | None = None) -> list:
             # Every lane's finiteness in one pass, and each lane's outputs made contiguous
             # once: checked and picked lane by lane, the strided views cost more than the
             # lanes' arithmetic.
-            finite = np.isfinite(xs).all(axis=1)
+            finite = _all_finite(xs, 1)
             ys = ys.transpose(2, 0, 1).copy()
             for k, run in enumerate(runs):
                 if run.running:
@@ -413,8 +413,10 @@ class _Run:
         self.strategy = exploration_strategy(loop, self.tracker)
         self.periods = self.strategy.chunk_periods
         self.noise = sensor_noise(loop, self.n_periods)
-        self.out = np.empty((self.n_periods, len(loop.columns)))
+        # The time series' columns as rows (see _result), filled chunk by chunk.
+        self.frame = np.empty((len(loop.columns) + 2, self.n_periods))
         self.rows = np.array([c[1] for c in loop.columns])
+        self.penetration = next(i for i, c in enumerate(loop.columns) if c[0] == "penetration")
         self.bar = progress_bar(loop, self.n_periods, progress)
         self.x, self.p = loop.x0, loop.p
         self.failure = ""
@@ -433,14 +435,14 @@ class _Run:
         loop, done = self.loop, self.done
         take = min(self.periods, self.n_periods - done)
         block = ys[:take, self.rows]
-        bad = _first_bad(block, finite[:take], loop)
+        bad = _first_bad(block, finite[:take], self.penetration)
         if bad is not None:
             k, reason = bad
-            self.out[done:done + k] = block[:k]
+            self.frame[1:-1, done:done + k] = block[:k].T
             self.done += k
             self.failure = f"stopped at t = {self.done * loop.period:.6g} s: {reason}"
             return
-        self.out[done:done + take] = block
+        self.frame[1:-1, done:done + take] = block.T
         self.tracker.update(block, loop.columns, (done + np.arange(take)) * loop.period)
         self.p = self.strategy.steer(self.p, block)
         self.x = xs[take - 1].copy()
@@ -453,8 +455,8 @@ class _Run:
         wall = time.perf_counter() - self.started if wall is None else wall
         if self.bar is not None:
             self.bar.close()
-        result = make_result(self.loop, self.out[:self.done], wall, self.tracker, self.failure,
-                             **self.strategy.summary())
+        result = _result(self.loop, self.frame[:, :self.done], wall, self.tracker, self.failure,
+                         **self.strategy.summary())
         if self.failure:
             raise SimulationError(self.failure.split(": ", 1)[1],
                                   time=self.done * self.loop.period, partial=result)
@@ -487,12 +489,21 @@ def penetration_failure(depth: float) -> str:
             f"(limit {MAX_PENETRATION * 1e3:g} mm): the contact model is no longer valid")
 
 
-def _first_bad(block, finite_states, loop):
-    """(index, reason) of the first period whose outputs or next state (finite or not, per
-    period in ``finite_states``) are unusable."""
+def _all_finite(values: np.ndarray, axis: int) -> np.ndarray:
+    """``numpy.isfinite(values).all(axis)``: every state of a healthy run is finite, which
+    one test over the whole array tells in half the time of the test along ``axis``."""
+    finite = np.isfinite(values)
+    if finite.all():
+        return np.ones(values.shape[:axis] + values.shape[axis + 1:], dtype=bool)
+    return finite.all(axis=axis)
+
+
+def _first_bad(block, finite_states, penetration: int):
+    """(index, reason) of the first period whose outputs ``block`` (one row per period) or
+    next state (finite or not, per period in ``finite_states``) are unusable; the
+    penetration is column ``penetration`` of ``block``."""
     finite = np.isfinite(block).all(axis=1) & finite_states
-    pen_col = next(i for i, c in enumerate(loop.columns) if c[0] == "penetration")
-    deep = block[:, pen_col] > MAX_PENETRATION
+    deep = block[:, penetration] > MAX_PENETRATION
     bad = ~finite | deep
     if not bad.any():
         return None
@@ -501,7 +512,7 @@ def _first_bad(block, finite_states, loop):
         return k, ("the state became non-finite (integration diverged; with stiff contact or "
                    "friction parameters use simulation.scheme = 'ros2' or a smaller "
                    "simulation.plant_step)")
-    return k, penetration_failure(block[k, pen_col])
+    return k, penetration_failure(block[k, penetration])
 
 
 def make_result(loop: Loop, data: np.ndarray, wall: float, tracker: Reconstruction,
@@ -523,15 +534,29 @@ def make_result(loop: Loop, data: np.ndarray, wall: float, tracker: Reconstructi
     **extra
         Further summary entries (e.g. how the plant was run).
     """
+    frame = np.empty((len(loop.columns) + 2, len(data)))
+    frame[1:-1] = data.T
+    return _result(loop, frame, wall, tracker, failure, **extra)
+
+
+def _result(loop: Loop, frame: np.ndarray, wall: float, tracker: Reconstruction,
+            failure: str, **extra) -> SimulationResult:
+    """:func:`make_result` of a run recorded column by column: ``frame`` has shape
+    ``(len(loop.columns) + 2, periods)``, the recorded columns in rows 1 to -2; this fills
+    row 0 with the time (s) and row -1 with the true slip speed (m/s), and the time series
+    holds its rows as its columns, without a copy (pandas keeps a frame's columns as rows of
+    one array)."""
     sc = loop.scenario
     names = [c[0] for c in loop.columns]
-    ts = pd.DataFrame(data, columns=names)
-    ts.insert(0, "time", np.arange(len(ts)) * loop.period)
-    speed = np.sqrt(sum(ts[f"true_slip_velocity_{a}"] ** 2 for a in "xyz"))
-    ts["true_slip_speed"] = speed
+    frame[0] = np.arange(frame.shape[1]) * loop.period
+    slip = frame[[1 + names.index(f"true_slip_velocity_{a}") for a in "xyz"]]
+    np.sqrt(slip[0] ** 2 + slip[1] ** 2 + slip[2] ** 2, out=frame[-1])
+    names = ["time", *names, "true_slip_speed"]
+    ts = pd.DataFrame(frame.T, columns=names, copy=False)
     units = {"time": "s", "true_slip_speed": "m/s", **{c[0]: c[2] for c in loop.columns}}
     rolling = sc.get("control.motion") == "roll"
-    summary = summarise(ts, sc.get("control.normal_force"),
+    # The frame's rows by name: a column of the DataFrame costs a hundred times as much.
+    summary = summarise(dict(zip(names, frame, strict=True)), sc.get("control.normal_force"),
                         None if rolling else sc.get("control.tangential_speed"),
                         wall)
     summary.update(tracker.summary())
