@@ -208,6 +208,30 @@ def test_time_series_equals_the_frame_of_the_recorded_rows():
     assert again.units == result.units
 
 
+def test_estimates_history_equals_the_frame_built_row_by_row():
+    """Compared with the DataFrame of one (step, time, method, radius) tuple per record and
+    method, as history() built it before: equal with the same dtypes; and without records,
+    the columns without rows, untyped, as before."""
+    from itsense_cosim.scenarios.reconstruction import Reconstruction
+    from itsense_cosim.scenarios.runner import build_loop
+
+    loop = build_loop(load_scenario("cylinder_38mm"))
+    tracker = Reconstruction.for_loop(loop)
+    columns = ["step", "time", "method", "radius"]
+    pd.testing.assert_frame_equal(tracker.history(), pd.DataFrame([], columns=columns))
+    result = simulate("cylinder_38mm", duration=0.6)
+    data = result.timeseries[[c[0] for c in loop.columns]].to_numpy()
+    tracker.update(data, loop.columns, result.timeseries["time"].to_numpy())
+    radii = np.stack([est.recorded_radii() for est in tracker.estimators.values()], axis=-1)
+    rows = [(step, time, method, radius)
+            for (step, time), row in zip(tracker._records, radii.tolist(), strict=True)
+            for method, radius in zip(tracker.estimators, row, strict=True)]
+    got, want = tracker.history(), pd.DataFrame(rows, columns=columns)
+    assert len(got) == 5 * len(tracker._records) > 0
+    pd.testing.assert_frame_equal(got, want, check_exact=True)
+    assert list(got.dtypes) == list(want.dtypes)
+
+
 @pytest.mark.parametrize("bad", [None, np.nan, np.inf, -np.inf])
 def test_finiteness_per_period_equals_the_elementwise_test(bad):
     """Compared with numpy.isfinite(values).all(axis) along every axis: finite values, and a

@@ -150,12 +150,20 @@ class Reconstruction:
         return fitted[:, 0].copy(), fitted[:, 1].copy()
 
     def history(self) -> pd.DataFrame:
-        """Estimated radius (m) against exploration step for each method."""
+        """Estimated radius (m) against exploration step for each method: columns ``step``
+        (contacts fed), ``time`` (s), ``method`` and ``radius`` (m), one row per record and
+        method, the methods of a record together."""
+        columns = ["step", "time", "method", "radius"]
+        if not self._records:
+            return pd.DataFrame(columns=columns)  # untyped, as an empty history has always been
         radii = np.stack([est.recorded_radii() for est in self.estimators.values()], axis=-1)
-        rows = [(step, time, method, radius)
-                for (step, time), row in zip(self._records, radii.tolist(), strict=True)
-                for method, radius in zip(self.estimators, row, strict=True)]
-        return pd.DataFrame(rows, columns=["step", "time", "method", "radius"])
+        steps, times = zip(*self._records, strict=True)
+        methods = len(self.estimators)
+        return pd.DataFrame(dict(zip(columns, (
+            np.repeat(np.array(steps, dtype=np.int64), methods),
+            np.repeat(np.array(times, dtype=float), methods),
+            np.tile(np.array(list(self.estimators), dtype=object), len(steps)),
+            radii.ravel()), strict=True)))
 
     def summary(self) -> dict:
         """``estimated_radius_m`` and ``radius_error_m`` of the scenario's method, the time
