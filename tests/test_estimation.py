@@ -560,3 +560,70 @@ def test_folded_steps_equal_the_textbook_formulas_one_block_at_a_time():
     np.testing.assert_allclose(got_cov, cov, rtol=1e-10, atol=1e-12)
     with pytest.raises(ParameterError, match="rows"):
         projection_step(theta0, rows[0, 0], targets, 0.8)
+
+
+def _foot_in_numpy(q, p, u):
+    """Projection of points on quadrics as first written: every step in numpy, all points
+    still moving together, up to 30 steps."""
+    lead, dim = u.shape[:-1], u.shape[-1]
+    q = np.broadcast_to(q, lead + (dim, dim)).reshape(-1, dim, dim)
+    p = np.broadcast_to(p, lead + (dim,)).reshape(-1, dim)
+    u = np.array(u, dtype=float).reshape(-1, dim)
+    failure = np.zeros(len(u), dtype=int)
+    todo, qt, pt, ut = np.arange(len(u)), q, p, u
+    for _ in range(30):
+        g = np.einsum("kij,kj->ki", qt, ut) + pt
+        gp = g + pt
+        s = np.einsum("ki,ki->k", ut, gp) - 1.0
+        gg = np.einsum("ki,ki->k", g, g)
+        vanish = gg == 0.0
+        ut = ut - (s / (2.0 * np.where(vanish, 1.0, gg)))[:, None] * g
+        going = ~vanish & ~(np.abs(s) <= 1e-15 * (1.0 + np.abs(np.einsum("ki,ki->k", ut, gp))))
+        if going.all():
+            continue
+        u[todo] = ut
+        failure[todo[vanish]] = 1
+        todo, qt, pt, ut, s = todo[going], qt[going], pt[going], ut[going], s[going]
+        if not todo.size:
+            break
+    else:
+        u[todo] = ut
+        failure[todo[np.abs(s) > 1e-9]] = 2
+    return u.reshape(lead + (dim,)), failure.reshape(lead)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("count", [1, 3, 9, 40])
+def test_curvature_radii_equal_every_step_in_numpy(dim, count, monkeypatch):
+    """Compared with the projection stepping every point in numpy to the end (the 2-D one
+    finishes its last few points in floats): the same radii and failure codes, bit for bit,
+    for random quadrics and points near them, a quadric with no surface near its point
+    (Newton wanders for all thirty steps: failure 2), a point at a centre (failure 1) and a
+    non-finite one; each point alone and all in one stack."""
+    from itsense_cosim.estimation import estimate
+
+    rng = np.random.default_rng(12 + count)
+    q = np.eye(dim) + 0.3 * rng.normal(size=(count, dim, dim))
+    q = 0.5 * (q + np.swapaxes(q, 1, 2))
+    p = 0.3 * rng.normal(size=(count, dim))
+    u = rng.normal(size=(count, dim))
+    # No surface near: the 2-D estimate that wandered in a cylinder run, q = -1.0103 I.
+    q[0], p[0], u[0] = -1.01030757 * np.eye(dim), 0.0, 0.0
+    p[0, :2], u[0, :2] = [0.09204853, -1.00085016], [0.09176328, -0.99124839]
+    if count > 2:
+        q[1], p[1], u[1] = np.eye(dim), 0.0, 0.0  # the centre of a sphere: g = 0
+        u[2, 0] = np.nan
+    orientation = np.where(rng.random(count) < 0.5, -1.0, 1.0)
+    got = estimate.curvature_radii(q, p, orientation, 0.02, u)
+    alone = [estimate.curvature_radii(q[k], p[k], orientation[k], 0.02, u[k])
+             for k in range(count)]
+    monkeypatch.setattr(estimate, "_foot", _foot_in_numpy)
+    want = estimate.curvature_radii(q, p, orientation, 0.02, u)
+    assert want[1][0] == 2 and (count < 3 or list(want[1][1:3]) == [1, -1])
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
+    for k, (radii, failure) in enumerate(alone):
+        np.testing.assert_array_equal(radii, want[0][k])
+        assert failure == want[1][k]
+
+

@@ -1,6 +1,7 @@
 """A quadric (3-D) or conic (2-D) estimate and what is read from it: ``Q``, ``p``, principal
 radii, the shape and its semi-axes."""
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -14,6 +15,7 @@ __all__ = ["QuadricEstimate", "QuadricShape"]
 # |curvature| below this (in units of 1 / frame scale) counts as flat: radius reported inf.
 _FLAT = 1e-8
 _PROJECTION_STEPS = 30
+_FEW_POINTS = 16  # a numpy step of _foot costs about as much as sixteen points in floats
 
 
 @dataclass(frozen=True)
@@ -252,14 +254,22 @@ def _foot(q, p, u):
     """Points of the surfaces near ``u``: Newton steps along the gradient (stacks as in
     :func:`curvature_radii`); and the failure codes. Once some points have settled, the
     steps go on with the others only: one that never converges would otherwise cost every
-    step for all."""
+    step for all.
+
+    In 2-D the last :data:`_FEW_POINTS` go on one by one in Python floats (:func:`_settle`):
+    a point that never converges (an estimate with no surface near it) would take its thirty
+    steps in numpy calls on arrays of one, which cost seventy times its arithmetic. The
+    floats' two-term sums round as einsum's do, in whatever order it adds; three terms it
+    pairs its own way, so that in 3-D the points stay in numpy to the end.
+    """
     lead, dim = u.shape[:-1], u.shape[-1]
     q = np.broadcast_to(q, lead + (dim, dim)).reshape(-1, dim, dim)
     p = np.broadcast_to(p, lead + (dim,)).reshape(-1, dim)
     u = np.array(u, dtype=float).reshape(-1, dim)
     failure = np.zeros(len(u), dtype=int)
     todo, qt, pt, ut = np.arange(len(u)), q, p, u
-    for _ in range(_PROJECTION_STEPS):
+    few, steps = _FEW_POINTS if dim == 2 else 0, 0
+    while len(todo) > few and steps < _PROJECTION_STEPS:
         g = np.einsum("kij,kj->ki", qt, ut) + pt
         gp = g + pt
         s = np.einsum("ki,ki->k", ut, gp) - 1.0
@@ -267,14 +277,37 @@ def _foot(q, p, u):
         vanish = gg == 0.0
         ut = ut - (s / (2.0 * np.where(vanish, 1.0, gg)))[:, None] * g  # g = 0: stays
         going = ~vanish & ~(np.abs(s) <= 1e-15 * (1.0 + np.abs(np.einsum("ki,ki->k", ut, gp))))
+        steps += 1
         if going.all():
             continue
         u[todo] = ut
         failure[todo[vanish]] = 1
         todo, qt, pt, ut, s = todo[going], qt[going], pt[going], ut[going], s[going]
-        if not todo.size:
-            break
-    else:
-        u[todo] = ut
+    u[todo] = ut
+    if steps == _PROJECTION_STEPS:
         failure[todo[np.abs(s) > 1e-9]] = 2
+    elif len(todo):
+        feet, codes = zip(*map(functools.partial(_settle, steps=_PROJECTION_STEPS - steps),
+                               qt.tolist(), pt.tolist(), ut.tolist()), strict=True)
+        u[todo], failure[todo] = feet, codes
     return u.reshape(lead + (dim,)), failure.reshape(lead)
+
+
+def _settle(q, p, u, steps: int):
+    """The Newton steps of :func:`_foot` for one 2-D point in floats (``q`` as rows, ``p`` and
+    ``u`` as lists), at most ``steps`` of them (at least one): the point and its failure
+    code."""
+    (q00, q01), (q10, q11) = q
+    (p0, p1), (u0, u1) = p, u
+    for _ in range(steps):
+        g0, g1 = q00 * u0 + q01 * u1 + p0, q10 * u0 + q11 * u1 + p1
+        gp0, gp1 = g0 + p0, g1 + p1
+        s = u0 * gp0 + u1 * gp1 - 1.0
+        gg = g0 * g0 + g1 * g1
+        step = s / (2.0 * (gg or 1.0))  # g = 0: stays
+        u0, u1 = u0 - step * g0, u1 - step * g1
+        if gg == 0.0:
+            return [u0, u1], 1
+        if abs(s) <= 1e-15 * (1.0 + abs(u0 * gp0 + u1 * gp1)):
+            return [u0, u1], 0
+    return [u0, u1], 2 if abs(s) > 1e-9 else 0
