@@ -627,3 +627,62 @@ def test_curvature_radii_equal_every_step_in_numpy(dim, count, monkeypatch):
         assert failure == want[1][k]
 
 
+
+def _refine_holding_the_jacobian(evaluate, theta):
+    """The geometric fit's Levenberg-Marquardt as first written: it keeps the accepted
+    step's residuals and Jacobian and forms their sums at every iteration."""
+    res, jac = evaluate(theta)
+    cost, damping = res @ res, 0.0
+    for _ in range(100 * len(theta)):
+        hess, grad = jac.T @ jac, jac.T @ res
+        weight = np.diag(hess)
+        step = np.linalg.solve(hess + damping * np.diag(weight), -grad)
+        predicted = -step @ (2.0 * grad + hess @ step)
+        if predicted <= 1e-14 * cost or weight @ step**2 <= 1e-28 * (weight @ theta**2):
+            return theta + step
+        new_res, new_jac = evaluate(theta + step)
+        if new_res @ new_res < cost:
+            theta, res, jac, cost = theta + step, new_res, new_jac, new_res @ new_res
+            damping = 0.0 if damping <= 1e-3 else damping / 10.0
+            continue
+        damping = max(10.0 * damping, 1e-3)
+    return theta
+
+
+@pytest.mark.parametrize("name,shape,spread", [("circle", "sphere", 0.0),
+                                               ("ellipse", "sphere", 0.0),
+                                               ("ellipse", "general", 0.3),
+                                               ("ellipsoid", "general", 1.0)])
+def test_geometric_refinement_equals_the_one_holding_the_jacobian(name, shape, spread):
+    """Compared with the refinement that kept each accepted Jacobian: the same parameters,
+    bit for bit, with as many evaluations, on noisy contacts, from the least-squares start
+    and from starts that many steps away that steps are rejected; and a circle fitted to an
+    ellipse (large residuals)."""
+    from itsense_cosim.estimation._frame import Frame
+    from itsense_cosim.estimation._layout import Layout
+    from itsense_cosim.estimation.batch import _refine, contact_rows, geometric_residuals
+
+    _, pts, nrm, dim = _case(name, n=300)
+    rng = np.random.default_rng(9)
+    pts = pts + rng.normal(scale=1e-4, size=pts.shape)
+    start = fit_quadric(pts, nrm, "lsq", shape=shape, length_scale=0.02)
+    layout = Layout(dim, shape)
+    u = Frame.from_contact(pts[0], nrm[0], 0.02).to_internal(pts)
+    evaluate = geometric_residuals(layout, contact_rows(layout, u, nrm), 1e-4 / 0.02, 0.005)
+    costs = {"new": [], "old": []}
+
+    def counted(key):
+        def run(theta):
+            res, jac = evaluate(theta)
+            costs[key].append(res @ res)
+            return res, jac
+        return run
+
+    theta = layout.pack(start._q, start._p)
+    theta = theta * (1.0 + spread * np.random.default_rng(1).normal(size=theta.shape))
+    got = _refine(counted("new"), theta)
+    want = _refine_holding_the_jacobian(counted("old"), theta)
+    np.testing.assert_array_equal(got, want)
+    assert costs["new"] == costs["old"]
+    rejected = sum(c >= min(costs["old"][:k]) for k, c in enumerate(costs["old"]) if k)
+    assert rejected > 0 if spread else len(costs["old"]) > 2

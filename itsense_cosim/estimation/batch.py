@@ -179,10 +179,14 @@ def _refine(evaluate, theta):
     of it, or which moves the parameters by less than :data:`_XTOL` of their size, and
     takes that step without evaluating the residuals again: the cost could not tell.
     """
-    res, jac = evaluate(theta)
-    cost, damping = res @ res, 0.0
+    def sums(theta):
+        # Only these are kept: a step's residuals are not looked at again, and letting go of
+        # them before the next evaluation lets that reuse their memory.
+        res, jac = evaluate(theta)
+        return res @ res, jac.T @ jac, jac.T @ res
+
+    (cost, hess, grad), damping = sums(theta), 0.0
     for _ in range(_MAX_STEPS * len(theta)):
-        hess, grad = jac.T @ jac, jac.T @ res
         weight = np.diag(hess)
         try:
             step = np.linalg.solve(hess + damping * np.diag(weight), -grad)
@@ -193,10 +197,9 @@ def _refine(evaluate, theta):
             if (predicted <= _FTOL * cost
                     or weight @ step**2 <= _XTOL**2 * (weight @ theta**2)):
                 return theta + step
-            new_res, new_jac = evaluate(theta + step)
-            new_cost = new_res @ new_res
-            if new_cost < cost:  # False for NaN: rejected
-                theta, res, jac, cost = theta + step, new_res, new_jac, new_cost
+            new = sums(theta + step)
+            if new[0] < cost:  # False for NaN: rejected
+                theta, (cost, hess, grad) = theta + step, new
                 damping = 0.0 if damping <= _DAMPING else damping / 10.0
                 continue
         damping = max(10.0 * damping, _DAMPING)
