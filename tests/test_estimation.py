@@ -686,3 +686,51 @@ def test_geometric_refinement_equals_the_one_holding_the_jacobian(name, shape, s
     assert costs["new"] == costs["old"]
     rejected = sum(c >= min(costs["old"][:k]) for k, c in enumerate(costs["old"]) if k)
     assert rejected > 0 if spread else len(costs["old"]) > 2
+
+
+def _concatenated_residuals(layout, rows, rel_point, normal_noise, theta):
+    """The geometric fit's residuals and Jacobian as first written: each part computed on
+    its own, then concatenated."""
+    jac_h, phi, bases, along_by = rows
+    n, m = len(phi), layout.n_params
+    unit_q = layout.unpack(np.eye(m))[0]
+    moved_by = np.tensordot(bases, unit_q, axes=([1], [1])).transpose(0, 1, 3, 2).copy()
+    half_grad = (jac_h.reshape(-1, m) @ theta).reshape(n, -1)
+    grad2 = np.einsum("ni,ni->n", half_grad, half_grad)
+    norm = np.sqrt(grad2)
+    level = phi @ theta - 1.0
+    d_half2 = np.einsum("ni,nim->nm", half_grad, jac_h)
+    point = level / (2.0 * rel_point * norm)
+    d_point = (phi - (level / grad2)[:, None] * d_half2) * (0.5 / (rel_point * norm))[:, None]
+    moved = (moved_by.reshape(-1, m) @ theta).reshape(moved_by.shape[:3])
+    spread2 = (normal_noise**2 * grad2[:, None]
+               + rel_point**2 * np.einsum("nkj,nkj->nk", moved, moved))
+    spread = np.sqrt(spread2)
+    along = (along_by.reshape(-1, m) @ theta).reshape(n, -1)
+    d_half_spread2 = (normal_noise**2 * d_half2[:, None, :]
+                      + rel_point**2 * np.einsum("nkj,nkjm->nkm", moved, moved_by))
+    d_tangent = (along_by - (along / spread2)[..., None] * d_half_spread2) / spread[..., None]
+    return (np.concatenate([point, (along / spread).ravel()]),
+            np.concatenate([d_point, d_tangent.reshape(-1, m)]))
+
+
+@pytest.mark.parametrize("name,shape", [("circle", "sphere"), ("ellipse", "general"),
+                                        ("sphere", "general"), ("ellipsoid", "sphere")])
+def test_geometric_residuals_equal_the_concatenated_ones(name, shape):
+    """Compared with the residuals and Jacobian computed part by part and concatenated (as
+    they were before being computed into their places): the same numbers, bit for bit."""
+    from itsense_cosim.estimation._frame import Frame
+    from itsense_cosim.estimation._layout import Layout
+    from itsense_cosim.estimation.batch import contact_rows, geometric_residuals
+
+    _, pts, nrm, dim = _case(name, n=50)
+    rng = np.random.default_rng(11)
+    pts = pts + rng.normal(scale=2e-4, size=pts.shape)
+    layout = Layout(dim, shape)
+    rows = contact_rows(layout, Frame.from_contact(pts[0], nrm[0], 0.03).to_internal(pts), nrm)
+    theta = layout.pack(np.eye(dim) + 0.1 * rng.normal(size=(dim, dim)) * (shape == "general"),
+                        rng.normal(size=dim))
+    got = geometric_residuals(layout, rows, 1e-4 / 0.03, 0.005)(theta)
+    want = _concatenated_residuals(layout, rows, 1e-4 / 0.03, 0.005, theta)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
