@@ -686,3 +686,177 @@ def test_rls_start_inside_a_run_as_in_batches_of_the_runs(dim, excitation):
     for name in ("Q", "p"):
         ours, theirs = getattr(whole.estimate(), name), getattr(one.estimate(), name)
         np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-9 * np.abs(theirs).max())
+
+
+def _foot_in_numpy(q, p, u):
+    """Projection of points on quadrics as first written: every step in numpy, all points
+    still moving together, up to 30 steps."""
+    lead, dim = u.shape[:-1], u.shape[-1]
+    q = np.broadcast_to(q, lead + (dim, dim)).reshape(-1, dim, dim)
+    p = np.broadcast_to(p, lead + (dim,)).reshape(-1, dim)
+    u = np.array(u, dtype=float).reshape(-1, dim)
+    failure = np.zeros(len(u), dtype=int)
+    todo, qt, pt, ut = np.arange(len(u)), q, p, u
+    for _ in range(30):
+        g = np.einsum("kij,kj->ki", qt, ut) + pt
+        gp = g + pt
+        s = np.einsum("ki,ki->k", ut, gp) - 1.0
+        gg = np.einsum("ki,ki->k", g, g)
+        vanish = gg == 0.0
+        ut = ut - (s / (2.0 * np.where(vanish, 1.0, gg)))[:, None] * g
+        going = ~vanish & ~(np.abs(s) <= 1e-15 * (1.0 + np.abs(np.einsum("ki,ki->k", ut, gp))))
+        if going.all():
+            continue
+        u[todo] = ut
+        failure[todo[vanish]] = 1
+        todo, qt, pt, ut, s = todo[going], qt[going], pt[going], ut[going], s[going]
+        if not todo.size:
+            break
+    else:
+        u[todo] = ut
+        failure[todo[np.abs(s) > 1e-9]] = 2
+    return u.reshape(lead + (dim,)), failure.reshape(lead)
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("count", [1, 3, 9, 40])
+def test_curvature_radii_equal_every_step_in_numpy(dim, count, monkeypatch):
+    """Compared with the projection stepping every point in numpy to the end (the 2-D one
+    finishes its last few points in floats): the same radii and failure codes, bit for bit,
+    for random quadrics and points near them, a quadric with no surface near its point
+    (Newton wanders for all thirty steps: failure 2), a point at a centre (failure 1) and a
+    non-finite one; each point alone and all in one stack."""
+    from itsense_cosim.estimation import estimate
+
+    rng = np.random.default_rng(12 + count)
+    q = np.eye(dim) + 0.3 * rng.normal(size=(count, dim, dim))
+    q = 0.5 * (q + np.swapaxes(q, 1, 2))
+    p = 0.3 * rng.normal(size=(count, dim))
+    u = rng.normal(size=(count, dim))
+    # No surface near: the 2-D estimate that wandered in a cylinder run, q = -1.0103 I.
+    q[0], p[0], u[0] = -1.01030757 * np.eye(dim), 0.0, 0.0
+    p[0, :2], u[0, :2] = [0.09204853, -1.00085016], [0.09176328, -0.99124839]
+    if count > 2:
+        q[1], p[1], u[1] = np.eye(dim), 0.0, 0.0  # the centre of a sphere: g = 0
+        u[2, 0] = np.nan
+    orientation = np.where(rng.random(count) < 0.5, -1.0, 1.0)
+    got = estimate.curvature_radii(q, p, orientation, 0.02, u)
+    alone = [estimate.curvature_radii(q[k], p[k], orientation[k], 0.02, u[k])
+             for k in range(count)]
+    monkeypatch.setattr(estimate, "_foot", _foot_in_numpy)
+    want = estimate.curvature_radii(q, p, orientation, 0.02, u)
+    assert want[1][0] == 2 and (count < 3 or list(want[1][1:3]) == [1, -1])
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
+    for k, (radii, failure) in enumerate(alone):
+        np.testing.assert_array_equal(radii, want[0][k])
+        assert failure == want[1][k]
+
+
+
+def _refine_holding_the_jacobian(evaluate, theta):
+    """The geometric fit's Levenberg-Marquardt as first written: it keeps the accepted
+    step's residuals and Jacobian and forms their sums at every iteration."""
+    res, jac = evaluate(theta)
+    cost, damping = res @ res, 0.0
+    for _ in range(100 * len(theta)):
+        hess, grad = jac.T @ jac, jac.T @ res
+        weight = np.diag(hess)
+        step = np.linalg.solve(hess + damping * np.diag(weight), -grad)
+        predicted = -step @ (2.0 * grad + hess @ step)
+        if predicted <= 1e-14 * cost or weight @ step**2 <= 1e-28 * (weight @ theta**2):
+            return theta + step
+        new_res, new_jac = evaluate(theta + step)
+        if new_res @ new_res < cost:
+            theta, res, jac, cost = theta + step, new_res, new_jac, new_res @ new_res
+            damping = 0.0 if damping <= 1e-3 else damping / 10.0
+            continue
+        damping = max(10.0 * damping, 1e-3)
+    return theta
+
+
+@pytest.mark.parametrize("name,shape,spread", [("circle", "sphere", 0.0),
+                                               ("ellipse", "sphere", 0.0),
+                                               ("ellipse", "general", 0.3),
+                                               ("ellipsoid", "general", 1.0)])
+def test_geometric_refinement_equals_the_one_holding_the_jacobian(name, shape, spread):
+    """Compared with the refinement that kept each accepted Jacobian: the same parameters,
+    bit for bit, with as many evaluations, on noisy contacts, from the least-squares start
+    and from starts that many steps away that steps are rejected; and a circle fitted to an
+    ellipse (large residuals)."""
+    from itsense_cosim.estimation._frame import Frame
+    from itsense_cosim.estimation._layout import Layout
+    from itsense_cosim.estimation.batch import _refine, contact_rows, geometric_residuals
+
+    _, pts, nrm, dim = _case(name, n=300)
+    rng = np.random.default_rng(9)
+    pts = pts + rng.normal(scale=1e-4, size=pts.shape)
+    start = fit_quadric(pts, nrm, "lsq", shape=shape, length_scale=0.02)
+    layout = Layout(dim, shape)
+    u = Frame.from_contact(pts[0], nrm[0], 0.02).to_internal(pts)
+    evaluate = geometric_residuals(layout, contact_rows(layout, u, nrm), 1e-4 / 0.02, 0.005)
+    costs = {"new": [], "old": []}
+
+    def counted(key):
+        def run(theta):
+            res, jac = evaluate(theta)
+            costs[key].append(res @ res)
+            return res, jac
+        return run
+
+    theta = layout.pack(start._q, start._p)
+    theta = theta * (1.0 + spread * np.random.default_rng(1).normal(size=theta.shape))
+    got = _refine(counted("new"), theta)
+    want = _refine_holding_the_jacobian(counted("old"), theta)
+    np.testing.assert_array_equal(got, want)
+    assert costs["new"] == costs["old"]
+    rejected = sum(c >= min(costs["old"][:k]) for k, c in enumerate(costs["old"]) if k)
+    assert rejected > 0 if spread else len(costs["old"]) > 2
+
+
+def _concatenated_residuals(layout, rows, rel_point, normal_noise, theta):
+    """The geometric fit's residuals and Jacobian as first written: each part computed on
+    its own, then concatenated."""
+    jac_h, phi, bases, along_by = rows
+    n, m = len(phi), layout.n_params
+    unit_q = layout.unpack(np.eye(m))[0]
+    moved_by = np.tensordot(bases, unit_q, axes=([1], [1])).transpose(0, 1, 3, 2).copy()
+    half_grad = (jac_h.reshape(-1, m) @ theta).reshape(n, -1)
+    grad2 = np.einsum("ni,ni->n", half_grad, half_grad)
+    norm = np.sqrt(grad2)
+    level = phi @ theta - 1.0
+    d_half2 = np.einsum("ni,nim->nm", half_grad, jac_h)
+    point = level / (2.0 * rel_point * norm)
+    d_point = (phi - (level / grad2)[:, None] * d_half2) * (0.5 / (rel_point * norm))[:, None]
+    moved = (moved_by.reshape(-1, m) @ theta).reshape(moved_by.shape[:3])
+    spread2 = (normal_noise**2 * grad2[:, None]
+               + rel_point**2 * np.einsum("nkj,nkj->nk", moved, moved))
+    spread = np.sqrt(spread2)
+    along = (along_by.reshape(-1, m) @ theta).reshape(n, -1)
+    d_half_spread2 = (normal_noise**2 * d_half2[:, None, :]
+                      + rel_point**2 * np.einsum("nkj,nkjm->nkm", moved, moved_by))
+    d_tangent = (along_by - (along / spread2)[..., None] * d_half_spread2) / spread[..., None]
+    return (np.concatenate([point, (along / spread).ravel()]),
+            np.concatenate([d_point, d_tangent.reshape(-1, m)]))
+
+
+@pytest.mark.parametrize("name,shape", [("circle", "sphere"), ("ellipse", "general"),
+                                        ("sphere", "general"), ("ellipsoid", "sphere")])
+def test_geometric_residuals_equal_the_concatenated_ones(name, shape):
+    """Compared with the residuals and Jacobian computed part by part and concatenated (as
+    they were before being computed into their places): the same numbers, bit for bit."""
+    from itsense_cosim.estimation._frame import Frame
+    from itsense_cosim.estimation._layout import Layout
+    from itsense_cosim.estimation.batch import contact_rows, geometric_residuals
+
+    _, pts, nrm, dim = _case(name, n=50)
+    rng = np.random.default_rng(11)
+    pts = pts + rng.normal(scale=2e-4, size=pts.shape)
+    layout = Layout(dim, shape)
+    rows = contact_rows(layout, Frame.from_contact(pts[0], nrm[0], 0.03).to_internal(pts), nrm)
+    theta = layout.pack(np.eye(dim) + 0.1 * rng.normal(size=(dim, dim)) * (shape == "general"),
+                        rng.normal(size=dim))
+    got = geometric_residuals(layout, rows, 1e-4 / 0.03, 0.005)(theta)
+    want = _concatenated_residuals(layout, rows, 1e-4 / 0.03, 0.005, theta)
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
