@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from itsense_cosim.benchmarks.__main__ import _lanes, _loop, _table, scheme_study
+from itsense_cosim.benchmarks.__main__ import _lanes, _loop, _table, _whole_runs, scheme_study
 from itsense_cosim.benchmarks.baselines import master_seconds, solve_ivp_seconds
 from itsense_cosim.benchmarks.loop import fused_run, sensitivity
 from itsense_cosim.benchmarks.mujoco_finger import finger_mjcf, mujoco_seconds
@@ -29,11 +29,14 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
     assert xs.shape == (5, loop.x0.size) and np.all(np.isfinite(ys))
     lanes = _lanes(loop, 0.005, fused=1e-3)
     assert lanes["wall_s_per_copy"] > 0 and lanes["speedup_over_fused"] > 0
+    whole = _whole_runs("rk4", 1e-3, 0.005)
+    assert set(whole) == {"scenario", "ideal_sensor"} and min(whole.values()) > 0
     out = {"scenario": "cylinder_38mm", "duration_s": 0.02,
            "chosen": {"scheme": "rk4", "plant_step": 1e-3},
            "wall_s": {"fused": 1.0, "mujoco": None}, "ratio_to_fused": {"fused": 1.0},
            "compile_s": 1.0, "cache_hit_s": 0.1, "peak_memory_mb": 100.0,
            "real_time_factor_fused": 1.0, "schemes": rows,
+           "whole_run_s": {"scenario": 2.5, "ideal_sensor": 2.0},
            "scaling_duration": [{"duration_s": 1.0, "wall_s": 0.01}],
            "sensitivity": {"delta_rad": 1e-10, "perturbed_at_s": 3.0,
                            "normal_force_change_N": 7e-7, "largest_change_at_s": 5.9,
@@ -49,6 +52,7 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
     assert "1 s in 0.01 s" in _table(out) and "2 kHz 0.02 s" in _table(out)
     assert "a gain of 5e+03" in _table(out)
     assert "8 at once: 4.0x the fused loop's throughput" in _table(out)
+    assert "whole run            2.5      2.50  the scenario as simulate() runs it" in _table(out)
 
 
 def test_sensitivity_is_linear_and_starts_at_the_contact_stiffness():
