@@ -41,7 +41,7 @@ def _inputs(seed, periods=1):
 def _assert_as_casadi(fn, outputs, x0, u, p, rtol):
     """``outputs`` (the lanes' states and outputs) equal ``fn`` stepped by CasADi's virtual
     machine lane by lane, within ``rtol`` (0: the same bits), NaN where it gives NaN."""
-    for k in range(LANES):
+    for k in range(outputs[0].shape[2]):
         x = x0[:, k]
         for t in range(u.shape[0]):
             x_next, y = (np.array(v).ravel() for v in fn(x, u[t, :, k], p[:, k]))
@@ -144,6 +144,12 @@ def test_a_switch_takes_each_lanes_own_case():
     x0[1:, 4] = -1.0
     assert lane_source(step).count("any |=") == 4  # written as branches, not expanded
     _assert_as_casadi(step, Lanes(step)(x0, u, p0), x0, u, p0, rtol=1e-15)
+    # One lane at a time: a plain switch statement, each case written as its own call.
+    assert lane_source(step, 1).count("case ") == 3 and "any |=" not in lane_source(step, 1)
+    single = Lanes(step, 1)
+    for k in range(x0.shape[1]):
+        _assert_as_casadi(step, single(x0[:, k:k + 1], u[:, :, k:k + 1], p0[:, k:k + 1]),
+                          x0[:, k:k + 1], u[:, :, k:k + 1], p0[:, k:k + 1], rtol=1e-15)
 
 
 def test_an_mx_step_with_operations_of_its_own_is_expanded_first():

@@ -145,10 +145,10 @@ def lane_source(step: ca.Function, lanes: int = LANES, name: str = "lanes_run") 
         if step.size2_out(i) != 1 or not step.sparsity_out(i).is_dense():
             raise ParameterError(f"step: output {step.name_out(i)!r} must be a dense column")
     try:
-        emitter = _Emitter()
+        emitter = _Emitter(lanes)
         top = emitter.function(step)
     except _NotStructured:
-        emitter = _Emitter()
+        emitter = _Emitter(lanes)
         top = emitter.function(step.expand())
     declare = "".join(
         f"#pragma omp declare simd notinbranch\ndouble {f}("
@@ -182,9 +182,9 @@ class _Emitter:
     results as nonzeros times lanes): one per SX Function of a call graph, and MX Functions
     inlined into their caller as calls of those, their slices and repetitions as pointers."""
 
-    def __init__(self):
+    def __init__(self, lanes: int):
         self.names, self.code, self.vector_math, self.operations = {}, [], set(), 0
-        self._temps = 0
+        self.lanes, self._temps = lanes, 0
 
     def function(self, fn: ca.Function) -> str:
         """The C name of ``fn`` over the lanes, written on first use."""
@@ -266,6 +266,15 @@ class _Emitter:
         lines.append(f"  int {choice}[W]; for (int k = 0; k < W; ++k) {{ double c = "
                      f"{condition}[k]; {choice}[k] = c >= 0 && c < {last} ? (int)c : {last}; }}")
         ins = ", ".join(self._dense(v, lines) for v in inputs[1:]) or "0"
+        if self.lanes == 1:
+            # One lane takes one branch: it writes the results, with nothing to merge.
+            outs = [self._temp(fn.nnz_out(j), lines) for j in range(fn.n_out())]
+            cases = " ".join(f"case {index}: {self.function(branch)}(a, r); break;"
+                             for index, branch in enumerate(branches[:-1]))
+            lines.append(f"  {{ const double* a[] = {{{ins}}}; double* r[] = "
+                         f"{{{', '.join(outs) or '0'}}}; switch ({choice}[0]) {{ {cases} "
+                         f"default: {self.function(branches[-1])}(a, r); }} }}")
+            return [_View(name, fn.nnz_out(j)) for j, name in enumerate(outs)]
         taken = []
         for index, branch in enumerate(branches):
             name = self.function(branch)
