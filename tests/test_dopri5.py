@@ -165,12 +165,12 @@ def test_period_is_the_same_in_the_virtual_machine_compiled_and_in_lanes():
         np.testing.assert_allclose(got[:, k], want, rtol=1e-10, atol=1e-14)
 
 
-def _reference_periods(f, x, torques, h, n, scales):
+def _reference_periods(f, x, torques, h, n, scales, memory):
     """DOPRI5 bisected where it fails, each step starting at the depth the one before ended
-    at, written out from the module's description with the tableau above: the states after
-    each period and the depth each period's first step started at."""
-    memory, relax, deepest = (integrators.DOPRI5_MEMORY, integrators.DOPRI5_RELAX,
-                              integrators.DOPRI5_DEPTH)
+    at (down to ``memory``), written out from the module's description with the tableau
+    above: the states after each period and the depth each period's first step started
+    at."""
+    relax, deepest = integrators.DOPRI5_RELAX, integrators.DOPRI5_DEPTH
 
     def attempt(x, u, length):
         ks = [f(x, u)]
@@ -201,10 +201,12 @@ def _reference_periods(f, x, torques, h, n, scales):
     return np.array(states), starts
 
 
-def test_each_step_starts_at_the_depth_the_last_one_ended_at():
+@pytest.mark.parametrize("memory", [True, False])
+def test_each_step_starts_at_the_depth_the_last_one_ended_at(memory):
     """Against DOPRI5 with bisection and the remembered start depth written out in numpy:
     the finger pushed to and fro for 20 ms, so that steps bisect and later steps start split
-    (both seen), period after period with the depth carried in the state."""
+    (both seen), period after period with the depth carried in the state. A negative depth
+    (the lanes' start) keeps every step at the top level: the reference without memory."""
     model = build_finger()
     p = model.p_default()
     x0 = model.initial_state(PRESSED_Q, p)
@@ -212,12 +214,14 @@ def test_each_step_starts_at_the_depth_the_last_one_ended_at():
     torques = [hold + [-0.04, 0.0]] * 10 + [hold + [0.04, 0.0]] * 10
     scales = np.array([ERROR_SCALES[unit] for unit in model.state_units])
     want, starts = _reference_periods(lambda x, u: np.asarray(model.rhs(x, u, p)).ravel(),
-                                      x0, torques, 5e-4, 2, scales)
-    assert max(starts) > 0 and starts.count(0) > 0
+                                      x0, torques, 5e-4, 2, scales,
+                                      integrators.DOPRI5_MEMORY if memory else 0)
+    assert (max(starts) > 0 and starts.count(0) > 0) if memory else max(starts) == 0
+    (start,) = integrator_states("dopri5")
     period = plant_period(model, "dopri5", 5e-4, 2)
-    state = np.r_[x0, 0.0]
+    state = np.r_[x0, start.start if memory else start.lane_start]
     for k, tau in enumerate(torques):
-        assert state[-1] == starts[k]
+        assert state[-1] == (starts[k] if memory else -1.0)
         state = np.asarray(period(state, tau, p)).ravel()
         np.testing.assert_allclose(state[:-1], want[k], rtol=1e-10, atol=1e-15)
 

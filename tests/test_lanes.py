@@ -178,6 +178,23 @@ def test_runs_on_lanes_equal_scalar_runs_on_an_ideal_sensor(ideal_loops):
         assert on_lanes.estimates.shape == alone.estimates.shape
 
 
+def test_dopri5_lanes_run_without_the_integrators_memory():
+    """DOPRI5 loops (``cylinder_38mm``, ideal sensor, 0.5 s through contact and pressing) on
+    lanes start from ``lane_x0``, the step depth's memory off: each equals the scalar run from
+    that state to round-off, and the scalar run with the memory to the integration error."""
+    loops = [build_loop(load_scenario("cylinder_38mm", {
+        "sensor.noise": False, "duration": 0.5, "control.normal_force": f}))
+        for f in (0.8, 1.0, 1.2)]
+    force = "true_normal_force"
+    for loop, on_lanes in zip(loops, run_lanes(loops), strict=True):
+        assert loop.lane_x0[loop.model.nx] == -1.0 and loop.x0[loop.model.nx] == 0.0
+        remembered = run_loop(loop).timeseries[force]
+        loop.x0 = loop.lane_x0
+        alone = run_loop(loop).timeseries[force]
+        assert np.abs(on_lanes.timeseries[force] - alone).max() < 1e-9
+        assert 0 < np.abs(remembered - alone).max() < 1e-4 * alone.max()
+
+
 def test_a_failing_lane_stops_alone_with_its_time_and_reason():
     """A point whose integration diverges stops where :func:`run_loop` stops it, with the
     same reason and its partial result; the shorter and the longer runs beside it complete."""

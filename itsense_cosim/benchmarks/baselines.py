@@ -19,6 +19,7 @@ import numpy as np
 from ..cosim.fmu_unit import FMUUnit
 from ..cosim.master import BlockUnit, Master
 from ..fmi.plant_fmu import export_plant_fmu
+from ..scenarios.cosim_run import plant_start_values
 from ..scenarios.runner import CONNECTIONS, Loop
 from .loop import _held_plant, loop_blocks, noise_samples, output_rows
 
@@ -70,9 +71,8 @@ def fmu_seconds(loop: Loop, duration: float, fmi_version: int = 2) -> tuple[floa
         built = time.perf_counter() - started
 
         def plant_unit(part):
-            start = dict(zip(model.parameter_names, part[1], strict=True))
-            start |= dict(zip(model.state_names, part[2], strict=True))
-            return FMUUnit(path, name="plant", start_values=start, step_size=loop.period)
+            return FMUUnit(path, name="plant", start_values=plant_start_values(loop, *part[1:]),
+                           step_size=loop.period)
 
         return built, _master_seconds(loop, duration, plant_unit)
 

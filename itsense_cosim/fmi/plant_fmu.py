@@ -141,7 +141,7 @@ def plant_exportable(model: FingerModel, scheme: str = "ros2", step: float = REC
                        nominal=_BRISTLE_NOMINAL if name in bristles else None)
               for i, (name, unit) in enumerate(zip(model.state_names, model.state_units,
                                                    strict=True))]
-    states += [Variable(name, unit, 0.0, description) for name, unit, description in memory]
+    states += [Variable(s.name, s.unit, s.start, s.description) for s in memory]
     # tau_1 .. tau_n become the FMI vector tau[1] .. tau[n], which importers (and
     # FMUUnit) read as one port like the outputs force_sensor[1..3].
     base = model.input_names[0].rstrip("0123456789").rstrip("_")

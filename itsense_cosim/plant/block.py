@@ -30,8 +30,7 @@ def plant_block(model, period: float, plant_step: float, scheme: str = "ros2") -
     Input ``tau`` (actuator torques, N m). Outputs: every output of ``model.outputs`` at the
     start of the period (a 3 x 3 output is flattened column by column); they depend on the
     state only, so the block has no direct feedthrough. The state is the model's followed by
-    the scheme's own (:func:`~itsense_cosim.plant.integrators.integrator_states`, starting
-    at 0).
+    the scheme's own (:func:`~itsense_cosim.plant.integrators.integrator_states`).
     """
     n_sub = round(period / plant_step)
     if n_sub < 1 or abs(n_sub * plant_step - period) > 1e-9 * period:
@@ -58,7 +57,7 @@ def plant_block(model, period: float, plant_step: float, scheme: str = "ros2") -
     joints = tuple(str(i + 1) for i in range(model.nu))
     states = tuple(Port(name, 1, unit) for name, unit in zip(model.state_names,
                                                              model.state_units, strict=True))
-    states += tuple(Port(name, 1, unit, description) for name, unit, description in memory)
+    states += tuple(Port(s.name, 1, s.unit, s.description) for s in memory)
     return Block(
         name="plant",
         inputs=(Port("tau", model.nu, "N m", "actuator torques", joints),),

@@ -61,6 +61,7 @@ explicit scheme for other parameters.
 """
 
 import math
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -68,7 +69,7 @@ import numpy as np
 from ..errors import ParameterError, SimulationError
 
 __all__ = ["SCHEMES", "RECOMMENDED_STEP", "RECOMMENDED_STEPS", "DOPRI5_DEPTH", "DOPRI5_MEMORY",
-           "DOPRI5_RELAX", "ERROR_SCALES", "integrator_states",
+           "DOPRI5_RELAX", "ERROR_SCALES", "IntegratorState", "integrator_states",
            "fixed_step", "period_function", "plant_period", "simulate_fixed",
            "simulate_reference", "stiffness_index"]
 
@@ -201,7 +202,8 @@ class _Dopri5:
     A step starts at the depth its predecessor ended at (:data:`DOPRI5_MEMORY`): the depth
     of the last accepted part of the previous step, one less when that part's error was
     below :data:`DOPRI5_RELAX`. Within a period the depth is handed on; across periods it is
-    a state of the plant, so a run stays a function of its states and inputs.
+    a state of the plant, so a run stays a function of its states and inputs. A negative
+    depth turns the memory off: every step starts at the top level.
     """
 
     def __init__(self, model_or_rhs, dt: float):
@@ -239,10 +241,11 @@ class _Dopri5:
         depth, error = ca.SX.sym("depth"), ca.SX.sym("ratio")
         self.split = ca.Function("dopri5_split", [ca.vertcat(xk, start)], [xk, start],
                                  ["xks"], ["xk", "start"])
-        relaxed = ca.if_else(error < DOPRI5_RELAX, ca.fmax(depth - 1, 0), depth)
-        self.join = ca.Function("dopri5_join", [xk, ca.vertcat(depth, error)],
-                                [ca.vertcat(xk, ca.fmin(relaxed, DOPRI5_MEMORY))],
-                                ["xk", "last"], ["xks"])
+        relaxed = ca.fmin(ca.if_else(error < DOPRI5_RELAX, ca.fmax(depth - 1, 0), depth),
+                          DOPRI5_MEMORY)
+        self.join = ca.Function("dopri5_join", [xk, ca.vertcat(depth, error), start],
+                                [ca.vertcat(xk, ca.if_else(start < 0, start, relaxed))],
+                                ["xk", "last", "start"], ["xks"])
         self.forced = [ca.Function(f"dopri5_forced{d}", [start], [start > d], ["start"],
                                    ["forced"]) for d in range(DOPRI5_DEPTH)]
         self.kept = [ca.Function(f"dopri5_kept{d}", [xk, error], [xk, ca.vertcat(d, error)],
@@ -294,7 +297,7 @@ class _Dopri5:
         xks = ca.MX.sym("xks", self._sizes["xk"] + 1)
         xk, start = self.split(xks)
         substep = ca.Function("dopri5_substep", [xks, u, p, w],
-                              [self.join(*self.level()(xk, u, p, w, start))],
+                              [self.join(*self.level()(xk, u, p, w, start), start)],
                               ["xks", "u", "p", "w"], ["xks_next"])
         advance = substep if n_substeps == 1 else substep.fold(n_substeps)
         constants = self.constants(p)
@@ -343,8 +346,8 @@ def plant_period(model_or_rhs, scheme: str, dt: float, n_substeps: int) -> ca.Fu
     ca.Function
         ``period(x, u, p) -> x_next`` (code-generable). ``x`` is the model's state followed
         by the scheme's own (:func:`integrator_states`): for DOPRI5 the depth its first step
-        starts at; there the derivative at the end of a step also starts the next
-        (:func:`fixed_step` carries neither).
+        starts at (negative: each step at the top level); there the derivative at the end
+        of a step also starts the next (:func:`fixed_step` carries neither).
     """
     n = _substeps(n_substeps)
     if scheme == "dopri5":
@@ -352,13 +355,30 @@ def plant_period(model_or_rhs, scheme: str, dt: float, n_substeps: int) -> ca.Fu
     return period_function(fixed_step(model_or_rhs, scheme, dt), n)
 
 
+class IntegratorState(NamedTuple):
+    """A state :func:`plant_period` carries after the model's."""
+
+    name: str
+    unit: str
+    description: str
+    start: float
+    """Its value at the start of a run."""
+    lane_start: float
+    """Its value at the start of a run in SIMD lanes (:class:`~itsense_cosim.cosim.lanes.
+    Lanes`)."""
+
+
 def integrator_states(scheme: str) -> tuple:
-    """The states :func:`plant_period` of ``scheme`` carries after the model's, as
-    ``(name, unit, description)``; they start at 0."""
+    """The states :func:`plant_period` of ``scheme`` carries after the model's."""
     _checked(scheme, 1.0)
     if scheme == "dopri5":
-        return (("dopri5_depth", "1", "depth the next DOPRI5 step starts at: the integrator's "
-                 "memory, not physics"),)
+        # In lanes every branch some lane takes runs for all of them, so a step one lane
+        # starts deeper costs every lane: with the memory, 8 lanes of cylinder_38mm took
+        # 51 ms per copy against 21 without (make bench), while one run took 46 against 53.
+        return (IntegratorState(
+            "dopri5_depth", "1", "depth the next DOPRI5 step starts at, the integrator's "
+            "memory (not physics); negative: no memory, every step starts at the top",
+            0.0, -1.0),)
     return ()
 
 

@@ -49,7 +49,7 @@ from .runner import (
     sensor_noise,
 )
 
-__all__ = ["run_cosim", "plant_fmu_path", "exported_plant_fmu"]
+__all__ = ["run_cosim", "plant_fmu_path", "plant_start_values", "exported_plant_fmu"]
 
 
 def exported_plant_fmu(loop: Loop, fmi_version: int = 2) -> Path:
@@ -89,6 +89,13 @@ def exported_plant_fmu(loop: Loop, fmi_version: int = 2) -> Path:
         # an archive, and the last one to finish wins with identical content.
         export_fmu(model, path, fmi_version=fmi_version)
     return path
+
+
+def plant_start_values(loop: Loop, p_plant, x_plant) -> dict:
+    """The plant FMU's start values, by variable name, for the loop's plant block with
+    parameters ``p_plant`` and state ``x_plant`` (its integrator's states included)."""
+    return {**dict(zip(loop.model.parameter_names, p_plant, strict=True)),
+            **dict(zip(loop.blocks[0].state_names(), x_plant, strict=True))}
 
 
 def plant_fmu_path(loop: Loop) -> Path:
@@ -208,8 +215,7 @@ def run_cosim(loop: Loop, progress: bool | None = None) -> SimulationResult:
     p_parts, x_parts = np.split(loop.p, split_p), np.split(loop.x0, split_x)
     natives = [BlockUnit(b, loop.period, p=p, x0=x)
                for b, p, x in zip(others, p_parts[1:], x_parts[1:], strict=True)]
-    start = dict(zip(loop.model.parameter_names, p_parts[0], strict=True))
-    start |= dict(zip(plant_block.state_names(), x_parts[0], strict=True))
+    start = plant_start_values(loop, p_parts[0], x_parts[0])
     noise = sensor_noise(loop, n_periods)
     guard = _Guard(loop.period)
     with FMUUnit(path, name=plant_block.name, start_values=start) as plant:

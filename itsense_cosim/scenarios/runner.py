@@ -32,6 +32,7 @@ from ..errors import ParameterError, ScenarioError, SimulationError
 from ..plant.block import plant_block
 from ..plant.chain import CHAINS
 from ..plant.finger import build_finger
+from ..plant.integrators import integrator_states
 from ..sensing.sensor_block import sensor_block, sensor_parameters
 from ..sensing.sensor_model import ForceTorqueSensor
 from .exploration import check_motion, exploration_strategy
@@ -83,6 +84,10 @@ class Loop:
         Its parameter vector (plant, sensor, then controller).
     x0 : numpy.ndarray
         The initial state.
+    lane_x0 : numpy.ndarray
+        The initial state in SIMD lanes (:func:`run_lanes`): ``x0`` with the plant
+        integrator's states at their ``lane_start``
+        (:func:`~itsense_cosim.plant.integrators.integrator_states`).
     period : float
         Control period (s).
     columns : list of (str, int, int, str)
@@ -105,15 +110,16 @@ class Loop:
         built = _structure(self.model, self.period, v["simulation"]["plant_step"],
                            v["simulation"]["scheme"], v["sensor"]["max_latency"])
         self.blocks, self.block, self.controller = built.blocks, built.block, built.controller
-        plant, sensor, ctrl = self.blocks
+        _, sensor, ctrl = self.blocks
         p_sensor = sensor_parameters(sensor, sensor_from(scenario), v["sensor"]["latency"])
         p_ctrl = controller_vector(scenario, ctrl, self.model, self.p_plant)
         self.p = np.concatenate([self.p_plant, p_sensor, p_ctrl])
         theta0 = x0_plant[2 * self.model.n_joints:3 * self.model.n_joints]
         hold = self.model.holding_torque(q0, self.p_plant)
-        # The plant block's states beyond the model's are its integrator's, which start at 0.
-        self.x0 = np.concatenate([x0_plant, np.zeros(plant.nx - x0_plant.size + sensor.nx),
-                                  self.controller.x0(theta0, hold, p_ctrl)])
+        memory = integrator_states(v["simulation"]["scheme"])
+        rest = [np.zeros(sensor.nx), self.controller.x0(theta0, hold, p_ctrl)]
+        self.x0 = np.concatenate([x0_plant, [s.start for s in memory], *rest])
+        self.lane_x0 = np.concatenate([x0_plant, [s.lane_start for s in memory], *rest])
         self.columns = columns_for(self.block.outputs)
         self.noise_std = 1.0 if v["sensor"]["noise"] else 0.0
         self._lanes = built.lanes
@@ -326,7 +332,7 @@ def simulate(scenario, progress: bool | None = None, **overrides) -> SimulationR
 
 def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:
     """Step a built loop through its scenario's duration."""
-    run = _Run(loop, progress)
+    run = _Run(loop, progress, loop.x0)
     while run.running:
         xs, ys = loop.advance(run.x, run.next_noise().T, run.p)
         # The transposes are the lane's (periods, n) arrays, not copies.
@@ -338,10 +344,13 @@ def run_lanes(loops, progress: bool | None = None) -> list:
     """Step built loops of one structure together, :data:`~itsense_cosim.cosim.lanes.LANES`
     at a time in the lanes of one compiled call (:class:`~itsense_cosim.cosim.lanes.Lanes`).
 
-    Each loop is recorded, estimated and summarised as :func:`run_loop` does; the lanes
-    compute the same operations except the transcendental functions (see
-    :mod:`~itsense_cosim.cosim.lanes`), so a result equals its :func:`run_loop` to
-    round-off on an ideal sensor and statistically on a quantising one.
+    Each loop is recorded, estimated and summarised as :func:`run_loop` does, from its
+    ``lane_x0``; the lanes compute the same operations except the transcendental functions
+    (see :mod:`~itsense_cosim.cosim.lanes`), so a result equals :func:`run_loop` from that
+    state to round-off on an ideal sensor and statistically on a quantising one. With DOPRI5
+    ``lane_x0`` turns the integrator's memory off (see
+    :func:`~itsense_cosim.plant.integrators.integrator_states`): the two differ by the
+    integration error, 1e-5 of the normal force on ``cylinder_38mm``.
 
     Returns
     -------
@@ -367,7 +376,8 @@ def run_lanes(loops, progress: bool | None = None) -> list:
     lanes = first.lanes()
     outcomes = []
     for start in range(0, len(loops), lanes.lanes):
-        runs = [_Run(loop, progress) for loop in loops[start:start + lanes.lanes]]
+        runs = [_Run(loop, progress, loop.lane_x0)
+                for loop in loops[start:start + lanes.lanes]]
         if len({run.periods for run in runs}) > 1:
             raise ParameterError("loops: their exploration strategies advance chunks of "
                                  "different lengths; run_lanes needs one")
@@ -400,14 +410,15 @@ def run_lanes(loops, progress: bool | None = None) -> list:
 
 
 class _Run:
-    """One loop's run in progress: what :func:`run_loop` and :func:`run_lanes` share.
+    """One loop's run in progress from state ``x0``: what :func:`run_loop` and
+    :func:`run_lanes` share.
 
     ``take(ys, xs, finite)`` consumes a chunk: outputs at the start of each period and states
     after it, ``(periods, ny)`` and ``(periods, nx)``, and whether each state is finite;
     ``finish()`` returns the SimulationResult or raises the SimulationError of a failed run.
     """
 
-    def __init__(self, loop: Loop, progress):
+    def __init__(self, loop: Loop, progress, x0: np.ndarray):
         self.loop = loop
         self.n_periods = int(round(loop.scenario.values["duration"] / loop.period))
         self.tracker = Reconstruction.for_loop(loop)
@@ -419,7 +430,7 @@ class _Run:
         self.rows = np.array([c[1] for c in loop.columns])
         self.penetration = next(i for i, c in enumerate(loop.columns) if c[0] == "penetration")
         self.bar = progress_bar(loop, self.n_periods, progress)
-        self.x, self.p = loop.x0, loop.p
+        self.x, self.p = x0, loop.p
         self.failure = ""
         self.done = 0
         self.started = time.perf_counter()
