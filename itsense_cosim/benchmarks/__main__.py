@@ -195,7 +195,7 @@ def _lanes(loop, duration, fused):
     :func:`~itsense_cosim.scenarios.runner.run_lanes` does (no estimator): wall time per
     copy, and the fused scalar loop's time over it. Each copy has its own sensor noise, so
     the copies part as a sweep's points do, and DOPRI5 bisects in some lanes and not in
-    others."""
+    others. They start from ``lane_x0``, as run_lanes does."""
     lanes = loop.lanes()
     n = int(round(duration / loop.period))
     noise = np.stack([np.random.default_rng(k).standard_normal((n, 6)) for k in range(LANES)],
@@ -203,7 +203,7 @@ def _lanes(loop, duration, fused):
     p = np.repeat(loop.p[:, None], LANES, axis=1)
 
     def go():
-        x = np.repeat(loop.x0[:, None], LANES, axis=1)
+        x = np.repeat(loop.lane_x0[:, None], LANES, axis=1)
         for start in range(0, n, CHUNK_PERIODS):
             xs, _ = lanes(x, noise[start:start + CHUNK_PERIODS], p)
             x = xs[-1]
