@@ -479,8 +479,11 @@ def sensor_noise(loop: Loop, n_periods: int) -> np.ndarray:
     """The sensor's standardised noise, one row of 6 per control period from the scenario's
     seed (zeros for an ideal sensor), padded to whole chunks: every run of a scenario, native
     or co-simulated, draws the same sequence."""
+    shape = (n_periods + CHUNK_PERIODS, 6)
+    if not loop.noise_std:
+        return np.zeros(shape)  # drawn and scaled by 0, 2 % of a 10 s run's loop
     rng = np.random.default_rng(loop.scenario.values["sensor"]["seed"])
-    return loop.noise_std * rng.standard_normal((n_periods + CHUNK_PERIODS, 6))
+    return loop.noise_std * rng.standard_normal(shape)
 
 
 def progress_bar(loop: Loop, n_periods: int, progress: bool | None):
