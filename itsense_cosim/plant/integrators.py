@@ -49,9 +49,10 @@ contact and presliding springs are much stiffer than the joint dynamics. Four sc
     without trying the longer step that would fail; across control periods that depth is
     a state of the plant (:func:`integrator_states`).
     ``cylinder_38mm``'s scheme: at 5e-4 s, without sensor noise, it takes half RK4's time
-    at 1e-4 s for a quarter of its error (``make bench``). Its cost follows the motion: the
-    Nano17 noise on a fast slide (1 cm/s) reverses the slip so often that it takes three
-    times RK4's, which stays the scenarios' default. Its error estimate misses a kink of the
+    at 1e-4 s for an eighth of its error (``make bench``). Its cost follows the motion: the
+    Nano17 noise on a fast slide (1 cm/s) reverses the slip so often that it takes 2.2
+    times RK4's (``stick_slip_uncompensated``: 141 ms against 64; at 2 mm/s 40 against 50),
+    so RK4 stays the scenarios' default. Its error estimate misses a kink of the
     right-hand side's first derivative (the two orders err alike there); bends like the
     contact onset's are caught.
 
@@ -101,9 +102,10 @@ an error of the link angles about 5000-fold at breakaways (``make bench``), so 1
 leaves the normal force within about 1e-5 of its peak; 1e-6 rad/s is as tight on the rates.
 The bristle deflection (0.1 mm) sets most bisections. On the 10 s ``cylinder_38mm`` run the
 normal force's error against the CVODES reference loop does not follow its tolerance
-smoothly, a breakaway resolved one way or the other: 2.2e-5 at 1e-12 m, 5e-5 to 6e-5 from
-1.5e-12 to 3e-12 m, then 1.7e-4 at 4e-12 m. 1e-12 m keeps a margin of four on both sides,
-for 8 % more time than 3e-12 m. A Function without state units gets 1e-9 on every state."""
+smoothly, a breakaway resolved one way or the other: 1.2e-5 at 1e-12 m, 3.5e-5 at 2e-12 m,
+then 2.1e-4 at 3e-12 m and 2.5e-4 to 2.7e-4 up to 6e-12 m (with :data:`DOPRI5_MEMORY`).
+1e-12 m keeps a margin of eight on the error and two on the tolerance. A Function without
+state units gets 1e-9 on every state."""
 
 # Dormand & Prince 1980, Table 2: nodes, stages, fifth-order weights and the difference of
 # the fifth- and fourth-order weights (the last weight belongs to f(x_next)).
