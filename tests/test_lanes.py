@@ -230,6 +230,32 @@ def test_without_a_compiler_lanes_warn_and_run_on_casadis_virtual_machine(monkey
         lanes = Lanes(fn)
     inputs = _inputs(2, periods=3)
     _assert_as_casadi(fn, lanes(*inputs), *inputs, rtol=0)
+    _assert_final_is_the_last_state(lanes, *inputs)
+
+
+def _assert_final_is_the_last_state(lanes, x0, u, p):
+    """``Lanes.final`` against the states of every period (calling the lanes) and numpy's
+    isfinite on them, bit for bit."""
+    xs, ys = lanes(x0, u, p)
+    x_end, ys_final, finite = lanes.final(x0, u, p)
+    np.testing.assert_array_equal(x_end, xs[-1])
+    np.testing.assert_array_equal(ys_final, ys)
+    np.testing.assert_array_equal(finite, np.isfinite(xs).all(axis=1))
+
+
+@pytest.mark.parametrize("periods", [1, 2, 5])
+def test_final_keeps_the_last_state_and_which_were_finite(periods):
+    """Over one, two and five periods (the rolling slots both ways), compiled, with lanes
+    whose state turns NaN (the log of a negative state) beside finite ones."""
+    x, u, p = ca.SX.sym("x", 3), ca.SX.sym("u", 2), ca.SX.sym("p", 2)
+    step = ca.Function("logs", [x, u, p], [ca.vertcat(ca.log(x[0]) + 1.0, x[1:] + u[0] * p),
+                                           x[0:2]], ["x", "u", "p"], ["x_next", "y"])
+    x0, u0, p0 = _inputs(3, periods)
+    x0[0] = np.abs(x0[0]) + 3.0
+    x0[0, ::3] = -1.0  # NaN from the first period on
+    lanes = Lanes(step)
+    _assert_final_is_the_last_state(lanes, x0, u0, p0)
+    assert not lanes.final(x0, u0, p0)[2][:, 0].any() and lanes.final(x0, u0, p0)[2][:, 1].all()
 
 
 def test_without_a_vector_math_library_lanes_compile_scalar(monkeypatch):

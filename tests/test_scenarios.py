@@ -230,19 +230,3 @@ def test_estimates_history_equals_the_frame_built_row_by_row():
     assert len(got) == 5 * len(tracker._records) > 0
     pd.testing.assert_frame_equal(got, want, check_exact=True)
     assert list(got.dtypes) == list(want.dtypes)
-
-
-@pytest.mark.parametrize("bad", [None, np.nan, np.inf, -np.inf])
-def test_finiteness_per_period_equals_the_elementwise_test(bad):
-    """Compared with numpy.isfinite(values).all(axis) along every axis: finite values, and a
-    NaN or an infinity at the first, a middle and the last element."""
-    from itsense_cosim.scenarios.runner import _all_finite
-
-    for where in [(0, 0, 0), (2, 1, 0), (4, 2, 1)]:
-        values = np.random.default_rng(0).normal(size=(5, 3, 2))
-        if bad is not None:
-            values[where] = bad
-        for axis in range(3):
-            got = _all_finite(values, axis)
-            np.testing.assert_array_equal(got, np.isfinite(values).all(axis=axis))
-            assert got.dtype == bool

@@ -89,13 +89,20 @@ static inline double IF_ELSE_ZERO(double c, double x) {{
 """
 
 _DRIVER = """\
-/* The states after each of `periods` periods and the outputs at its start, from x0. */
+/* The outputs at the start of each of `periods` periods from x0 and the states after them,
+   period t's in slot t % slots of xs (slots: periods, or 2 to keep the last only, 2 so
+   that no period writes the state it reads), and whether each state is finite. */
 int {name}(const double* x0, const double* u, const double* p, double* xs, double* ys,
-           int periods) {{
+           double* finite, int periods, int slots) {{
   for (int t = 0; t < periods; ++t) {{
-    const double* arg[] = {{t ? xs + (t - 1) * {nx} * W : x0, u + t * {nu} * W, p}};
-    double* res[] = {{xs + t * {nx} * W, ys + t * {ny} * W}};
+    const double* arg[] = {{t ? xs + ((t - 1) % slots) * {nx} * W : x0, u + t * {nu} * W, p}};
+    double* res[] = {{xs + (t % slots) * {nx} * W, ys + t * {ny} * W}};
     {top}(arg, res);
+    for (int k = 0; k < W; ++k) {{
+      int ok = 1;
+      for (int j = 0; j < {nx}; ++j) ok &= isfinite(res[0][j * W + k]) != 0;
+      finite[t * W + k] = ok;
+    }}
   }}
   return 0;
 }}
@@ -418,11 +425,37 @@ class Lanes:
                                  "-shared"))
         self._run = ctypes.CDLL(str(lib)).lanes_run
         pointer = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
-        self._run.argtypes = [pointer] * 5 + [ctypes.c_int]
+        self._run.argtypes = [pointer] * 6 + [ctypes.c_int, ctypes.c_int]
         self._run.restype = ctypes.c_int
 
     def __call__(self, x0, u, p):
         """Advance ``u.shape[0]`` periods from ``x0``; see the class notes for the shapes."""
+        x0, u, p = self._checked(x0, u, p)
+        periods = u.shape[0]
+        xs = np.empty((periods, self.nx, self.lanes))
+        ys = np.empty((periods, self.ny, self.lanes))
+        self._run(x0, u, p, xs, ys, np.empty((periods, self.lanes)), periods, periods)
+        return xs, ys
+
+    def final(self, x0, u, p):
+        """As calling it, keeping of the states only the last and whether each was finite
+        (what a run needs of them), so that the states are not written out period by period.
+
+        Returns
+        -------
+        x_end : numpy.ndarray, shape (nx, lanes)
+        ys : numpy.ndarray, shape (periods, ny, lanes)
+        finite : numpy.ndarray of bool, shape (periods, lanes)
+        """
+        x0, u, p = self._checked(x0, u, p)
+        periods = u.shape[0]
+        xs = np.empty((2, self.nx, self.lanes))
+        ys = np.empty((periods, self.ny, self.lanes))
+        finite = np.empty((periods, self.lanes))
+        self._run(x0, u, p, xs, ys, finite, periods, 2)
+        return xs[(periods - 1) % 2], ys, finite > 0.5
+
+    def _checked(self, x0, u, p):
         lanes = self.lanes
         u = np.ascontiguousarray(u, dtype=float)
         x0 = np.ascontiguousarray(x0, dtype=float)
@@ -434,10 +467,7 @@ class Lanes:
         for label, arr, shape in (("x0", x0, (self.nx, lanes)), ("p", p, (self.np, lanes))):
             if arr.shape != shape:
                 raise ParameterError(f"lanes: {label} has shape {arr.shape}, expected {shape}")
-        xs = np.empty((periods, self.nx, lanes))
-        ys = np.empty((periods, self.ny, lanes))
-        self._run(x0, u, p, xs, ys, periods)
-        return xs, ys
+        return x0, u, p
 
 
 class _VirtualMachine:
@@ -446,11 +476,15 @@ class _VirtualMachine:
     def __init__(self, step, lanes):
         self.step, self.lanes, self._chunks = step, lanes, {}
 
-    def __call__(self, x0, u, p, xs, ys, periods):
+    def __call__(self, x0, u, p, xs, ys, finite, periods, slots):
         if periods not in self._chunks:
             self._chunks[periods] = self.step.mapaccum("lanes_vm", periods, ["x"], ["x_next"])
         chunk = self._chunks[periods]
         for k in range(self.lanes):
-            x_k, y_k = chunk(x0[:, k], u[:, :, k].T, p[:, k])
-            xs[:, :, k], ys[:, :, k] = np.asarray(x_k).T, np.asarray(y_k).T
+            x_k, y_k = (np.asarray(v).T for v in chunk(x0[:, k], u[:, :, k].T, p[:, k]))
+            ys[:, :, k] = y_k
+            finite[:, k] = np.isfinite(x_k).all(axis=1)
+            kept = range(periods) if slots == periods else range(max(periods - 2, 0), periods)
+            for t in kept:
+                xs[t % slots, :, k] = x_k[t]
         return 0

@@ -146,6 +146,22 @@ class Loop:
                                np.asarray(p, dtype=float)[:, None])
         return xs[:, :, 0].T, ys[:, :, 0].T
 
+    def advance_to_end(self, x0, noise, p):
+        """As :meth:`advance`, keeping of the states the last only and whether each period's
+        was finite (:meth:`Lanes.final <itsense_cosim.cosim.lanes.Lanes.final>`): what a run
+        needs of them.
+
+        Returns
+        -------
+        x_end : numpy.ndarray, shape (nx,)
+        ys : numpy.ndarray, shape (ny, periods)
+        finite : numpy.ndarray of bool, shape (periods,)
+        """
+        x_end, ys, finite = self.lanes(1).final(np.asarray(x0, dtype=float)[:, None],
+                                                np.asarray(noise, dtype=float).T[:, :, None],
+                                                np.asarray(p, dtype=float)[:, None])
+        return x_end[:, 0], ys[:, :, 0].T, finite[:, 0]
+
     def lanes(self, count: int = LANES) -> Lanes:
         """The loop's control period for ``count`` loops of its structure at once
         (compiled on first use and shared by every loop of the structure)."""
@@ -334,9 +350,8 @@ def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:
     """Step a built loop through its scenario's duration."""
     run = _Run(loop, progress, loop.x0)
     while run.running:
-        xs, ys = loop.advance(run.x, run.next_noise().T, run.p)
-        # The transposes are the lane's (periods, n) arrays, not copies.
-        run.take(ys.T, xs.T, _all_finite(xs, 0))
+        x_end, ys, finite = loop.advance_to_end(run.x, run.next_noise().T, run.p)
+        run.take(ys.T, x_end, finite)  # ys.T: the lane's (periods, ny) array, not a copy
     return run.finish()
 
 
@@ -388,17 +403,16 @@ def run_lanes(loops, progress: bool | None = None) -> list:
             live = next(run for run in runs if run.running)
             use = [run if run.running else live for run in runs]
             use += [live] * (lanes.lanes - len(use))
-            xs, ys = lanes(np.column_stack([run.x for run in use]),
-                           np.stack([run.next_noise() for run in use], axis=-1),
-                           np.column_stack([run.p for run in use]))
-            # Every lane's finiteness in one pass, and each lane's outputs made contiguous
-            # once: checked and picked lane by lane, the strided views cost more than the
-            # lanes' arithmetic.
-            finite = _all_finite(xs, 1)
+            x_end, ys, finite = lanes.final(np.column_stack([run.x for run in use]),
+                                            np.stack([run.next_noise() for run in use],
+                                                     axis=-1),
+                                            np.column_stack([run.p for run in use]))
+            # Each lane's outputs made contiguous once: picked lane by lane, the strided
+            # views cost more than the lanes' arithmetic.
             ys = ys.transpose(2, 0, 1).copy()
             for k, run in enumerate(runs):
                 if run.running:
-                    run.take(ys[k], xs[:, :, k], finite[:, k])
+                    run.take(ys[k], x_end[:, k], finite[:, k])
         # Each run's share of the batch's time: what one run costs on lanes.
         share = (time.perf_counter() - started) / len(runs)
         for run in runs:
@@ -413,8 +427,8 @@ class _Run:
     """One loop's run in progress from state ``x0``: what :func:`run_loop` and
     :func:`run_lanes` share.
 
-    ``take(ys, xs, finite)`` consumes a chunk: outputs at the start of each period and states
-    after it, ``(periods, ny)`` and ``(periods, nx)``, and whether each state is finite;
+    ``take(ys, x_end, finite)`` consumes a chunk: outputs at the start of each period
+    ``(periods, ny)``, the state after the chunk and whether each period's was finite;
     ``finish()`` returns the SimulationResult or raises the SimulationError of a failed run.
     """
 
@@ -443,7 +457,7 @@ class _Run:
         """The sensor noise of the next chunk, ``(periods, 6)``."""
         return self.noise[self.done:self.done + self.periods]
 
-    def take(self, ys: np.ndarray, xs: np.ndarray, finite: np.ndarray) -> None:
+    def take(self, ys: np.ndarray, x_end: np.ndarray, finite: np.ndarray) -> None:
         loop, done = self.loop, self.done
         take = min(self.periods, self.n_periods - done)
         block = ys[:take, self.rows]
@@ -457,7 +471,9 @@ class _Run:
         self.frame[1:-1, done:done + take] = block.T
         self.tracker.update(block, loop.columns, (done + np.arange(take)) * loop.period)
         self.p = self.strategy.steer(self.p, block)
-        self.x = xs[take - 1].copy()
+        # After the run's last period the chunk may go on (a chunk is whole): the state
+        # after it is then not used.
+        self.x = x_end.copy()
         self.done += take
         if self.bar is not None:
             self.bar.update(take)
@@ -502,15 +518,6 @@ def penetration_failure(depth: float) -> str:
     """Why a run stops at a penetration of ``depth`` (m) beyond :data:`MAX_PENETRATION`."""
     return (f"the fingertip penetrated the object by {depth * 1e3:.3g} mm "
             f"(limit {MAX_PENETRATION * 1e3:g} mm): the contact model is no longer valid")
-
-
-def _all_finite(values: np.ndarray, axis: int) -> np.ndarray:
-    """``numpy.isfinite(values).all(axis)``: every state of a healthy run is finite, which
-    one test over the whole array tells in half the time of the test along ``axis``."""
-    finite = np.isfinite(values)
-    if finite.all():
-        return np.ones(values.shape[:axis] + values.shape[axis + 1:], dtype=bool)
-    return finite.all(axis=axis)
 
 
 def _first_bad(block, finite_states, penetration: int):
