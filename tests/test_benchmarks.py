@@ -27,6 +27,9 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
     assert solve_ivp_seconds(loop, 0.005) > 0
     xs, ys = fused_run(loop, 0.005)
     assert xs.shape == (5, loop.x0.size) and np.all(np.isfinite(ys))
+    x_end, ys_run = fused_run(loop, 0.005, chunk=2, states=False)
+    np.testing.assert_array_equal(x_end, xs[-1])
+    np.testing.assert_array_equal(ys_run, ys)
     lanes = _lanes(loop, 0.005, fused=1e-3)
     assert lanes["wall_s_per_copy"] > 0 and lanes["speedup_over_fused"] > 0
     whole = _whole_runs("rk4", 1e-3, 0.005)

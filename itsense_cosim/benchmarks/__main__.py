@@ -77,8 +77,8 @@ def scheme_study(duration: float, candidates=CANDIDATES, noise: bool = False,
         started = time.perf_counter()
         loop.lanes(1)
         compile_s = time.perf_counter() - started
-        wall = _best(lambda loop=loop: fused_run(loop, duration), repeats)
-        ys = fused_run(loop, duration)[1]
+        wall = _best(lambda loop=loop: fused_run(loop, duration, states=False), repeats)
+        ys = fused_run(loop, duration, states=False)[1]
         rows.append({"scheme": scheme, "plant_step": step, "compile_s": compile_s,
                      "wall_s": wall, "errors": trajectory_errors(loop.block, ys, reference)})
     return rows
@@ -130,7 +130,7 @@ def _peak_memory_mb(scheme, step, duration):
     code = ("from itsense_cosim.scenarios.runner import Loop;"
             "from itsense_cosim.scenarios.scenario import load_scenario;"
             "from itsense_cosim.benchmarks.loop import fused_run;"
-            f"fused_run(Loop(load_scenario({SCENARIO!r}, {keys!r})), {duration!r});"
+            f"fused_run(Loop(load_scenario({SCENARIO!r}, {keys!r})), {duration!r}, states=False);"
             "print(next(line.split()[1] for line in open('/proc/self/status')"
             " if line.startswith('VmHWM')))")
     proc = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
@@ -154,7 +154,7 @@ def run(quick: bool = False) -> dict:
     scheme, step = chosen["scheme"], chosen["plant_step"]
     out["chosen"] = {"scheme": scheme, "plant_step": step, "meets_1e-4": bool(meeting)}
     loop = _loop(scheme, step)
-    fused = _best(lambda: fused_run(loop, duration), 5)
+    fused = _best(lambda: fused_run(loop, duration, states=False), 5)
     first, hit = _compile_and_cache_hit(scheme, step,
                                         lambda lp: lp.lanes(1))
     short = 0.2 if quick else 1.0
@@ -237,7 +237,8 @@ def _scaling_rate(scheme, step, duration):
         substeps = math.ceil(1.0 / rate / step - 1e-9)
         loop = _loop(scheme, 1.0 / rate / substeps, **{"control.rate": rate})
         rows.append({"rate_hz": rate, "duration_s": duration,
-                     "wall_s": _best(lambda lp=loop: fused_run(lp, duration), 3)})
+                     "wall_s": _best(lambda lp=loop: fused_run(lp, duration, states=False),
+                                     3)})
     return rows
 
 

@@ -42,32 +42,38 @@ def noise_samples(loop: Loop, n_periods: int) -> np.ndarray:
 
 
 def fused_run(loop: Loop, duration: float, chunk: int = CHUNK_PERIODS, x0=None,
-              first: int = 0):
+              first: int = 0, states: bool = True):
     """States and outputs of the fused loop over ``duration`` (s), advanced as the runner
     does: ``chunk`` periods per compiled call (no estimator).
 
     ``x0`` and ``first`` start it at period ``first`` from state ``x0`` instead of at 0 from
-    the loop's initial state (the sensor noise stays that of those periods).
+    the loop's initial state (the sensor noise stays that of those periods). With
+    ``states=False`` only the last state is kept, as a run keeps it
+    (:meth:`~itsense_cosim.scenarios.runner.Loop.advance_to_end`).
 
     Returns
     -------
     xs, ys : numpy.ndarray
-        Shapes ``(n - first, nx)`` (state after each period) and ``(n - first, ny)``
-        (outputs at the start of each period), ``n = duration / period``.
+        Shapes ``(n - first, nx)`` (state after each period; with ``states=False`` the last
+        only, ``(nx,)``) and ``(n - first, ny)`` (outputs at the start of each period),
+        ``n = duration / period``.
     """
     n = _periods(loop, duration)
     noise = sensor_noise(loop, n)
-    xs = np.empty((n - first, loop.x0.size))
+    xs = np.empty((n - first, loop.x0.size)) if states else None
     ys = np.empty((n - first, loop.block.output.nnz_out()))
     x = loop.x0 if x0 is None else np.asarray(x0, dtype=float)
     for start in range(first, n, chunk):
-        xc, yc = loop.advance(x, noise[start:start + chunk].T, loop.p)
         take = min(chunk, n - start)
         row = start - first
-        xs[row:row + take] = xc[:, :take].T
+        if states:
+            xc, yc = loop.advance(x, noise[start:start + chunk].T, loop.p)
+            xs[row:row + take] = xc[:, :take].T
+            x = xs[row + take - 1]
+        else:
+            x, yc, _ = loop.advance_to_end(x, noise[start:start + take].T, loop.p)
         ys[row:row + take] = yc[:, :take].T
-        x = xs[row + take - 1]
-    return xs, ys
+    return (xs if states else x), ys
 
 
 def sensitivity(loop: Loop, duration: float, at: float, delta: float = 1e-10) -> dict:
