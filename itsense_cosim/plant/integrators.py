@@ -274,12 +274,13 @@ class _Dopri5:
         middle, _ = half(*args)
         bisect = ca.Function(f"dopri5_bisect{depth}", args, half(middle, u, p, w, start),
                              names, outs)
-        kept = ca.MX.sym("xk_tried", tried.sparsity())
-        tried_ratio = ca.MX.sym("ratio")
-        keep = ca.Function(f"dopri5_keep{depth}", [*args, kept, tried_ratio],
-                           self.kept[depth](kept, tried_ratio))
+        # The judged step's result and error, given to both branches (a Switch's branches
+        # share one signature).
+        step_xk, step_ratio = ca.MX.sym("xk_tried", tried.sparsity()), ca.MX.sym("ratio")
+        keep = ca.Function(f"dopri5_keep{depth}", [*args, step_xk, step_ratio],
+                           self.kept[depth](step_xk, step_ratio))
         judged = ca.Function.if_else(f"dopri5_judge{depth}", ca.Function(
-            f"dopri5_rebisect{depth}", [*args, kept, tried_ratio], bisect(*args)), keep)
+            f"dopri5_rebisect{depth}", [*args, step_xk, step_ratio], bisect(*args)), keep)
         attempt = ca.Function(f"dopri5_attempt{depth}", args,
                               judged(reject, *args, tried, ratio), names, outs)
         choose = ca.Function.if_else(f"dopri5_choose{depth}", bisect, attempt)
