@@ -249,7 +249,7 @@ class _Dopri5:
                                 [ca.vertcat(xk, ca.if_else(start < 0, start, relaxed))],
                                 ["xk", "last", "start"], ["xks"])
         self.forced = [ca.Function(f"dopri5_forced{d}", [start], [start > d], ["start"],
-                                   ["forced"]) for d in range(DOPRI5_DEPTH)]
+                                   ["forced"]) for d in range(DOPRI5_MEMORY)]
         self.kept = [ca.Function(f"dopri5_kept{d}", [xk, error], [xk, ca.vertcat(d, error)],
                                  ["xk", "ratio"], ["xk_next", "last"])
                      for d in range(DOPRI5_DEPTH + 1)]
@@ -283,6 +283,8 @@ class _Dopri5:
             f"dopri5_rebisect{depth}", [*args, step_xk, step_ratio], bisect(*args)), keep)
         attempt = ca.Function(f"dopri5_attempt{depth}", args,
                               judged(reject, *args, tried, ratio), names, outs)
+        if depth >= DOPRI5_MEMORY:  # no step starts this deep
+            return ca.Function(f"dopri5_level{depth}", args, attempt(*args), names, outs)
         choose = ca.Function.if_else(f"dopri5_choose{depth}", bisect, attempt)
         return ca.Function(f"dopri5_level{depth}", args,
                            choose(self.forced[depth](start), *args), names, outs)
@@ -367,8 +369,8 @@ class IntegratorState(NamedTuple):
     start: float
     """Its value at the start of a run."""
     lane_start: float
-    """Its value at the start of a run in SIMD lanes (:class:`~itsense_cosim.cosim.lanes.
-    Lanes`)."""
+    """Its value at the start of a run in SIMD lanes
+    (:class:`~itsense_cosim.cosim.lanes.Lanes`)."""
 
 
 def integrator_states(scheme: str) -> tuple:
