@@ -7,7 +7,11 @@ import pytest
 
 from itsense_cosim.benchmarks.loop import (
     COMPARED,
+    PARTED,
     loop_blocks,
+    noise_samples,
+    output_rows,
+    parting_time,
     reference_run,
     trajectory_errors,
 )
@@ -67,6 +71,36 @@ def test_chosen_scheme_matches_the_cvodes_reference_loop():
     assert phases.max() == 2  # the exploration has started
     assert set(errors) >= {"plant_q_0", "plant_q_1", "plant_normal_force"}
     assert errors["max"] < 1e-4, errors
+
+
+def test_chosen_scheme_with_sensor_noise_matches_the_reference_before_the_breakaway():
+    """With the scenario's Nano17 noise (the same samples in both loops), the compiled loop
+    as a run advances it stays within 1e-4 of the CVODES reference loop over the first
+    1.2 s: contact, press and the first stick-slip cycles. Later the two part, as do two
+    CVODES references of different tolerances (at about 2 s, make bench): there the loop's
+    breakaways amplify any difference, a tolerance's included."""
+    loop = Loop(load_scenario("cylinder_38mm", CHOSEN))
+    n = 1200
+    _, ys = loop.advance(loop.x0, noise_samples(loop, n), loop.p)
+    _, ys_ref = reference_run(loop, n * loop.period)
+    errors = trajectory_errors(loop.block, ys.T, ys_ref)
+    assert errors["max"] < 1e-4, errors
+    assert parting_time(loop.block, ys.T, ys_ref, loop.period) == n * loop.period
+
+
+def test_parting_time_is_the_first_period_off_by_the_threshold():
+    """Against a copy changed by hand: the first period where any compared component moves
+    by more than PARTED of its largest reference value; the run's length when none does."""
+    loop = _loop()
+    ref = np.random.default_rng(3).uniform(-2.0, 2.0, (50, sum(p.size for p in
+                                                                loop.block.outputs)))
+    torque = output_rows(loop.block, "controller_tau").start + 1
+    scale = np.abs(ref[:, torque]).max()
+    moved = ref.copy()
+    moved[20:, torque] += 0.9 * PARTED * scale   # within the threshold
+    moved[31:, torque] += 0.2 * PARTED * scale   # beyond it from period 31
+    assert parting_time(loop.block, moved, ref, loop.period) == pytest.approx(31 * loop.period)
+    assert parting_time(loop.block, ref, ref, loop.period) == pytest.approx(50 * loop.period)
 
 
 @pytest.mark.parametrize("name", COMPARED)

@@ -19,6 +19,7 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
     rows = scheme_study(0.02, (("rk4", 1e-3), ("rk4", 5e-4)), repeats=1)
     json.dumps(rows)
     assert rows[0]["scheme"] == "cvodes_reference" and rows[0]["wall_s"] > 0
+    assert rows[0]["self_error"]["max"] < 1e-5 and rows[0]["defined_until_s"] == 0.02
     for row in rows[1:]:
         assert {"scheme", "plant_step", "compile_s", "wall_s", "errors"} <= set(row)
         assert np.isfinite(row["errors"]["max"]) and row["errors"]["max"] >= 0
@@ -38,7 +39,7 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
            "chosen": {"scheme": "rk4", "plant_step": 1e-3},
            "wall_s": {"fused": 1.0, "mujoco": None}, "ratio_to_fused": {"fused": 1.0},
            "compile_s": 1.0, "cache_hit_s": 0.1, "peak_memory_mb": 100.0,
-           "real_time_factor_fused": 1.0, "schemes": rows,
+           "real_time_factor_fused": 1.0, "schemes": rows, "schemes_noisy_sensor": rows,
            "whole_run_s": {"scenario": 2.5, "ideal_sensor": 2.0},
            "scaling_duration": [{"duration_s": 1.0, "wall_s": 0.01}],
            "sensitivity": {"delta_rad": 1e-10, "perturbed_at_s": 3.0,

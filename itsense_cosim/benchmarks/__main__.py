@@ -36,7 +36,16 @@ from ..scenarios.runner import (
 from ..scenarios.scenario import load_scenario
 from . import sensing, sweeps
 from .baselines import fmu_seconds, master_seconds, solve_ivp_seconds
-from .loop import fused_run, noise_samples, reference_run, sensitivity, trajectory_errors
+from .loop import (
+    REFERENCE_ATOL,
+    REFERENCE_RTOL,
+    fused_run,
+    noise_samples,
+    parting_time,
+    reference_run,
+    sensitivity,
+    trajectory_errors,
+)
 from .mujoco_finger import mujoco_seconds
 
 __all__ = ["main", "run", "scheme_study"]
@@ -65,7 +74,14 @@ def _loop(scheme, step, **changes):
 def scheme_study(duration: float, candidates=CANDIDATES, noise: bool = False,
                  repeats: int = 3) -> list:
     """Wall time of the pure fused loop and its error against the CVODES reference loop,
-    per (scheme, step): ``[{scheme, plant_step, compile_s, wall_s, errors}]``."""
+    per (scheme, step): ``[{scheme, plant_step, compile_s, wall_s, errors}]``.
+
+    The first row is the reference's: its wall time, its difference from a reference ten
+    times looser (``self_error``) and the time they part at (``defined_until_s``,
+    :func:`~itsense_cosim.benchmarks.loop.parting_time`). The schemes' errors are taken
+    over the periods before it: with sensor noise the loop's breakaways amplify any
+    difference, a tolerance's included, to a third of the normal force within seconds.
+    """
     reference = None
     rows = []
     for scheme, step in candidates:
@@ -73,14 +89,22 @@ def scheme_study(duration: float, candidates=CANDIDATES, noise: bool = False,
         if reference is None:
             started = time.perf_counter()
             reference = reference_run(loop, duration)[1]
-            rows.append({"scheme": "cvodes_reference", "wall_s": time.perf_counter() - started})
+            wall = time.perf_counter() - started
+            looser = reference_run(loop, duration, rtol=REFERENCE_RTOL * 10,
+                                   atol=REFERENCE_ATOL * 10)[1]
+            until = parting_time(loop.block, looser, reference, loop.period)
+            defined = max(1, round(until / loop.period))
+            rows.append({"scheme": "cvodes_reference", "wall_s": wall,
+                         "self_error": trajectory_errors(loop.block, looser, reference),
+                         "defined_until_s": until})
         started = time.perf_counter()
         loop.lanes(1)
         compile_s = time.perf_counter() - started
         wall = _best(lambda loop=loop: fused_run(loop, duration, states=False), repeats)
         ys = fused_run(loop, duration, states=False)[1]
         rows.append({"scheme": scheme, "plant_step": step, "compile_s": compile_s,
-                     "wall_s": wall, "errors": trajectory_errors(loop.block, ys, reference)})
+                     "wall_s": wall, "errors": trajectory_errors(loop.block, ys[:defined],
+                                                                 reference[:defined])})
     return rows
 
 
@@ -283,16 +307,18 @@ def _table(out):
                  f"{parallel['points_per_s']:.2f} on {sw['workers']}, "
                  f"parallel efficiency {sw['efficiency']:.2f}, 10,000 points in "
                  f"{sw['seconds_for_10000_points'] / 60:.1f} min")
-    lines.append(f"{'scheme':<26}{'step (s)':>10}{'wall (s)':>10}{'err q':>10}"
-                 f"{'err Fn':>10}{'err max':>10}")
-    for r in out["schemes"]:
-        if "errors" not in r:
-            lines.append(f"{r['scheme']:<26}{'':>10}{r['wall_s']:>10.3g}")
-            continue
-        e = r["errors"]
-        lines.append(f"{r['scheme']:<26}{r['plant_step']:>10.2g}{r['wall_s']:>10.3g}"
-                     f"{max(e['plant_q_0'], e['plant_q_1']):>10.2e}"
-                     f"{e['plant_normal_force']:>10.2e}{e['max']:>10.2e}")
+    for key, sensor in (("schemes", "ideal sensor"), ("schemes_noisy_sensor", "Nano17 noise")):
+        reference, *schemes = out[key]
+        lines.append(f"{sensor}: the CVODES reference loop ({reference['wall_s']:.3g} s) "
+                     f"within {reference['self_error']['max']:.2g} of one ten times looser "
+                     f"until {reference['defined_until_s']:g} s; the errors over that time")
+        lines.append(f"{'scheme':<26}{'step (s)':>10}{'wall (s)':>10}{'err q':>10}"
+                     f"{'err Fn':>10}{'err max':>10}")
+        for r in schemes:
+            e = r["errors"]
+            lines.append(f"{r['scheme']:<26}{r['plant_step']:>10.2g}{r['wall_s']:>10.3g}"
+                         f"{max(e['plant_q_0'], e['plant_q_1']):>10.2e}"
+                         f"{e['plant_normal_force']:>10.2e}{e['max']:>10.2e}")
     return "\n".join(lines)
 
 

@@ -9,6 +9,11 @@ Newton, ``rtol`` 1e-10 by default) across each control period with the torque he
 sensor and controller updated between periods by the same Block Functions. The controller
 is discrete at the control rate, so this is the exact answer the fixed-step plant
 approximates; :func:`trajectory_errors` compares the two per signal.
+
+With sensor noise that answer holds only up to a time: the noisy loop is so sensitive at
+its breakaways that two CVODES references of ``cylinder_38mm`` (``rtol`` 1e-9 and 1e-10)
+agree to 1e-5 until about 2 s and then part by a third of the normal force
+(``make bench``). :func:`parting_time` finds that time; errors are defined before it.
 """
 
 from dataclasses import replace
@@ -20,11 +25,21 @@ from ..cosim import compose
 from ..errors import ParameterError, SimulationError
 from ..scenarios.runner import CHUNK_PERIODS, CONNECTIONS, Loop, sensor_noise
 
-__all__ = ["COMPARED", "fused_run", "loop_blocks", "noise_samples",
-           "output_rows", "reference_run", "sensitivity", "trajectory_errors"]
+__all__ = ["COMPARED", "PARTED", "REFERENCE_ATOL", "REFERENCE_RTOL", "fused_run",
+           "loop_blocks", "noise_samples", "output_rows", "parting_time", "reference_run",
+           "sensitivity", "trajectory_errors"]
 
 COMPARED = ("plant_q", "plant_normal_force", "plant_friction_force", "controller_tau")
 """Outputs compared with the reference: link angles, normal and friction force, torques."""
+
+REFERENCE_RTOL, REFERENCE_ATOL = 1e-10, 1e-12
+"""CVODES tolerances of :func:`reference_run` (``atol`` in the state's units)."""
+
+PARTED = 1e-5
+"""Difference, relative to the reference's largest value, at which two runs of one loop
+count as parted (:func:`parting_time`): a tenth of the 1e-4 error goal, so that where a
+looser reference stays within it the tighter one can judge that goal. On the ideal sensor
+the references at ``rtol`` 1e-9 and 1e-10 stay within 5e-6 over the 10 s run."""
 
 
 def _periods(loop: Loop, duration: float) -> int:
@@ -131,7 +146,8 @@ def output_rows(block, name: str) -> slice:
     raise ParameterError(f"name: block {block.name!r} has no output {name!r}")
 
 
-def reference_run(loop: Loop, duration: float, rtol: float = 1e-10, atol: float = 1e-12):
+def reference_run(loop: Loop, duration: float, rtol: float = REFERENCE_RTOL,
+                  atol: float = REFERENCE_ATOL):
     """The closed loop with the plant integrated by CVODES across each control period.
 
     Parameters
@@ -190,3 +206,23 @@ def trajectory_errors(block, ys, ys_ref, names=COMPARED) -> dict:
             out[label] = float(err / scale) if scale > 0 else float(err)
     out["max"] = max(out.values())
     return out
+
+
+def parting_time(block, ys, ys_ref, period: float, names=COMPARED,
+                 threshold: float = PARTED) -> float:
+    """The time (s) of the first period at which ``ys`` differs from ``ys_ref`` by more than
+    ``threshold`` of ``max |y_ref|`` in any component of ``names``, or the run's duration
+    when it never does.
+
+    Two references of different tolerances give the time up to which the loop's trajectory
+    is defined at all; :func:`trajectory_errors` over the periods before it is then an
+    integrator's error, after it the loop's own sensitivity.
+    """
+    parted = np.zeros(len(ys_ref), dtype=bool)
+    for name in names:
+        rows = output_rows(block, name)
+        scale = np.abs(ys_ref[:, rows]).max(axis=0)
+        scale[scale == 0] = 1.0
+        parted |= (np.abs(ys[:, rows] - ys_ref[:, rows]) > threshold * scale).any(axis=1)
+    first = np.flatnonzero(parted)
+    return (first[0] if first.size else len(ys_ref)) * period
