@@ -104,8 +104,12 @@ The bristle deflection (0.1 mm) sets most bisections. On the 10 s ``cylinder_38m
 normal force's error against the CVODES reference loop does not follow its tolerance
 smoothly, a breakaway resolved one way or the other: 1.2e-5 at 1e-12 m, 3.5e-5 at 2e-12 m,
 then 2.1e-4 at 3e-12 m and 2.5e-4 to 2.7e-4 up to 6e-12 m (with :data:`DOPRI5_MEMORY`).
-1e-12 m keeps a margin of eight on the error and two on the tolerance. A Function without
-state units gets 1e-9 on every state."""
+1e-12 m keeps a margin of eight on the error and two on the tolerance. With the Nano17
+noise the loop is defined only until about 2 s
+(:func:`~itsense_cosim.benchmarks.loop.parting_time`); over its first 1.5 s these scales
+leave the normal force within 1e-6 of the reference, and all of them three times larger
+9e-3 off. A Function without state units gets
+1e-9 on every state."""
 
 # Dormand & Prince 1980, Table 2: nodes, stages, fifth-order weights and the difference of
 # the fifth- and fourth-order weights (the last weight belongs to f(x_next)).
