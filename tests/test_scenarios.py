@@ -81,6 +81,34 @@ def test_simulate_records_si_signals_and_summary():
         assert key in result.summary
 
 
+def test_a_run_keeps_blas_to_one_thread_and_gives_the_threads_back(monkeypatch):
+    """While a run's estimators and batch fits compute, BLAS has one thread (its splitting
+    of their tall, thin products over busy cores made them 50 times slower); afterwards the
+    caller's setting is back, also after a failed run."""
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from itsense_cosim.scenarios import reconstruction
+
+    def blas_threads():
+        return {lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"}
+
+    seen = []
+    fit = reconstruction.fit_quadrics
+
+    def watched(*args, **kwargs):
+        seen.append(blas_threads())
+        return fit(*args, **kwargs)
+
+    monkeypatch.setattr(reconstruction, "fit_quadrics", watched)
+    with threadpool_limits(limits=2, user_api="blas"):
+        simulate("cylinder_38mm", duration=0.3)
+        assert seen and all(threads == {1} for threads in seen)
+        assert blas_threads() == {2}
+        with pytest.raises(SimulationError):
+            simulate("cylinder_38mm", duration=1.0, **{"plant.contact_stiffness": 1e4})
+        assert blas_threads() == {2}
+
+
 def test_summary_says_where_a_placed_object_is():
     """object.placement = below_fingertip moves a larger cylinder down by the extra radius:
     its axis is 6 mm lower for a 25 mm radius than for the 19 mm of the default."""

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pandas as pd
+from threadpoolctl import threadpool_limits
 
 from ..control.hybrid import (
     MODEL_PREFIX,
@@ -346,13 +347,23 @@ def simulate(scenario, progress: bool | None = None, **overrides) -> SimulationR
     return run_loop(loop, progress=progress)
 
 
+def _one_blas_thread():
+    """The estimators' and batch fits' products on one BLAS thread. Their matrices are tall
+    and thin (10 000 contacts by 4 parameters); OpenBLAS splits them over the cores, which
+    saves nothing, and when another process holds the other core its threads wait for it
+    and spin: the normal matrix of 20 000 rows then took 7.7 ms instead of 0.14 ms, and a
+    ``cylinder_38mm`` run 109 ms instead of 79 (the same on an idle machine)."""
+    return threadpool_limits(limits=1, user_api="blas")
+
+
 def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:
     """Step a built loop through its scenario's duration."""
-    run = _Run(loop, progress, loop.x0)
-    while run.running:
-        x_end, ys, finite = loop.advance_to_end(run.x, run.next_noise().T, run.p)
-        run.take(ys.T, x_end, finite)  # ys.T: the lane's (periods, ny) array, not a copy
-    return run.finish()
+    with _one_blas_thread():
+        run = _Run(loop, progress, loop.x0)
+        while run.running:
+            x_end, ys, finite = loop.advance_to_end(run.x, run.next_noise().T, run.p)
+            run.take(ys.T, x_end, finite)  # ys.T: the lane's (periods, ny) array, not a copy
+        return run.finish()
 
 
 def run_lanes(loops, progress: bool | None = None) -> list:
@@ -388,7 +399,11 @@ def run_lanes(loops, progress: bool | None = None) -> list:
             raise ParameterError(f"loops: {loop.scenario.name!r} and {first.scenario.name!r} "
                                  "differ in structure (finger, object kind, rate or scheme); "
                                  "run_lanes steps loops of one structure")
-    lanes = first.lanes()
+    with _one_blas_thread():
+        return _lanes_outcomes(loops, first.lanes(), progress)
+
+
+def _lanes_outcomes(loops, lanes: Lanes, progress) -> list:
     outcomes = []
     for start in range(0, len(loops), lanes.lanes):
         runs = [_Run(loop, progress, loop.lane_x0)
