@@ -76,9 +76,10 @@ def test_chosen_scheme_matches_the_cvodes_reference_loop():
 def test_chosen_scheme_with_sensor_noise_matches_the_reference_before_the_breakaway():
     """With the scenario's Nano17 noise (the same samples in both loops), the compiled loop
     as a run advances it stays within 1e-4 of the CVODES reference loop over the first
-    1.2 s: contact, press and the first stick-slip cycles. Later the two part, as do two
-    CVODES references of different tolerances (at about 2 s, make bench): there the loop's
-    breakaways amplify any difference, a tolerance's included."""
+    1.2 s: contact, press, the exploration's first stick phases and its first breakaway
+    (at about 1 s). Later the two part, as do two CVODES references of different tolerances
+    (at about 2 s, make bench): there the loop's breakaways amplify any difference, a
+    tolerance's included."""
     loop = Loop(load_scenario("cylinder_38mm", CHOSEN))
     n = 1200
     _, ys = loop.advance(loop.x0, noise_samples(loop, n), loop.p)
