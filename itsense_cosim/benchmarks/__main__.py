@@ -168,7 +168,9 @@ def run(quick: bool = False) -> dict:
     candidates = CANDIDATES[:3] + CANDIDATES[7:8] if quick else CANDIDATES
     out = {"scenario": SCENARIO, "duration_s": duration, "quick": quick}
     out["schemes"] = scheme_study(duration, candidates)
-    out["schemes_noisy_sensor"] = scheme_study(duration, candidates[:2], noise=True)
+    # The first two candidates, and RK4 at the step of the other scenarios.
+    out["schemes_noisy_sensor"] = scheme_study(duration, [*candidates[:2], ("rk4", 1e-4)],
+                                               noise=True)
     fixed = [r for r in out["schemes"] if "errors" in r]
     meeting = [r for r in fixed if max(r["errors"]["plant_q_0"], r["errors"]["plant_q_1"],
                                        r["errors"]["plant_normal_force"]) <= 1e-4]
