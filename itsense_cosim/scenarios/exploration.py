@@ -14,11 +14,12 @@ chunk's contacts and sets the axis for the next chunk (``control.strategy``):
     of the first explored contact: legs along the scenario's direction of travel, shifted by
     ``control.raster_spacing`` across it at each end.
 ``"active"``
-    Among :data:`CANDIDATES` tangent directions it predicts the contacts of the next
-    :data:`LOOK_AHEAD` along each one on the current estimate and takes the direction whose
-    predicted contacts most raise the estimator's excitation (smallest over largest
-    eigenvalue of its equilibrated information matrix), within a disc of diameter
-    ``control.explore_span`` about the first explored contact, and keeps it for
+    The raster's moves until its estimate is well conditioned (excitation, the smallest over
+    largest eigenvalue of the estimator's equilibrated information matrix, at least
+    :data:`WELL_CONDITIONED`); from then on, among :data:`CANDIDATES` tangent directions it
+    predicts the contacts of the next :data:`LOOK_AHEAD` along each one on the estimate and
+    takes the direction whose predicted contacts most raise the excitation, within a disc
+    of diameter ``control.explore_span`` about the first explored contact, and keeps it for
     :data:`COMMIT_LENGTH`.
 
 Both steer from the position loop's target, which the tip follows a few millimetres behind.
@@ -49,7 +50,7 @@ from ..geometry import Cylinder
 from ..plant.contact import DEFAULT_QUADRIC_SIGN, object_surface
 
 __all__ = ["STRATEGIES", "STEER_PERIODS", "CANDIDATES", "LOOK_AHEAD", "COMMIT_LENGTH",
-           "FLAT_RADIUS",
+           "WELL_CONDITIONED", "FLAT_RADIUS",
            "ROUND_TOLERANCE", "ExplorationStrategy", "RasterStrategy", "ActiveStrategy",
            "exploration_strategy", "check_motion", "principal_frame", "project_on",
            "classify_radii", "true_surface"]
@@ -71,6 +72,19 @@ _PREDICTED = 6  # predicted contacts along the look-ahead
 COMMIT_LENGTH = 2e-3
 """Travel (m) of the target along a chosen direction before the active strategy chooses
 again."""
+
+WELL_CONDITIONED = 2e-6
+"""Excitation (dimensionless, :attr:`~itsense_cosim.estimation.QuadricEstimator.excitation`)
+of the active strategy's own estimate from which it steers by predictions on it.
+
+Below it the data do not determine the quadric, and predictions on the estimate score its
+artefacts: steered from the first contacts on, the estimate on the sphere's seed 4 kept an
+excitation near 5e-9 and principal radii from tens of millimetres to metres, of either
+sign; the best scores went to directions whose look-ahead left it for the tangent plane,
+and the tip shuttled along one line. On the raster's path the excitation passes 1e-6 on the
+second row, about 4 s into the 3-D scenarios, with the radii within 2.5 mm of the true
+ones. 2e-6 reaches the goal on every run of sensor seeds 1-8 with RK4 and DOPRI5 on the
+three 3-D scenarios, as do 1e-6 and (seeds 1-4) 4e-6; 5e-7 misses two runs of seeds 1-4."""
 
 FLAT_RADIUS = 0.3
 """A principal radius (m) beyond this counts as flat. The goal of 0.5 mm on a 19 mm radius is
@@ -437,8 +451,9 @@ class RasterStrategy(ExplorationStrategy):
         return self._sweep * self._e1 + (self._row - b) / _CORRECTION_LENGTH * self._e2
 
 
-class ActiveStrategy(ExplorationStrategy):
-    """``"active"``: the direction whose predicted contacts most raise the excitation."""
+class ActiveStrategy(RasterStrategy):
+    """``"active"``: the raster until the estimate is well conditioned, then the direction
+    whose predicted contacts most raise the excitation (see the module docstring)."""
 
     name = "active"
 
@@ -466,10 +481,14 @@ class ActiveStrategy(ExplorationStrategy):
         return super().steer(p, rows)
 
     def direction(self, point, normal):
-        if self._planner.n_samples == 0:
-            return None
+        if self._planner.excitation < WELL_CONDITIONED:
+            # Predictions on an estimate the data do not determine score its artefacts, not
+            # the path's information; the raster's moves determine it. What was chosen
+            # before does not hold on after them.
+            self._chosen_at = None
+            return super().direction(point, normal)
         # Keep a direction for COMMIT_LENGTH: re-chosen every chunk, the target zigzags
-        # while the estimate is undetermined and the tip, millimetres behind, barely moves.
+        # and the tip, millimetres behind, barely moves.
         if self._chosen_at is not None and \
                 np.linalg.norm(point - self._chosen_at) < COMMIT_LENGTH:
             return self._chosen

@@ -137,15 +137,16 @@ def _control_section() -> Section:
                             description=params[names[0]].description)
     fields["strategy"] = Field("str", "fixed", choices=STRATEGIES, description="exploration "
                                "strategy of the spatial finger: 'fixed' keeps explore_axis, "
-                               "'raster' sweeps a square patch back and forth, 'active' picks "
-                               "the direction that most excites the quadric estimator")
+                               "'raster' sweeps a square patch back and forth, 'active' "
+                               "sweeps it until its quadric estimate is well conditioned, "
+                               "then picks the direction that most excites the estimator")
     fields["explore_span"] = Field("float", 0.01, "m", lower=0.0, upper=0.1, lower_open=True,
                                    description="side of the raster's square patch, diameter "
                                    "of the active strategy's disc, about the first explored "
                                    "contact")
     fields["raster_spacing"] = Field("float", 0.0025, "m", lower=0.0, upper=0.1,
                                      lower_open=True, description="distance between two legs "
-                                     "of the raster")
+                                     "of the raster (also the active strategy's first ones)")
     return Section(fields, "hybrid force/position controller")
 
 
