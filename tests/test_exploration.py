@@ -142,10 +142,11 @@ def test_fixed_strategy_runs_as_before():
 def runs():
     cache = {}
 
-    def run(name, strategy):
-        if (name, strategy) not in cache:
-            cache[name, strategy] = simulate(name, **{"control.strategy": strategy}).summary
-        return cache[name, strategy]
+    def run(name, strategy, **overrides):
+        key = (name, strategy, *sorted(overrides.items()))
+        if key not in cache:
+            cache[key] = simulate(name, **{"control.strategy": strategy, **overrides}).summary
+        return cache[key]
 
     return run
 
@@ -176,17 +177,24 @@ def test_raster_reaches_the_goals(runs, name):
         assert math.isinf(s["true_principal_radii_m"][1])
 
 
-# Measured over sensor seeds 1-4 with RK4 at 1e-4 s and DOPRI5 at 5e-4 s: the active
-# strategy with the general bias-compensated estimator reaches the goal on 5 of 8 runs of
-# the sphere and of the tilted cylinder, failing on different seeds with either scheme (its
-# online estimate wanders between radii of microns and decimetres while the batch fits are
-# millimetres off). The shipped seeds pass with the scenarios' RK4.
+# Measured over sensor seeds 1-4 with RK4 at 1e-4 s and DOPRI5 at 5e-4 s. Steering by its
+# predictions from the first contacts on, the active strategy reached the goal on 4 of the 8
+# runs of the sphere, 5 of the tilted cylinder and 5 of the ellipsoid: on the first curve its
+# own estimate is undetermined (excitation 1e-9 to 1e-7, radii from microns to metres), the
+# best score went to directions whose look-ahead left that estimate for the tangent plane,
+# and the path shuttled along one line (the sphere's seed 4) or curled up in a few
+# millimetres, where the batch fits too stayed millimetres off. Taking the raster's moves
+# until that excitation reaches WELL_CONDITIONED (2e-6, about 4 s in), it reaches the goal on
+# all 24 runs, and on seeds 5-8, after about as many contacts as the raster (4300-6300 to
+# 0.5 mm). Checked here on seeds 1-4 with the scenarios' RK4, which the old strategy failed
+# on seed 4 of the sphere and the ellipsoid and on seeds 1 and 3 of the cylinder.
+@pytest.mark.parametrize("seed", (1, 2, 3, 4))
 @pytest.mark.parametrize("name", SCENARIOS)
-def test_active_strategy(runs, name):
-    """Against the true object: the active strategy classifies every surface, gets the
-    principal radii within the 0.5 mm goal in 10 s with single-contact updates of the
-    scenario's estimator, and the cylinder's axis within 1 degree."""
-    s = runs(name, "active")
+def test_active_strategy(runs, name, seed):
+    """Against the true object, for four sensor seeds: the active strategy classifies every
+    surface, gets the principal radii within the 0.5 mm goal in 10 s with single-contact
+    updates of the scenario's estimator, and the cylinder's axis within 1 degree."""
+    s = runs(name, "active", **{"sensor.seed": seed})
     assert s["surface_kind"] == KINDS[name]
     assert max(s["principal_radii_error_m"]) <= 5e-4
     assert np.isfinite(s["contacts_to_0.5mm"])
