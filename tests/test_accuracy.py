@@ -7,7 +7,7 @@ import pytest
 
 from itsense_cosim.benchmarks.loop import (
     COMPARED,
-    PARTED,
+    FOLLOWED,
     loop_blocks,
     noise_samples,
     output_rows,
@@ -74,12 +74,13 @@ def test_chosen_scheme_matches_the_cvodes_reference_loop():
 
 
 def test_chosen_scheme_with_sensor_noise_matches_the_reference_before_the_breakaway():
-    """With the scenario's Nano17 noise (the same samples in both loops), the compiled loop
-    as a run advances it stays within 1e-4 of the CVODES reference loop over the first
+    """With the scenario's Nano17 model (the same noise samples in both loops), the compiled
+    loop as a run advances it stays within 1e-4 of the CVODES reference loop over the first
     1.2 s: contact, press, the exploration's first stick phases and its first breakaway
-    (at about 1 s). Later the two part, as do two CVODES references of different tolerances
-    (at about 2 s, make bench): there the loop's breakaways amplify any difference, a
-    tolerance's included."""
+    (at about 1 s). Not for the whole run: the quantised readings make the loop
+    discontinuous, and a difference however small flips one sooner or later. DOPRI5 follows
+    the reference until 1.6 s, a CVODES reference ten times looser until 2.0 s (make
+    bench)."""
     loop = Loop(load_scenario("cylinder_38mm", CHOSEN))
     n = 1200
     _, ys = loop.advance(loop.x0, noise_samples(loop, n), loop.p)
@@ -91,15 +92,15 @@ def test_chosen_scheme_with_sensor_noise_matches_the_reference_before_the_breaka
 
 def test_parting_time_is_the_first_period_off_by_the_threshold():
     """Against a copy changed by hand: the first period where any compared component moves
-    by more than PARTED of its largest reference value; the run's length when none does."""
+    by more than FOLLOWED of its largest reference value; the run's length when none does."""
     loop = _loop()
     ref = np.random.default_rng(3).uniform(-2.0, 2.0, (50, sum(p.size for p in
                                                                 loop.block.outputs)))
     torque = output_rows(loop.block, "controller_tau").start + 1
     scale = np.abs(ref[:, torque]).max()
     moved = ref.copy()
-    moved[20:, torque] += 0.9 * PARTED * scale   # within the threshold
-    moved[31:, torque] += 0.2 * PARTED * scale   # beyond it from period 31
+    moved[20:, torque] += 0.9 * FOLLOWED * scale   # within the threshold
+    moved[31:, torque] += 0.2 * FOLLOWED * scale   # beyond it from period 31
     assert parting_time(loop.block, moved, ref, loop.period) == pytest.approx(31 * loop.period)
     assert parting_time(loop.block, ref, ref, loop.period) == pytest.approx(50 * loop.period)
 

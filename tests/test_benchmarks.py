@@ -16,12 +16,12 @@ from itsense_cosim.benchmarks.sweeps import throughput
 def test_scheme_study_and_baselines_report_json_ready_numbers():
     """Two schemes over 20 ms: a reference row, then wall time and errors per scheme;
     the master and solve_ivp loops over 5 ms return positive wall times."""
-    rows = scheme_study(0.02, (("rk4", 1e-3), ("rk4", 5e-4)), repeats=1)
+    rows = scheme_study(0.02, (("rk4", 1e-3), ("rk4", 5e-4)), repeats=1, noise=False)
     json.dumps(rows)
     assert rows[0]["scheme"] == "cvodes_reference" and rows[0]["wall_s"] > 0
-    assert rows[0]["self_error"]["max"] < 1e-5 and rows[0]["defined_until_s"] == 0.02
+    assert rows[0]["self_error"]["max"] < 1e-5 and rows[0]["follows_s"] == 0.02
     for row in rows[1:]:
-        assert {"scheme", "plant_step", "compile_s", "wall_s", "errors"} <= set(row)
+        assert {"scheme", "plant_step", "compile_s", "wall_s", "errors", "follows_s"} <= set(row)
         assert np.isfinite(row["errors"]["max"]) and row["errors"]["max"] >= 0
     loop = _loop("rk4", 1e-3)
     assert master_seconds(loop, 0.005) > 0
@@ -39,7 +39,8 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
            "chosen": {"scheme": "rk4", "plant_step": 1e-3},
            "wall_s": {"fused": 1.0, "mujoco": None}, "ratio_to_fused": {"fused": 1.0},
            "compile_s": 1.0, "cache_hit_s": 0.1, "peak_memory_mb": 100.0,
-           "real_time_factor_fused": 1.0, "schemes": rows, "schemes_noisy_sensor": rows,
+           "real_time_factor_fused": 1.0, "schemes": rows,
+           "schemes_noisy_sensor": rows, "schemes_unquantised_noise": rows,
            "whole_run_s": {"scenario": 2.5, "ideal_sensor": 2.0},
            "scaling_duration": [{"duration_s": 1.0, "wall_s": 0.01}],
            "sensitivity": {"delta_rad": 1e-10, "perturbed_at_s": 3.0,

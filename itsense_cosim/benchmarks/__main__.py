@@ -71,40 +71,40 @@ def _loop(scheme, step, **changes):
     return Loop(load_scenario(SCENARIO, keys))
 
 
-def scheme_study(duration: float, candidates=CANDIDATES, noise: bool = False,
-                 repeats: int = 3) -> list:
+def scheme_study(duration: float, candidates=CANDIDATES, repeats: int = 3,
+                 **sensor) -> list:
     """Wall time of the pure fused loop and its error against the CVODES reference loop,
-    per (scheme, step): ``[{scheme, plant_step, compile_s, wall_s, errors}]``.
+    per (scheme, step): ``[{scheme, plant_step, compile_s, wall_s, errors, follows_s}]``,
+    with the ``sensor`` keys of the scenario changed (``noise=False``: an ideal sensor).
 
     The first row is the reference's: its wall time, its difference from a reference ten
-    times looser (``self_error``) and the time they part at (``defined_until_s``,
-    :func:`~itsense_cosim.benchmarks.loop.parting_time`). The schemes' errors are taken
-    over the periods before it: with sensor noise the loop's breakaways amplify any
-    difference, a tolerance's included, to a third of the normal force within seconds.
+    times looser (``self_error``) and how long that one follows it (``follows_s``,
+    :func:`~itsense_cosim.benchmarks.loop.parting_time`), which is how long the loop's
+    trajectory is defined at all: with a quantising sensor, not for a whole run.
     """
     reference = None
     rows = []
+    changes = {f"sensor.{key}": value for key, value in sensor.items()}
     for scheme, step in candidates:
-        loop = _loop(scheme, step, **{"sensor.noise": noise})
+        loop = _loop(scheme, step, **changes)
         if reference is None:
             started = time.perf_counter()
             reference = reference_run(loop, duration)[1]
             wall = time.perf_counter() - started
             looser = reference_run(loop, duration, rtol=REFERENCE_RTOL * 10,
                                    atol=REFERENCE_ATOL * 10)[1]
-            until = parting_time(loop.block, looser, reference, loop.period)
-            defined = max(1, round(until / loop.period))
             rows.append({"scheme": "cvodes_reference", "wall_s": wall,
                          "self_error": trajectory_errors(loop.block, looser, reference),
-                         "defined_until_s": until})
+                         "follows_s": parting_time(loop.block, looser, reference,
+                                                   loop.period)})
         started = time.perf_counter()
         loop.lanes(1)
         compile_s = time.perf_counter() - started
         wall = _best(lambda loop=loop: fused_run(loop, duration, states=False), repeats)
         ys = fused_run(loop, duration, states=False)[1]
         rows.append({"scheme": scheme, "plant_step": step, "compile_s": compile_s,
-                     "wall_s": wall, "errors": trajectory_errors(loop.block, ys[:defined],
-                                                                 reference[:defined])})
+                     "wall_s": wall, "errors": trajectory_errors(loop.block, ys, reference),
+                     "follows_s": parting_time(loop.block, ys, reference, loop.period)})
     return rows
 
 
@@ -167,10 +167,12 @@ def run(quick: bool = False) -> dict:
     duration = 1.0 if quick else 10.0
     candidates = CANDIDATES[:3] + CANDIDATES[7:8] if quick else CANDIDATES
     out = {"scenario": SCENARIO, "duration_s": duration, "quick": quick}
-    out["schemes"] = scheme_study(duration, candidates)
+    out["schemes"] = scheme_study(duration, candidates, noise=False)
     # The first two candidates, and RK4 at the step of the other scenarios.
-    out["schemes_noisy_sensor"] = scheme_study(duration, [*candidates[:2], ("rk4", 1e-4)],
-                                               noise=True)
+    noisy = [*candidates[:2], ("rk4", 1e-4)]
+    out["schemes_noisy_sensor"] = scheme_study(duration, noisy)
+    out["schemes_unquantised_noise"] = scheme_study(duration, noisy, force_resolution=0.0,
+                                                    torque_resolution=0.0)
     fixed = [r for r in out["schemes"] if "errors" in r]
     meeting = [r for r in fixed if max(r["errors"]["plant_q_0"], r["errors"]["plant_q_1"],
                                        r["errors"]["plant_normal_force"]) <= 1e-4]
@@ -309,18 +311,21 @@ def _table(out):
                  f"{parallel['points_per_s']:.2f} on {sw['workers']}, "
                  f"parallel efficiency {sw['efficiency']:.2f}, 10,000 points in "
                  f"{sw['seconds_for_10000_points'] / 60:.1f} min")
-    for key, sensor in (("schemes", "ideal sensor"), ("schemes_noisy_sensor", "Nano17 noise")):
+    for key, sensor in (("schemes", "ideal sensor"),
+                        ("schemes_noisy_sensor", "the scenario's Nano17 model"),
+                        ("schemes_unquantised_noise", "its noise, readings not quantised")):
         reference, *schemes = out[key]
-        lines.append(f"{sensor}: the CVODES reference loop ({reference['wall_s']:.3g} s) "
-                     f"within {reference['self_error']['max']:.2g} of one ten times looser "
-                     f"until {reference['defined_until_s']:g} s; the errors over that time")
+        lines.append(f"{sensor}: CVODES reference loop {reference['wall_s']:.3g} s; one ten "
+                     f"times looser follows it within 1e-4 for {reference['follows_s']:g} s, "
+                     f"{reference['self_error']['max']:.2g} off over the run")
         lines.append(f"{'scheme':<26}{'step (s)':>10}{'wall (s)':>10}{'err q':>10}"
-                     f"{'err Fn':>10}{'err max':>10}")
+                     f"{'err Fn':>10}{'err max':>10}{'follows (s)':>13}")
         for r in schemes:
             e = r["errors"]
             lines.append(f"{r['scheme']:<26}{r['plant_step']:>10.2g}{r['wall_s']:>10.3g}"
                          f"{max(e['plant_q_0'], e['plant_q_1']):>10.2e}"
-                         f"{e['plant_normal_force']:>10.2e}{e['max']:>10.2e}")
+                         f"{e['plant_normal_force']:>10.2e}{e['max']:>10.2e}"
+                         f"{r['follows_s']:>13g}")
     return "\n".join(lines)
 
 

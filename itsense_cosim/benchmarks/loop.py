@@ -10,10 +10,12 @@ sensor and controller updated between periods by the same Block Functions. The c
 is discrete at the control rate, so this is the exact answer the fixed-step plant
 approximates; :func:`trajectory_errors` compares the two per signal.
 
-With sensor noise that answer holds only up to a time: the noisy loop is so sensitive at
-its breakaways that two CVODES references of ``cylinder_38mm`` (``rtol`` 1e-9 and 1e-10)
-agree to 1e-5 until about 2 s and then part by a third of the normal force
-(``make bench``). :func:`parting_time` finds that time; errors are defined before it.
+With the Nano17 sensor model no reference holds for a whole run. Its readings are quantised
+(1/320 N, 1/64 N mm), so the loop is discontinuous in its state: a difference however small
+flips a reading by one count sooner or later, and the breakaways amplify what follows. Two
+CVODES references of ``cylinder_38mm`` (``rtol`` 1e-9 and 1e-10) follow each other within
+1e-4 until 2.0 s, then part by a third of the normal force; without the quantisation, until
+5.7 s (``make bench``). :func:`parting_time` says how long a run follows a reference.
 """
 
 from dataclasses import replace
@@ -25,7 +27,7 @@ from ..cosim import compose
 from ..errors import ParameterError, SimulationError
 from ..scenarios.runner import CHUNK_PERIODS, CONNECTIONS, Loop, sensor_noise
 
-__all__ = ["COMPARED", "PARTED", "REFERENCE_ATOL", "REFERENCE_RTOL", "fused_run",
+__all__ = ["COMPARED", "FOLLOWED", "REFERENCE_ATOL", "REFERENCE_RTOL", "fused_run",
            "loop_blocks", "noise_samples", "output_rows", "parting_time", "reference_run",
            "sensitivity", "trajectory_errors"]
 
@@ -35,11 +37,9 @@ COMPARED = ("plant_q", "plant_normal_force", "plant_friction_force", "controller
 REFERENCE_RTOL, REFERENCE_ATOL = 1e-10, 1e-12
 """CVODES tolerances of :func:`reference_run` (``atol`` in the state's units)."""
 
-PARTED = 1e-5
-"""Difference, relative to the reference's largest value, at which two runs of one loop
-count as parted (:func:`parting_time`): a tenth of the 1e-4 error goal, so that where a
-looser reference stays within it the tighter one can judge that goal. On the ideal sensor
-the references at ``rtol`` 1e-9 and 1e-10 stay within 5e-6 over the 10 s run."""
+FOLLOWED = 1e-4
+"""Difference from a reference, relative to the reference's largest value, within which a
+run follows it (:func:`parting_time`): the 1e-4 error goal of the fused loop."""
 
 
 def _periods(loop: Loop, duration: float) -> int:
@@ -209,14 +209,15 @@ def trajectory_errors(block, ys, ys_ref, names=COMPARED) -> dict:
 
 
 def parting_time(block, ys, ys_ref, period: float, names=COMPARED,
-                 threshold: float = PARTED) -> float:
-    """The time (s) of the first period at which ``ys`` differs from ``ys_ref`` by more than
-    ``threshold`` of ``max |y_ref|`` in any component of ``names``, or the run's duration
-    when it never does.
+                 threshold: float = FOLLOWED) -> float:
+    """How long ``ys`` follows ``ys_ref`` (s): the time of the first period at which it
+    differs by more than ``threshold`` of ``max |y_ref|`` in any component of ``names``, or
+    the run's duration when it never does.
 
-    Two references of different tolerances give the time up to which the loop's trajectory
-    is defined at all; :func:`trajectory_errors` over the periods before it is then an
-    integrator's error, after it the loop's own sensitivity.
+    Where :func:`trajectory_errors` over a whole run is the loop's sensitivity rather than
+    an integrator's error (a quantising sensor, see the module notes), this is what can be
+    compared: a reference of another tolerance follows the reference about as long as the
+    loop's trajectory is defined at all, and a less accurate scheme, as a rule, less long.
     """
     parted = np.zeros(len(ys_ref), dtype=bool)
     for name in names:

@@ -100,15 +100,15 @@ ERROR_SCALES = {"rad": 1e-9, "rad/s": 1e-6, "m": 1e-12, "m/s": 1e-9}
 """Absolute local error (per unit of state) a DOPRI5 step accepts. The closed loop amplifies
 an error of the link angles about 5000-fold at breakaways (``make bench``), so 1e-9 rad
 leaves the normal force within about 1e-5 of its peak; 1e-6 rad/s is as tight on the rates.
-The bristle deflection (0.1 mm) sets most bisections. On the 10 s ``cylinder_38mm`` run the
-normal force's error against the CVODES reference loop does not follow its tolerance
+The bristle deflection (0.1 mm) sets most bisections. On the 10 s ``cylinder_38mm`` run, ideal
+sensor, the normal force's error against the CVODES reference loop does not follow its tolerance
 smoothly, a breakaway resolved one way or the other: 1.2e-5 at 1e-12 m, 3.5e-5 at 2e-12 m,
 then 2.1e-4 at 3e-12 m and 2.5e-4 to 2.7e-4 up to 6e-12 m (with :data:`DOPRI5_MEMORY`).
 1e-12 m keeps a margin of eight on the error and two on the tolerance. With the Nano17
-noise the loop is defined only until about 2 s
-(:func:`~itsense_cosim.benchmarks.loop.parting_time`); over its first 1.5 s these scales
-leave the normal force within 1e-6 of the reference, and all of them three times larger
-9e-3 off. A Function without state units gets
+model no trajectory holds for the whole run: its quantised readings make the loop
+discontinuous (see :func:`~itsense_cosim.benchmarks.loop.parting_time`). There these scales
+follow the reference within 1e-4 for 1.6 s, a CVODES reference ten times looser for 2.0 s;
+all of them three times larger, for less than 1.5 s. A Function without state units gets
 1e-9 on every state."""
 
 # Dormand & Prince 1980, Table 2: nodes, stages, fifth-order weights and the difference of
