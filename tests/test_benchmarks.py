@@ -10,7 +10,29 @@ from itsense_cosim.benchmarks.__main__ import _lanes, _loop, _table, _whole_runs
 from itsense_cosim.benchmarks.baselines import master_seconds, solve_ivp_seconds
 from itsense_cosim.benchmarks.loop import fused_run, sensitivity
 from itsense_cosim.benchmarks.mujoco_finger import finger_mjcf, mujoco_seconds
+from itsense_cosim.benchmarks.noise_seeds import METRICS, seed_study
 from itsense_cosim.benchmarks.sweeps import throughput
+
+
+def _reported(rows):
+    """A bench result of the shape run() gives, with these scheme rows."""
+    return {"scenario": "cylinder_38mm", "duration_s": 0.02,
+            "chosen": {"scheme": "rk4", "plant_step": 1e-3},
+            "wall_s": {"fused": 1.0, "mujoco": None}, "ratio_to_fused": {"fused": 1.0},
+            "compile_s": 1.0, "cache_hit_s": 0.1, "peak_memory_mb": 100.0,
+            "real_time_factor_fused": 1.0, "schemes": rows,
+            "schemes_noisy_sensor": rows, "schemes_unquantised_noise": rows,
+            "whole_run_s": {"scenario": 2.5, "ideal_sensor": 2.0},
+            "scaling_duration": [{"duration_s": 1.0, "wall_s": 0.01}],
+            "sensitivity": {"delta_rad": 1e-10, "perturbed_at_s": 3.0,
+                            "normal_force_change_N": 7e-7, "largest_change_at_s": 5.9,
+                            "gain": 5000.0},
+            "scaling_rate": [{"rate_hz": 2000.0, "duration_s": 1.0, "wall_s": 0.02}],
+            "lanes": {"lanes": 8, "compile_s": 0.7, "cache_hit_s": 0.05,
+                      "wall_s_per_copy": 0.25, "speedup_over_fused": 4.0},
+            "sweep": {"points": 4, "duration_s": 0.1, "workers": 2, "efficiency": 0.9,
+                      "workers_1": {"points_per_s": 1.0}, "workers_2": {"points_per_s": 1.8},
+                      "seconds_for_10000_points": 5555.0}}
 
 
 def test_scheme_study_and_baselines_report_json_ready_numbers():
@@ -35,23 +57,7 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
     assert lanes["wall_s_per_copy"] > 0 and lanes["speedup_over_fused"] > 0
     whole = _whole_runs("rk4", 1e-3, 0.005)
     assert set(whole) == {"scenario", "ideal_sensor"} and min(whole.values()) > 0
-    out = {"scenario": "cylinder_38mm", "duration_s": 0.02,
-           "chosen": {"scheme": "rk4", "plant_step": 1e-3},
-           "wall_s": {"fused": 1.0, "mujoco": None}, "ratio_to_fused": {"fused": 1.0},
-           "compile_s": 1.0, "cache_hit_s": 0.1, "peak_memory_mb": 100.0,
-           "real_time_factor_fused": 1.0, "schemes": rows,
-           "schemes_noisy_sensor": rows, "schemes_unquantised_noise": rows,
-           "whole_run_s": {"scenario": 2.5, "ideal_sensor": 2.0},
-           "scaling_duration": [{"duration_s": 1.0, "wall_s": 0.01}],
-           "sensitivity": {"delta_rad": 1e-10, "perturbed_at_s": 3.0,
-                           "normal_force_change_N": 7e-7, "largest_change_at_s": 5.9,
-                           "gain": 5000.0},
-           "scaling_rate": [{"rate_hz": 2000.0, "duration_s": 1.0, "wall_s": 0.02}],
-           "lanes": {"lanes": 8, "compile_s": 0.7, "cache_hit_s": 0.05,
-                     "wall_s_per_copy": 0.25, "speedup_over_fused": 4.0},
-           "sweep": {"points": 4, "duration_s": 0.1, "workers": 2, "efficiency": 0.9,
-                     "workers_1": {"points_per_s": 1.0}, "workers_2": {"points_per_s": 1.8},
-                     "seconds_for_10000_points": 5555.0}}
+    out = _reported(rows)
     assert "absent" in _table(out) and "rk4" in _table(out)
     assert "parallel efficiency 0.90" in _table(out)
     assert "1 s in 0.01 s" in _table(out) and "2 kHz 0.02 s" in _table(out)
@@ -99,3 +105,24 @@ def test_mujoco_finger_runs_or_is_absent():
     assert finger_mjcf(params).count("<joint") == 2
     result = mujoco_seconds(params, [-0.3, -1.2], duration=0.05)
     assert result is None or (result[0] > 0 and np.isfinite(result[1]))
+
+
+def test_seed_study_compares_the_summaries_seed_by_seed():
+    """Two seeds over 0.6 s, before the noisy loop's trajectories part: the fused loop's
+    summary metrics equal the CVODES reference loop's to 1e-4, the seeds differ, and the
+    table prints a line per metric."""
+    study = seed_study("cylinder_38mm", [1, 2], duration=0.6)
+    json.dumps(study)
+    assert study["seeds"] == 2 and set(study["metrics"]) == set(METRICS)
+    for run in study["runs"]:
+        for metric in METRICS:
+            assert run["fused"][metric] == pytest.approx(run["reference"][metric], rel=1e-4)
+    first, second = (run["fused"]["normal_force_rms_error_N"] for run in study["runs"])
+    assert first != second
+    for m in study["metrics"].values():
+        assert m["mean_difference"] <= 1e-4 * abs(m["reference_mean"])
+        assert m["fused_stderr"] > 0
+    rows = scheme_study(0.005, (("rk4", 1e-3),), repeats=1, noise=False)
+    table = _table({**_reported(rows), "noise_seeds": study})
+    assert "over 2 noise seeds" in table
+    assert sum(metric in table for metric in METRICS) == len(METRICS)

@@ -34,7 +34,7 @@ from ..scenarios.runner import (
     run_loop,
 )
 from ..scenarios.scenario import load_scenario
-from . import sensing, sweeps
+from . import noise_seeds, sensing, sweeps
 from .baselines import fmu_seconds, master_seconds, solve_ivp_seconds
 from .loop import (
     REFERENCE_ATOL,
@@ -162,8 +162,10 @@ def _peak_memory_mb(scheme, step, duration):
     return int(proc.stdout.split()[-1]) / 1024.0
 
 
-def run(quick: bool = False) -> dict:
-    """Every measurement, as a JSON-ready dict (see the module docstring)."""
+def run(quick: bool = False, seeds: int = 0) -> dict:
+    """Every measurement, as a JSON-ready dict (see the module docstring); with ``seeds``,
+    also the noisy loop's statistics over that many noise seeds
+    (:func:`~itsense_cosim.benchmarks.noise_seeds.seed_study`, about 30 s a seed)."""
     duration = 1.0 if quick else 10.0
     candidates = CANDIDATES[:3] + CANDIDATES[7:8] if quick else CANDIDATES
     out = {"scenario": SCENARIO, "duration_s": duration, "quick": quick}
@@ -215,6 +217,8 @@ def run(quick: bool = False) -> dict:
     out["sensing"] = sensing.run(count=20_000 if quick else 100_000,
                                  scalar_count=500 if quick else 2_000)
     out["sweep"] = sweeps.throughput(points=16 if quick else 200, duration=duration)
+    if seeds:
+        out["noise_seeds"] = noise_seeds.seed_study(SCENARIO, range(1, seeds + 1), duration)
     return out
 
 
@@ -326,6 +330,14 @@ def _table(out):
                          f"{max(e['plant_q_0'], e['plant_q_1']):>10.2e}"
                          f"{e['plant_normal_force']:>10.2e}{e['max']:>10.2e}"
                          f"{r['follows_s']:>13g}")
+    if "noise_seeds" in out:
+        study = out["noise_seeds"]
+        lines.append(f"the Nano17 model over {study['seeds']} noise seeds, mean and standard "
+                     "error: fused loop against the CVODES reference loop (mean difference)")
+        for metric, m in study["metrics"].items():
+            lines.append(f"  {metric:<26}{m['fused_mean']:>10.4g} +- {m['fused_stderr']:<8.2g}"
+                         f"{m['reference_mean']:>10.4g} +- {m['reference_stderr']:<8.2g}"
+                         f"({m['mean_difference']:.2g})")
     return "\n".join(lines)
 
 
@@ -334,8 +346,13 @@ def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="python -m itsense_cosim.benchmarks")
     parser.add_argument("--quick", action="store_true", help="smaller sizes (about 1 min)")
     parser.add_argument("--out", default="runs/bench/bench.json", help="JSON file to write")
+    parser.add_argument("--noise-seeds", type=int, default=0, metavar="N",
+                        help="also the noisy loop's statistics over N seeds against the "
+                             "CVODES reference loop (about 30 s a seed)")
     args = parser.parse_args(argv)
-    out = run(quick=args.quick)
+    if args.noise_seeds < 0:
+        parser.error(f"--noise-seeds: expected a count >= 0, got {args.noise_seeds}")
+    out = run(quick=args.quick, seeds=args.noise_seeds)
     path = Path(args.out)
     path.parent.mkdir(parents=True, exist_ok=True)
     partial = path.with_suffix(f".{os.getpid()}.tmp")
