@@ -152,6 +152,35 @@ def test_a_switch_takes_each_lanes_own_case():
                           x0[:, k:k + 1], u[:, :, k:k + 1], p0[:, k:k + 1], rtol=1e-15)
 
 
+def test_what_depends_on_the_parameters_alone_is_computed_once_a_call():
+    """A step whose MX graph calls a Function of the parameters only (as the plant's
+    step_constants) and holds a constant, and calls a Function of the state too: the first
+    two are written into the once-a-call function, the state's call into the period's; the
+    results equal CasADi's virtual machine, one lane bit for bit, eight to 4 ulp."""
+    x, u, p = ca.SX.sym("x", 3), ca.SX.sym("u", 2), ca.SX.sym("p", 2)
+    w, c = ca.SX.sym("w", 2), ca.SX.sym("c", 2)
+    derived = ca.Function("derived", [p], [ca.vertcat(ca.sin(p[0]), ca.exp(p[1]))])
+    moved = ca.Function("moved", [x, u, w, c],
+                        [x + 1e-3 * ca.vertcat(w[0] * u[0] + c[0], w[1], x[0] * c[1])])
+    xm, um, pm = ca.MX.sym("x", 3), ca.MX.sym("u", 2), ca.MX.sym("p", 2)
+    x_next = moved(xm, um, derived(pm), ca.MX(ca.DM([0.25, -0.5])))
+    step = ca.Function("parametric", [xm, um, pm], [x_next, derived(pm)], ["x", "u", "p"],
+                       ["x_next", "y"])
+    for lanes in (1, LANES):
+        source = lane_source(step, lanes)
+        once = source[source.index("_hoisted(const double* p"):]
+        once = once[:once.index("\n}")]
+        assert "derived" in source and "static const double c[]" in once
+        period = source[source.index("/* parametric */"):]
+        period = period[:period.index("\n}")]
+        for body, name in ((once, "derived"), (period, "moved")):
+            assert {f for f in ("derived", "moved") if f"_{f}(a, r)" in body} == {name}
+        inputs = _inputs(7, periods=3)
+        inputs = (inputs[0][:, :lanes], inputs[1][:, :, :lanes], inputs[2][:, :lanes])
+        _assert_as_casadi(step, Lanes(step, lanes)(*inputs), *inputs,
+                          rtol=0 if lanes == 1 else 1e-15)
+
+
 def test_an_mx_step_with_operations_of_its_own_is_expanded_first():
     """An MX graph with arithmetic between its calls (not only calls, slices and
     repetitions) runs through its SX expansion: the same numbers as CasADi's."""

@@ -11,7 +11,9 @@ The C is written from the Functions' instruction lists: each SX Function of the 
 graph becomes one C function over the lanes, one statement per operation with the operation
 CasADi's own code generation uses, and the MX Functions around them are inlined as calls,
 their slices and repetitions as pointers (so the plant's ten substeps call one substep, and
-a spatial finger compiles in seconds). Switches (DOPRI5's bisections) become branches run
+a spatial finger compiles in seconds). Calls and constants that depend on the parameters
+alone (the plant's ``step_constants``) are computed once a call instead of once a period:
+11 % of the ``cylinder_38mm`` loop. Switches (DOPRI5's bisections) become branches run
 when any lane takes them. A single run uses one lane, which calls libm and computes exactly
 what CasADi's own compiled code does. Several lanes differ only in the transcendental
 functions, which come from glibc's vector math library (``libmvec``, within 4 ulp): on an
@@ -75,6 +77,7 @@ _OP_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
 _PRELUDE = """\
 #include <math.h>
 #include <stdint.h>
+#include <stdlib.h>
 #include <string.h>
 #define W {lanes}
 /* CasADi's fmax/fmin: the other argument when one is NaN, without a branch. */
@@ -94,8 +97,12 @@ _DRIVER = """\
    that no period writes the state it reads), and whether each state is finite. */
 int {name}(const double* x0, const double* u, const double* p, double* xs, double* ys,
            double* finite, int periods, int slots) {{
+  double* h = malloc({hoisted} * W * sizeof(double));
+  if (!h) return 1;
+  {top}_hoisted(p, h);
   for (int t = 0; t < periods; ++t) {{
-    const double* arg[] = {{t ? xs + ((t - 1) % slots) * {nx} * W : x0, u + t * {nu} * W, p}};
+    const double* arg[] = {{t ? xs + ((t - 1) % slots) * {nx} * W : x0, u + t * {nu} * W, p,
+                          h}};
     double* res[] = {{xs + (t % slots) * {nx} * W, ys + t * {ny} * W}};
     {top}(arg, res);
     for (int k = 0; k < W; ++k) {{
@@ -104,6 +111,7 @@ int {name}(const double* x0, const double* u, const double* p, double* xs, doubl
       finite[t * W + k] = ok;
     }}
   }}
+  free(h);
   return 0;
 }}
 """
@@ -153,10 +161,10 @@ def lane_source(step: ca.Function, lanes: int = LANES, name: str = "lanes_run") 
             raise ParameterError(f"step: output {step.name_out(i)!r} must be a dense column")
     try:
         emitter = _Emitter(lanes)
-        top = emitter.function(step)
+        top = emitter.step(step)
     except _NotStructured:
         emitter = _Emitter(lanes)
-        top = emitter.function(step.expand())
+        top = emitter.step(step.expand())
     declare = "".join(
         f"#pragma omp declare simd notinbranch\ndouble {f}("
         f"{', '.join(['double'] * _VECTOR_MATH[f])}) __attribute__((const));\n"
@@ -166,7 +174,8 @@ def lane_source(step: ca.Function, lanes: int = LANES, name: str = "lanes_run") 
         f"/* {lanes} lanes of {step.name()}: {emitter.operations} operations in "
         f"{len(emitter.names)} functions; {_machine()} */\n",
         _PRELUDE.format(lanes=lanes), declare, *emitter.code,
-        _DRIVER.format(name=name, top=top, nx=nx, nu=nu, ny=ny),
+        _DRIVER.format(name=name, top=top, nx=nx, nu=nu, ny=ny,
+                       hoisted=max(emitter.hoisted_nnz, 1)),
     ])
 
 
@@ -177,11 +186,13 @@ class _NotStructured(Exception):
 @dataclass(frozen=True)
 class _View:
     """A value of an MX graph in C: ``nnz`` nonzeros times the lanes at ``ptr``, or, with
-    ``block``, the first ``block`` of them repeated (a ``repmat``, never copied)."""
+    ``block``, the first ``block`` of them repeated (a ``repmat``, never copied);
+    ``invariant`` when it depends on the parameters alone, the same in every period."""
 
     ptr: str
     nnz: int
     block: int | None = None
+    invariant: bool = False
 
 
 class _Emitter:
@@ -192,21 +203,59 @@ class _Emitter:
     def __init__(self, lanes: int):
         self.names, self.code, self.vector_math, self.operations = {}, [], set(), 0
         self.lanes, self._temps = lanes, 0
+        # The step's work on the parameters alone, and the size of its buffer h (nonzeros).
+        self.hoisted, self.hoisted_nnz, self._hoisting = [], 0, False
+
+    def step(self, fn: ca.Function) -> str:
+        """The C name of the step ``fn`` ``(x, u, p) -> (x_next, y)``, called as
+        ``name(arg, res)`` with ``arg = {x, u, p, h}``, after ``name_hoisted(p, h)`` has
+        computed into ``h`` the calls (the plant's ``step_constants``, say) and constants
+        that depend on ``p`` alone: once a run instead of once a period."""
+        if fn.is_a("SXFunction"):
+            cname = self.function(fn)  # one function, nothing to call once
+            self.code.append(f"static void {cname}_hoisted(const double* p, double* h) "
+                             "{ (void)p; (void)h; }\n")
+            return cname
+        args = [_View("arg[0]", fn.nnz_in(0)), _View("arg[1]", fn.nnz_in(1)),
+                _View("arg[2]", fn.nnz_in(2), invariant=True)]
+        lines = ["  const double* h = arg[3];"]
+        self._hoisting = True
+        try:
+            self._inline(fn, args, lines, [f"res[{i}]" for i in range(fn.n_out())])
+        finally:
+            self._hoisting = False
+        cname = self._cname(fn)
+        self.code.append(f"/* {fn.name()}: what depends on the parameters alone */\n"
+                         f"static void {cname}_hoisted(const double* p, double* h) {{\n"
+                         f"  const double* arg[] = {{0, 0, p}};\n"
+                         + "\n".join([*self.hoisted, ""]) + "}\n")
+        self.code.append(f"/* {fn.name()} */\nstatic void {cname}(const double** arg, "
+                         f"double** res) {{\n" + "\n".join([*lines, ""]) + "}\n")
+        return cname
+
+    def _cname(self, fn) -> str:
+        return f"f{len(self.code)}_{''.join(c if c.isalnum() else '_' for c in fn.name())}"
 
     def function(self, fn: ca.Function) -> str:
         """The C name of ``fn`` over the lanes, written on first use."""
         key = hash(fn)
         if key not in self.names:
-            if fn.is_a("SXFunction"):
-                body = self._sx(fn)
-            elif fn.is_a("MXFunction"):
-                lines = []
-                args = [_View(f"arg[{i}]", fn.nnz_in(i)) for i in range(fn.n_in())]
-                self._inline(fn, args, lines, [f"res[{i}]" for i in range(fn.n_out())])
-                body = "\n".join([*lines, ""])
-            else:
-                raise _NotStructured(fn.class_name())
-            cname = f"f{len(self.names)}_{''.join(c if c.isalnum() else '_' for c in fn.name())}"
+            # A function of its own sees its arguments only as pointers: nothing in it is
+            # known to depend on the parameters alone.
+            hoisting, self._hoisting = self._hoisting, False
+            try:
+                if fn.is_a("SXFunction"):
+                    body = self._sx(fn)
+                elif fn.is_a("MXFunction"):
+                    lines = []
+                    args = [_View(f"arg[{i}]", fn.nnz_in(i)) for i in range(fn.n_in())]
+                    self._inline(fn, args, lines, [f"res[{i}]" for i in range(fn.n_out())])
+                    body = "\n".join([*lines, ""])
+                else:
+                    raise _NotStructured(fn.class_name())
+            finally:
+                self._hoisting = hoisting
+            cname = self._cname(fn)
             self.names[key] = cname
             self.code.append(f"/* {fn.name()} */\nstatic void {cname}(const double** arg, "
                              f"double** res) {{\n{body}}}\n")
@@ -243,7 +292,14 @@ class _Emitter:
         self.operations += fn.n_instructions()
         return "\n".join([*lines, "  }", ""])
 
-    def _temp(self, nnz, lines) -> str:
+    def _hoist(self, invariant: bool) -> bool:
+        return invariant and self._hoisting
+
+    def _temp(self, nnz, lines, invariant: bool = False) -> str:
+        """A buffer of ``nnz`` nonzeros: in ``h`` for a value computed once a run."""
+        if self._hoist(invariant):
+            self.hoisted_nnz += nnz
+            return f"(h + {self.hoisted_nnz - nnz} * W)"
         self._temps += 1
         name = f"t{self._temps}"
         lines.append(f"  double {name}[{max(nnz, 1)} * W];")
@@ -253,9 +309,10 @@ class _Emitter:
         """A pointer to ``view``'s nonzeros, repetitions written out."""
         if view.block is None:
             return view.ptr
-        name = self._temp(view.nnz, lines)
-        lines.append(f"  for (int c = 0; c < {view.nnz // view.block}; ++c) memcpy({name} + "
-                     f"c * {view.block} * W, {view.ptr}, {view.block} * W * sizeof(double));")
+        name = self._temp(view.nnz, lines, view.invariant)
+        (self.hoisted if self._hoist(view.invariant) else lines).append(
+            f"  for (int c = 0; c < {view.nnz // view.block}; ++c) memcpy({name} + "
+            f"c * {view.block} * W, {view.ptr}, {view.block} * W * sizeof(double));")
         return name
 
     def _switch(self, fn, inputs, lines) -> list:
@@ -300,6 +357,19 @@ class _Emitter:
             results.append(_View(name, fn.nnz_out(j)))
         return results
 
+    def _call(self, callee, inputs, lines) -> list:
+        """The result views of a call of the SX (or compiled) ``callee`` on ``inputs``, once
+        a call when they all depend on the parameters alone."""
+        name = self.function(callee)
+        invariant = all(v.invariant for v in inputs)
+        results = [_View(self._temp(callee.nnz_out(j), lines, invariant), callee.nnz_out(j),
+                         invariant=invariant) for j in range(callee.n_out())]
+        ins = ", ".join(self._dense(v, lines) for v in inputs) or "0"
+        outs = ", ".join(v.ptr for v in results) or "0"
+        (self.hoisted if self._hoist(invariant) else lines).append(
+            f"  {{ const double* a[] = {{{ins}}}; double* r[] = {{{outs}}}; {name}(a, r); }}")
+        return results
+
     def _inline(self, fn, args, lines, targets=None) -> list:
         """The result views of MX ``fn`` on argument views ``args``, its work appended to
         ``lines``; every value has its own buffer, so no write can clobber a later read.
@@ -313,35 +383,33 @@ class _Emitter:
                 source, offset = args[int(info["ind"])], int(info["offset"])
                 if source.block is not None and offset % source.block + nnz <= source.block:
                     offset %= source.block  # a slice within one repetition
-                    work[r[0]] = _View(f"({source.ptr} + {offset} * W)", nnz)
+                    work[r[0]] = _View(f"({source.ptr} + {offset} * W)", nnz,
+                                       invariant=source.invariant)
                 else:
-                    work[r[0]] = _View(f"({self._dense(source, lines)} + {offset} * W)", nnz)
+                    work[r[0]] = _View(f"({self._dense(source, lines)} + {offset} * W)", nnz,
+                                       invariant=source.invariant)
             elif op == ca.OP_CONST:
                 values = np.asarray(ca.evalf(e).nonzeros(), dtype=float)
-                name = self._temp(len(values), lines)
+                name = self._temp(len(values), lines, invariant=True)
                 literals = ", ".join(map(_literal, values))
-                lines.append(f"  {{ static const double c[] = {{{literals or '0'}}};")
-                lines.append(f"    for (int j = 0; j < {len(values)}; ++j) for (int k = 0; "
-                             f"k < W; ++k) {name}[j * W + k] = c[j]; }}")
-                work[r[0]] = _View(name, len(values))
+                (self.hoisted if self._hoist(True) else lines).append(
+                    f"  {{ static const double c[] = {{{literals or '0'}}};\n"
+                    f"    for (int j = 0; j < {len(values)}; ++j) for (int k = 0; "
+                    f"k < W; ++k) {name}[j * W + k] = c[j]; }}")
+                work[r[0]] = _View(name, len(values), invariant=True)
             elif op == ca.OP_HORZREPMAT:
                 source = work[a[0]]
-                work[r[0]] = _View(self._dense(source, lines), e.nnz(), source.nnz)
+                work[r[0]] = _View(self._dense(source, lines), e.nnz(), source.nnz,
+                                   invariant=source.invariant)
             elif op == ca.OP_CALL:
                 callee = e.which_function()
-                inputs = [work[i] if i >= 0 else _View("0", 0) for i in a]
+                inputs = [work[i] if i >= 0 else _View("0", 0, invariant=True) for i in a]
                 if callee.class_name() == "Switch":
                     results = self._switch(callee, inputs, lines)
                 elif callee.is_a("MXFunction"):
                     results = self._inline(callee, inputs, lines)
                 else:
-                    name = self.function(callee)
-                    results = [_View(self._temp(callee.nnz_out(j), lines), callee.nnz_out(j))
-                               for j in range(callee.n_out())]
-                    ins = ", ".join(self._dense(v, lines) for v in inputs) or "0"
-                    outs = ", ".join(v.ptr for v in results) or "0"
-                    lines.append(f"  {{ const double* a[] = {{{ins}}}; double* r[] = "
-                                 f"{{{outs}}}; {name}(a, r); }}")
+                    results = self._call(callee, inputs, lines)
                 for j, index in enumerate(r):
                     if index >= 0:
                         work[index] = results[j]
@@ -434,7 +502,7 @@ class Lanes:
         periods = u.shape[0]
         xs = np.empty((periods, self.nx, self.lanes))
         ys = np.empty((periods, self.ny, self.lanes))
-        self._run(x0, u, p, xs, ys, np.empty((periods, self.lanes)), periods, periods)
+        self._advance(x0, u, p, xs, ys, np.empty((periods, self.lanes)), periods, periods)
         return xs, ys
 
     def final(self, x0, u, p):
@@ -452,8 +520,12 @@ class Lanes:
         xs = np.empty((2, self.nx, self.lanes))
         ys = np.empty((periods, self.ny, self.lanes))
         finite = np.empty((periods, self.lanes))
-        self._run(x0, u, p, xs, ys, finite, periods, 2)
+        self._advance(x0, u, p, xs, ys, finite, periods, 2)
         return xs[(periods - 1) % 2], ys, finite > 0.5
+
+    def _advance(self, *args):
+        if self._run(*args) != 0:
+            raise MemoryError("lanes: no memory for the step's values computed once a run")
 
     def _checked(self, x0, u, p):
         lanes = self.lanes
