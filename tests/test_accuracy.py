@@ -27,17 +27,24 @@ def _loop(**keys):
     return Loop(load_scenario("cylinder_38mm", {"sensor.noise": False, **keys}))
 
 
-def test_fused_loop_equals_the_unit_by_unit_master():
+@pytest.mark.parametrize("keys", [
+    {"simulation.scheme": "rk4", "simulation.plant_step": 2.5e-4, "sensor.noise": False},
+    {"simulation.scheme": "dopri5", "simulation.plant_step": 5e-4, "sensor.noise": True},
+], ids=["rk4-ideal-sensor", "dopri5-as-shipped"])
+def test_fused_loop_equals_the_unit_by_unit_master(keys):
     """The runner's compiled loop (plant, sensor, controller fused in one C function) and
     the Master stepping the same three blocks as BlockUnits in CasADi's virtual machine
-    agree to 1e-9 relative per output over 0.3 s (approach, contact, press): RK4 at 2.5e-4 s,
-    an ideal sensor."""
-    loop = _loop(**{"simulation.scheme": "rk4", "simulation.plant_step": 2.5e-4})
+    agree to 1e-9 relative per output over 0.3 s (approach, contact, press): RK4 at
+    2.5e-4 s on an ideal sensor, and the scenario as it ships (DOPRI5 with its bisections,
+    the Nano17 noise and quantisation, the same samples in both)."""
+    loop = Loop(load_scenario("cylinder_38mm", keys))
     n = 300
-    _, ys = loop.advance(loop.x0, np.zeros((6, n)), loop.p)
+    noise = noise_samples(loop, n)
+    _, ys = loop.advance(loop.x0, noise, loop.p)
     ys = ys.T
     units = [BlockUnit(b, loop.period, p=p, x0=x0) for b, p, x0 in loop_blocks(loop).values()]
-    master = Master(units, CONNECTIONS, loop.period, external={"sensor.noise": np.zeros(6)})
+    master = Master(units, CONNECTIONS, loop.period,
+                    external={"sensor.noise": lambda t: noise[:, int(round(t / loop.period))]})
     try:
         got = master.run(n)
     finally:
