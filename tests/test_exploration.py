@@ -119,7 +119,7 @@ def test_strategies_need_the_spatial_finger():
 
 
 def test_fixed_strategy_runs_as_before():
-    """Against the loop advanced by hand in the runner's usual 500-period chunks with the
+    """Against the loop advanced by hand in the runner's usual chunks (CHUNK_PERIODS) with the
     scenario's parameters: the fixed strategy in 50-period chunks gives the same time series
     (the axis is never touched and chunking does not change the arithmetic)."""
     sc = load_scenario("cylinder_3d_tilted", {"duration": 1.0, "control.strategy": "fixed"})

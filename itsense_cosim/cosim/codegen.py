@@ -6,8 +6,8 @@ library and a second run with the same model compiles nothing. Without a C compi
 Function is returned as it is (CasADi's virtual machine) with a warning.
 
 :class:`BufferedCall` evaluates a Function straight into preallocated numpy arrays: for the
-runner's chunks of 500 periods, converting the DM results to numpy cost as much as the
-simulation itself.
+estimators' folds over hundreds of contacts, converting the DM results to numpy cost as
+much as the computation itself.
 """
 
 import hashlib

@@ -23,8 +23,9 @@ __all__ = ["projection_step", "rls_step"]
 
 _FOLD = 512
 """Blocks per compiled call; a shorter stack is padded with blocks marked inactive. A run's
-batches of 500 contacts fit one call: in pieces of 128 the calls' overhead had cost more than
-the steps, and a padded step costs less than a tenth of a call."""
+batches (a contact per control period of a chunk, up to a thousand) take one or two calls: in
+pieces of 128 the calls' overhead had cost more than the steps, and a padded step costs less
+than a tenth of a call."""
 
 _SHORT = 16
 """Blocks per compiled call for the last few of a stack: ``QuadricEstimator.update`` gives

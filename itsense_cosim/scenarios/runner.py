@@ -47,8 +47,8 @@ __all__ = ["simulate", "build_loop", "run_loop", "run_lanes", "Loop", "CHUNK_PER
            "MAX_PENETRATION", "CONNECTIONS", "columns_for", "sensor_noise", "progress_bar",
            "penetration_failure", "make_result", "forget_structures"]
 
-CHUNK_PERIODS = 500
-"""Control periods advanced per call of the compiled loop (0.5 s at 1 kHz)."""
+CHUNK_PERIODS = 1000
+"""Control periods advanced per call of the compiled loop (1 s at 1 kHz)."""
 
 MAX_PENETRATION = 2e-3
 """A penetration beyond this (m) means the tip went through the object: the run stops."""
