@@ -210,7 +210,7 @@ class _Emitter:
         """The C name of the step ``fn`` ``(x, u, p) -> (x_next, y)``, called as
         ``name(arg, res)`` with ``arg = {x, u, p, h}``, after ``name_hoisted(p, h)`` has
         computed into ``h`` the calls (the plant's ``step_constants``, say) and constants
-        that depend on ``p`` alone: once a run instead of once a period."""
+        that depend on ``p`` alone: once a call instead of once a period."""
         if fn.is_a("SXFunction"):
             cname = self.function(fn)  # one function, nothing to call once
             self.code.append(f"static void {cname}_hoisted(const double* p, double* h) "
@@ -296,7 +296,7 @@ class _Emitter:
         return invariant and self._hoisting
 
     def _temp(self, nnz, lines, invariant: bool = False) -> str:
-        """A buffer of ``nnz`` nonzeros: in ``h`` for a value computed once a run."""
+        """A buffer of ``nnz`` nonzeros: in ``h`` for a value computed once a call."""
         if self._hoist(invariant):
             self.hoisted_nnz += nnz
             return f"(h + {self.hoisted_nnz - nnz} * W)"
@@ -525,7 +525,7 @@ class Lanes:
 
     def _advance(self, *args):
         if self._run(*args) != 0:
-            raise MemoryError("lanes: no memory for the step's values computed once a run")
+            raise MemoryError("lanes: no memory for the step's values computed once a call")
 
     def _checked(self, x0, u, p):
         lanes = self.lanes
