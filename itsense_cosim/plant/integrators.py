@@ -318,7 +318,7 @@ def _parametric(expr: ca.SX, p: ca.SX):
     """``expr`` with what depends on the parameters ``p`` alone (the object's rotation, the
     links' inertia terms) lifted into a symbol ``w``, and the Function ``p -> w``, so that
     it is computed once per control period instead of once per stage of every step (in the
-    compiled loop once a run, :mod:`~itsense_cosim.cosim.lanes`).
+    compiled loop once a chunk of periods, :mod:`~itsense_cosim.cosim.lanes`).
 
     Returns
     -------
