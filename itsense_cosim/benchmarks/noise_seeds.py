@@ -24,14 +24,13 @@ METRICS = ("normal_force_rms_error_N", "stick_fraction", "slip_speed_mean_m_per_
 
 
 def _summary(loop: Loop, ys: np.ndarray) -> dict:
-    names = [c for port in loop.block.outputs for c in port.component_names()]
-    columns = {
-        "time": np.arange(len(ys)) * loop.period,
-        "phase": ys[:, names.index("controller_phase")],
-        "true_normal_force": ys[:, output_rows(loop.block, "plant_normal_force")].ravel(),
-        "true_slip_speed": np.linalg.norm(ys[:, output_rows(loop.block, "plant_slip_velocity")],
-                                          axis=1),
-    }
+    def signal(name):
+        return ys[:, output_rows(loop.block, name)]
+
+    columns = {"time": np.arange(len(ys)) * loop.period,
+               "phase": signal("controller_phase").ravel(),
+               "true_normal_force": signal("plant_normal_force").ravel(),
+               "true_slip_speed": np.linalg.norm(signal("plant_slip_velocity"), axis=1)}
     control = loop.scenario.values["control"]
     summary = summarise(columns, control["normal_force"], control["tangential_speed"], 0.0)
     return {metric: summary[metric] for metric in METRICS}
