@@ -6,7 +6,14 @@ import json
 import numpy as np
 import pytest
 
-from itsense_cosim.benchmarks.__main__ import _lanes, _loop, _table, _whole_runs, scheme_study
+from itsense_cosim.benchmarks.__main__ import (
+    _lanes,
+    _loop,
+    _table,
+    _whole_runs,
+    main,
+    scheme_study,
+)
 from itsense_cosim.benchmarks.baselines import master_seconds, solve_ivp_seconds
 from itsense_cosim.benchmarks.loop import fused_run, sensitivity
 from itsense_cosim.benchmarks.mujoco_finger import finger_mjcf, mujoco_seconds
@@ -126,3 +133,10 @@ def test_seed_study_compares_the_summaries_seed_by_seed():
     table = _table({**_reported(rows), "noise_seeds": study})
     assert "over 2 noise seeds" in table
     assert sum(metric in table for metric in METRICS) == len(METRICS)
+
+
+def test_a_negative_seed_count_is_refused_before_anything_runs(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["--noise-seeds", "-1"])
+    assert exit_.value.code == 2
+    assert "--noise-seeds: expected a count >= 0, got -1" in capsys.readouterr().err
