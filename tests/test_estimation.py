@@ -13,6 +13,7 @@ from itsense_cosim.estimation import (
     fit_quadrics,
     projection_step,
     rls_step,
+    update_together,
 )
 from itsense_cosim.geometry import Cylinder, Ellipsoid, Sphere, rotation_matrix
 
@@ -395,6 +396,38 @@ def test_batch_update_equals_one_measurement_at_a_time(method):
     np.testing.assert_allclose(many.estimate().p, one.estimate().p, rtol=1e-9, atol=1e-9)
     with pytest.raises(ParameterError, match="points, normals"):
         many.update_many(np.zeros((3, dim + 1)), np.zeros((3, dim + 1)))
+
+
+@pytest.mark.parametrize("name,shape", [("circle", "sphere"), ("ellipsoid", "general")])
+def test_estimators_updated_together_equal_each_updated_alone(name, shape):
+    """Against each method given the same batches by update_many() alone, bit for bit: the
+    five methods fed by update_together() (NaN, a zero normal and a repeated point among
+    the measurements, records within the batches, rls started within one) return the same
+    statuses and leave the same counts, estimates and records; estimators of two
+    dimensions are refused."""
+    _, pts, nrm, dim = _case(name, n=120)
+    pts = pts + np.random.default_rng(5).normal(scale=1e-4, size=pts.shape)
+    pts[5] = np.nan
+    nrm[9] = 0.0
+    pts[12] = pts[11] + 1e-9
+    # rls first: its start changes the blocks it folds, which the others must not see.
+    order = ["rls", *(m for m in METHODS if m != "rls")]
+    alone = {m: QuadricEstimator(dim, m, shape=shape) for m in order}
+    together = {m: QuadricEstimator(dim, m, shape=shape) for m in order}
+    for start, stop, cuts in ((0, 17, [0, 3, 17]), (17, 120, [40, 41, 103])):
+        want = [est.update_many(pts[start:stop], nrm[start:stop], record_at=cuts)
+                for est in alone.values()]
+        got = update_together(together.values(), pts[start:stop], nrm[start:stop],
+                              record_at=cuts)
+        assert got == want
+    for method in METHODS:
+        a, b = alone[method], together[method]
+        assert a.counts == b.counts and a.n_samples == b.n_samples
+        np.testing.assert_array_equal(a.estimate().Q, b.estimate().Q)
+        np.testing.assert_array_equal(a.estimate().p, b.estimate().p)
+        np.testing.assert_array_equal(a.recorded_radii(), b.recorded_radii())
+    with pytest.raises(ParameterError, match="estimators: expected one dimension"):
+        update_together([QuadricEstimator(2), QuadricEstimator(3)], pts, nrm)
 
 
 def test_repeated_points_settled_as_one_at_a_time():

@@ -11,8 +11,9 @@ equivalent radius.
 
 from .batch import FIT_METHODS, fit_quadric, fit_quadrics
 from .estimate import QuadricEstimate, QuadricShape
-from .online import METHODS, QuadricEstimator, UpdateStatus
+from .online import METHODS, QuadricEstimator, UpdateStatus, update_together
 from .steps import projection_step, rls_step
 
 __all__ = ["QuadricEstimator", "UpdateStatus", "METHODS", "fit_quadric", "fit_quadrics",
-           "FIT_METHODS", "QuadricEstimate", "QuadricShape", "projection_step", "rls_step"]
+           "FIT_METHODS", "QuadricEstimate", "QuadricShape", "projection_step", "rls_step",
+           "update_together"]

@@ -52,7 +52,7 @@ from ._solve import guarded_solve
 from .estimate import QuadricEstimate, curvature_radii
 from .steps import blank_blocks, compiled_fold, fold_states, step_function
 
-__all__ = ["METHODS", "QuadricEstimator", "UpdateStatus"]
+__all__ = ["METHODS", "QuadricEstimator", "UpdateStatus", "update_together"]
 
 METHODS = ("paper", "gradient", "rls", "lsq", "bias_compensated")
 
@@ -181,6 +181,92 @@ def _contact_fold(dim: int, shape: str, method: str):
                                       *constants], [ca.vertcat(*outputs)]), 1)
 
 
+def _checked(dim, points, normals):
+    """``(points, unit normals, status codes)`` of a batch: shapes ``(N, dim)`` twice and
+    ``(N,)`` indices into :data:`_STATUSES` (all None when the arrays are not numbers of
+    shape ``(N, dim)``); the ones not ``OK`` are not used, the others are candidates for
+    the spacing rule (:func:`_contact_fold`)."""
+    try:
+        c = np.array(points, dtype=float, ndmin=2)
+        n = np.array(normals, dtype=float, ndmin=2)
+    except (TypeError, ValueError):
+        return None, None, None
+    if c.ndim != 2 or c.shape[1] != dim or n.shape != c.shape:
+        return None, None, None
+    # Whole batches are finite as a rule: rows are looked at only when one is not.
+    finite = None
+    if not (np.isfinite(c).all() and np.isfinite(n).all()):
+        finite = np.isfinite(c).all(axis=1) & np.isfinite(n).all(axis=1)
+        n = np.where(finite[:, None], n, 1.0)
+    size = np.sqrt(np.einsum("ij,ij->i", n, n))
+    ok = size >= 1e-12
+    if finite is None and ok.all():
+        return c, n / size[:, None], np.full(len(c), _CODE[UpdateStatus.OK])
+    codes = np.where(ok, _CODE[UpdateStatus.OK], _CODE[UpdateStatus.ZERO_NORMAL])
+    if finite is not None:
+        ok &= finite
+        codes[~finite] = _CODE[UpdateStatus.NOT_FINITE]
+    return c, n / np.where(ok, size, 1.0)[:, None], codes
+
+
+def _blocks(c, n, starts):
+    """The blocks of :func:`_contact_fold` of candidates ``c``, unit normals ``n``, the
+    runs of contacts starting at positions ``starts``, stepped from the first on; with
+    the padding after them (:func:`~.steps.blank_blocks`)."""
+    count, dim = c.shape
+    blocks = blank_blocks(count, 2 * dim + dim * (dim - 1) + 3)
+    blocks[:count, :dim], blocks[:count, dim:2 * dim] = c, n
+    blocks[:count, 2 * dim:-3] = tangent_bases(n).reshape(count, -1)
+    blocks[:count, -2:] = 1.0
+    blocks[starts, -3] = 1.0
+    return blocks
+
+
+class _Batch:
+    """Candidates of a checked batch, as :meth:`QuadricEstimator._accept` takes them:
+    ``points``, unit ``normals`` (shapes ``(N, dim)``), ``cuts`` (positions after which the
+    estimate is recorded, ascending), and, built once for every estimator given the batch,
+    ``ends`` (where each run of summed contacts ends) and the fold's ``blocks``."""
+
+    def __init__(self, points, normals, cuts):
+        self.points, self.normals, self.cuts = points, normals, cuts
+        count = len(points)
+        self.ends = sorted({cut for cut in cuts if 0 < cut < count} | {count})
+
+    @functools.cached_property
+    def blocks(self):
+        return _blocks(self.points, self.normals, [0, *self.ends[:-1]])
+
+
+def update_together(estimators, points, normals, *, record_at=()) -> list:
+    """:meth:`QuadricEstimator.update_many` of several estimators of one dimension on the
+    same measurements, each as if alone: the batch is checked and its blocks built once (a
+    run comparing the five methods had done it five times).
+
+    Returns
+    -------
+    list
+        Per estimator, in order, its statuses of the measurements.
+    """
+    estimators = list(estimators)
+    dims = sorted({est.dim for est in estimators})
+    if len(dims) > 1:
+        raise ParameterError(f"estimators: expected one dimension, got {dims}")
+    dim = dims[0] if dims else np.shape(points)[-1]
+    c, n, codes = _checked(dim, points, normals)
+    if codes is None:
+        raise ParameterError(f"points, normals: expected two arrays of shape (N, {dim}), "
+                             f"got {np.shape(points)} and {np.shape(normals)}")
+    cuts = np.asarray(record_at, dtype=int).ravel().tolist()
+    if cuts and (cuts[0] < 0 or cuts[-1] > len(codes) or cuts != sorted(cuts)):
+        raise ParameterError(f"record_at: expected ascending positions from 0 to "
+                             f"{len(codes)}, got {cuts}")
+    use = np.flatnonzero(codes == _CODE[UpdateStatus.OK])
+    batch = (_Batch(c, n, cuts) if len(use) == len(codes)
+             else _Batch(c[use], n[use], np.searchsorted(use, cuts).tolist()))
+    return [est._update(codes.copy(), use, batch) for est in estimators]
+
+
 class QuadricEstimator:
     """Estimate ``S(r) = r^T Q r + 2 p^T r - 1 = 0`` from contact points and normals.
 
@@ -270,33 +356,6 @@ class QuadricEstimator:
 
     # -- data ---------------------------------------------------------------------------
 
-    def _checked(self, points, normals):
-        """``(points, unit normals, status codes)`` of a batch: shapes ``(N, dim)`` twice and
-        ``(N,)`` indices into :data:`_STATUSES` (all None when the arrays are not numbers of
-        shape ``(N, dim)``); the ones not ``OK`` are not used, the others are candidates for
-        the spacing rule (:func:`_contact_fold`)."""
-        try:
-            c = np.array(points, dtype=float, ndmin=2)
-            n = np.array(normals, dtype=float, ndmin=2)
-        except (TypeError, ValueError):
-            return None, None, None
-        if c.ndim != 2 or c.shape[1] != self.dim or n.shape != c.shape:
-            return None, None, None
-        # Whole batches are finite as a rule: rows are looked at only when one is not.
-        finite = None
-        if not (np.isfinite(c).all() and np.isfinite(n).all()):
-            finite = np.isfinite(c).all(axis=1) & np.isfinite(n).all(axis=1)
-            n = np.where(finite[:, None], n, 1.0)
-        size = np.sqrt(np.einsum("ij,ij->i", n, n))
-        ok = size >= 1e-12
-        if finite is None and ok.all():
-            return c, n / size[:, None], np.full(len(c), _CODE[UpdateStatus.OK])
-        codes = np.where(ok, _CODE[UpdateStatus.OK], _CODE[UpdateStatus.ZERO_NORMAL])
-        if finite is not None:
-            ok &= finite
-            codes[~finite] = _CODE[UpdateStatus.NOT_FINITE]
-        return c, n / np.where(ok, size, 1.0)[:, None], codes
-
     def update(self, point, normal) -> UpdateStatus:
         """Add one measurement; never raises on bad data.
 
@@ -342,22 +401,14 @@ class QuadricEstimator:
         list of UpdateStatus
             One per measurement; :attr:`last_status` is the last one.
         """
-        c, n, codes = self._checked(points, normals)
-        if codes is None:
-            raise ParameterError(f"points, normals: expected two arrays of shape (N, "
-                                 f"{self.dim}), got {np.shape(points)} and "
-                                 f"{np.shape(normals)}")
-        cuts = np.asarray(record_at, dtype=int).ravel().tolist()
-        if cuts and (cuts[0] < 0 or cuts[-1] > len(codes) or cuts != sorted(cuts)):
-            raise ParameterError(f"record_at: expected ascending positions from 0 to "
-                                 f"{len(codes)}, got {cuts}")
+        return update_together([self], points, normals, record_at=record_at)[0]
+
+    def _update(self, codes, use, batch) -> list:
+        """The statuses of a checked batch (:func:`update_together`): ``codes`` the checks'
+        (changed here), ``use`` where they are ``OK``, ``batch`` the candidates."""
         # Until dim * n_samples reaches the parameter count the data cannot determine them.
         short = max(0, -(-self.layout.n_params // self.dim) - 1 - self.n_samples)
-        use = np.flatnonzero(codes == _CODE[UpdateStatus.OK])
-        if len(use) == len(codes):
-            kept = self._accept(c, n, cuts)
-        else:
-            kept = self._accept(c[use], n[use], np.searchsorted(use, cuts).tolist())
+        kept = self._accept(batch)
         if not kept.all():
             codes[use[~kept]] = _CODE[UpdateStatus.REPEATED]
             use = use[kept]
@@ -376,10 +427,10 @@ class QuadricEstimator:
         self.last_status = status[-1]
         return status
 
-    def _accept(self, c, n, cuts):
-        """Candidates ``c``, unit normals ``n`` (shapes ``(N, dim)``) in order, recording the
-        estimate after the first ``k`` of them for each ``k`` of ``cuts`` (an ascending list);
-        which the spacing rule kept, shape ``(N,)``."""
+    def _accept(self, batch):
+        """The candidates of ``batch`` in order, recording the estimate after the first ``k``
+        of them for each ``k`` of its cuts; which the spacing rule kept, shape ``(N,)``."""
+        c, n, cuts = batch.points, batch.normals, batch.cuts
         count = len(c)
         if not count:
             self._records.extend([self._snapshot()] * len(cuts))
@@ -392,12 +443,13 @@ class QuadricEstimator:
         # alone would be: at the start of a run the normal equations of a few clustered
         # contacts are nearly singular, and summing in another order moved the radii
         # recorded from them by 1e-9 relative.
-        ends = sorted({cut for cut in cuts if 0 < cut < count} | {count})
-        blocks = self._blocks(c, n, [0, *ends[:-1]])
+        ends, blocks = batch.ends, batch.blocks
         # From which candidate on the parameters are stepped.
         stepped = count + 1 if self.method in ("lsq", "bias_compensated") else 0
         if self.method == "rls" and self._cov is None:
-            # Not started: the sums alone, up to the contact from which on it can be.
+            # Not started: the sums alone, up to the contact from which on it can be (on a
+            # copy: the other estimators of the batch read the blocks as built).
+            blocks = blocks.copy()
             blocks[:count, -2] = 0.0
             stepped = self._start_within(blocks, self._fold(blocks, count), ends)
             blocks[stepped:count, -2] = 1.0
@@ -422,21 +474,9 @@ class QuadricEstimator:
         self._cache = {}
         return kept
 
-    def _blocks(self, c, n, starts):
-        """The blocks of :func:`_contact_fold` of candidates ``c``, unit normals ``n``, the
-        runs of contacts starting at positions ``starts``, stepped from the first on; with
-        the padding after them (:func:`~.steps.blank_blocks`)."""
-        count, dim = c.shape
-        blocks = blank_blocks(count, 2 * dim + dim * (dim - 1) + 3)
-        blocks[:count, :dim], blocks[:count, dim:2 * dim] = c, n
-        blocks[:count, 2 * dim:-3] = tangent_bases(n).reshape(count, -1)
-        blocks[:count, -2:] = 1.0
-        blocks[starts, -3] = 1.0
-        return blocks
-
     def _fold(self, blocks, count, state=None):
         """The states of :func:`_contact_fold` over the first ``count`` of padded ``blocks``
-        (:meth:`_blocks`), one column each, the first ``state`` (by default: the estimator's
+        (:func:`_blocks`), one column each, the first ``state`` (by default: the estimator's
         last point, no contact summed yet, its stepped parameters)."""
         if state is None:
             p = self.layout.n_params

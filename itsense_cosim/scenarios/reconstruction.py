@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import ITSenseError, ScenarioError
-from ..estimation import METHODS, QuadricEstimator, fit_quadrics
+from ..estimation import METHODS, QuadricEstimator, fit_quadrics, update_together
 
 __all__ = ["Reconstruction", "ContactMeans", "CONVERGED_WITHIN"]
 
@@ -114,8 +114,8 @@ class Reconstruction:
     def update(self, rows: np.ndarray, columns, times: np.ndarray) -> None:
         """Feed the valid contacts among ``rows`` (one per control period) at ``times`` (s),
         each run of ``estimator.average`` consecutive ones as their mean, in order, to the
-        estimators (:meth:`QuadricEstimator.update_many`), recording the estimate every
-        ``estimator.record_every`` updates."""
+        estimators (:func:`~itsense_cosim.estimation.update_together`), recording the
+        estimate every ``estimator.record_every`` updates."""
         ix = self._columns(columns)
         use = np.flatnonzero((rows[:, ix["contact_valid"]] > 0.5) & (rows[:, ix["phase"]] >= 1))
         sensed = rows[:, ix["sensed"]][use]
@@ -133,8 +133,7 @@ class Reconstruction:
         cuts = [k - done for k in range(done + self.record_every
                                         - done % self.record_every, done + len(points) + 1,
                                         self.record_every)]
-        for est in self.estimators.values():
-            est.update_many(points, normals, record_at=cuts)
+        update_together(self.estimators.values(), points, normals, record_at=cuts)
         self._records.extend((done + stop, ends[stop - 1]) for stop in cuts)
         self._count += len(points)
         if self._count > len(self._fitted):
