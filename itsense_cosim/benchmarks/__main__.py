@@ -6,9 +6,8 @@ against the unit-by-unit master, the plant as an FMU, a SciPy ``solve_ivp`` loop
 MuJoCo (when installed); the fixed-step schemes against the CVODES reference loop; compile
 time, the cost of a cache hit, peak memory, scaling with duration and control rate, the
 IT-sensing benchmark, the loop in SIMD lanes (eight parameter sets per call, as sweeps run
-it), the loop's sensitivity to a small state error (the gain an
-integrator's error meets, which sets the plant step) and the sweep throughput on one and on
-every core
+it), the loop's sensitivity to a small state error (the gain an integrator's error meets,
+which sets the plant step) and the sweep throughput on one and on every core
 (:mod:`~itsense_cosim.benchmarks.sweeps`). Writes the JSON atomically and prints a table of
 ratios.
 """

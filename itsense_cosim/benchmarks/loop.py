@@ -24,6 +24,7 @@ import casadi as ca
 import numpy as np
 
 from ..cosim import compose
+from ..cosim.block import output_rows
 from ..errors import ParameterError, SimulationError
 from ..scenarios.runner import CHUNK_PERIODS, CONNECTIONS, Loop, sensor_noise
 
@@ -134,16 +135,6 @@ def _held_plant(plant):
     p = ca.SX.sym("p", plant.n_params)
     update = ca.Function("plant_hold", [x, tau, p], [x], ["x", "tau", "p"], ["x_next"])
     return replace(plant, update=update)
-
-
-def output_rows(block, name: str) -> slice:
-    """Rows of output port ``name`` in the stacked outputs of ``block``."""
-    row = 0
-    for port in block.outputs:
-        if port.name == name:
-            return slice(row, row + port.size)
-        row += port.size
-    raise ParameterError(f"name: block {block.name!r} has no output {name!r}")
 
 
 def reference_run(loop: Loop, duration: float, rtol: float = REFERENCE_RTOL,

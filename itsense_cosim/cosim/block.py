@@ -19,7 +19,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["Port", "Block", "find_port"]
+__all__ = ["Port", "Block", "find_port", "output_rows"]
 
 
 def find_port(ports, name: str, owner: str, kind: str) -> "Port":
@@ -137,3 +137,13 @@ class Block:
                 raise ParameterError(f"block {self.name!r}: input {port.name!r} not given")
             args[port.name] = np.asarray(inputs[port.name], dtype=float)
         return args
+
+
+def output_rows(block, name: str) -> slice:
+    """Rows of output port ``name`` in the stacked outputs of ``block``."""
+    row = 0
+    for port in block.outputs:
+        if port.name == name:
+            return slice(row, row + port.size)
+        row += port.size
+    raise ParameterError(f"name: block {block.name!r} has no output {name!r}")

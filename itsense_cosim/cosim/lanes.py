@@ -47,9 +47,12 @@ _FLAGS = ("-O3", "-march=native", "-mprefer-vector-width=512", "-fopenmp-simd",
           "-fno-math-errno", "-fno-trapping-math", "-ffp-contract=off", "-fno-builtin-sin",
           "-fno-builtin-cos", "-fPIC", "-shared")
 
-# One lane needs no vector math: GCC may then merge sin and cos into sincos.
+# One lane needs no vector math: GCC may then merge sin and cos into sincos. Its SLP
+# vectoriser is off: with FMA at hand, GCC 12 fused pairs of products in the IT sensing's
+# cross products despite -ffp-contract=off once the estimators were composed after the
+# controller, one ulp off CasADi's virtual machine (no measurable cost on the loop).
 _SCALAR_FLAGS = ("-O3", "-march=native", "-fno-math-errno", "-fno-trapping-math",
-                 "-ffp-contract=off", "-fPIC", "-shared")
+                 "-ffp-contract=off", "-fno-tree-slp-vectorize", "-fPIC", "-shared")
 
 _BINARY = {
     ca.OP_ADD: "{0}+{1}", ca.OP_SUB: "{0}-{1}", ca.OP_MUL: "{0}*{1}", ca.OP_DIV: "{0}/{1}",

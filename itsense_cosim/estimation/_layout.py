@@ -98,8 +98,18 @@ def tangent_bases(normals: np.ndarray) -> np.ndarray:
         return np.stack([-normals[:, 1], normals[:, 0]], 1)[:, :, None]
     k = np.argmin(np.abs(normals), axis=1)
     t1 = _cross(normals, np.eye(3)[k])
-    t1 /= np.sqrt(np.einsum("ij,ij->i", t1, t1))[:, None]
+    t1 /= row_norms(t1)[:, None]
     return np.stack([t1, _cross(normals, t1)], 2)
+
+
+def row_norms(a: np.ndarray) -> np.ndarray:
+    """The Euclidean norm of each row of ``a``, its squares added in order: einsum may fuse
+    them, and the compiled loop's estimators (:mod:`~itsense_cosim.scenarios.loop_estimators`)
+    add them in order."""
+    squares = a[:, 0] * a[:, 0]
+    for k in range(1, a.shape[1]):
+        squares = squares + a[:, k] * a[:, k]
+    return np.sqrt(squares)
 
 
 def _cross(a, b):

@@ -47,7 +47,7 @@ from .._checks import positive
 from ..errors import ITSenseError, ParameterError
 from ._bias import NoiseTerms, compensated_solve
 from ._frame import Frame
-from ._layout import Layout, check_options, tangent_bases
+from ._layout import Layout, check_options, row_norms, tangent_bases
 from ._solve import guarded_solve
 from .estimate import QuadricEstimate, curvature_radii
 from .steps import blank_blocks, compiled_fold, fold_states, step_function
@@ -117,8 +117,15 @@ def _sum_plan(p: int, noise: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 @functools.cache
 def _contact_fold(dim: int, shape: str, method: str):
-    """The spacing rule, a contact's rows, their run sums and the step of ``method``, folded
-    over blocks of candidates and compiled (:func:`~.steps.compiled_fold`).
+    """:func:`contact_step` folded over blocks of candidates and compiled
+    (:func:`~.steps.compiled_fold`)."""
+    return compiled_fold(contact_step(dim, shape, method), 1)
+
+
+@functools.cache
+def contact_step(dim: int, shape: str, method: str) -> ca.Function:
+    """The spacing rule, a contact's rows, their run sums and the step of ``method``, for
+    one candidate: ``(state, block, *constants) -> state``.
 
     A block is a candidate: its point (m) and unit normal, its tangent basis (``dim - 1``
     columns, row after row), and three flags: it starts a run of contacts summed on their
@@ -176,9 +183,9 @@ def _contact_fold(dim: int, shape: str, method: str):
                      for i in range(3, step.n_in())]
         state = ca.vertcat(state, inner)
         outputs.append(step(inner, ca.vec(block.T), keep * stepped, *constants))
-    return compiled_fold(ca.Function(f"contacts_{method}_{dim}d_{shape}",
-                                     [state, contact, center, scale, w_point, w_normal, near,
-                                      *constants], [ca.vertcat(*outputs)]), 1)
+    return ca.Function(f"contacts_{method}_{dim}d_{shape}",
+                       [state, contact, center, scale, w_point, w_normal, near, *constants],
+                       [ca.vertcat(*outputs)])
 
 
 def _checked(dim, points, normals):
@@ -198,7 +205,7 @@ def _checked(dim, points, normals):
     if not (np.isfinite(c).all() and np.isfinite(n).all()):
         finite = np.isfinite(c).all(axis=1) & np.isfinite(n).all(axis=1)
         n = np.where(finite[:, None], n, 1.0)
-    size = np.sqrt(np.einsum("ij,ij->i", n, n))
+    size = row_norms(n)
     ok = size >= 1e-12
     if finite is None and ok.all():
         return c, n / size[:, None], np.full(len(c), _CODE[UpdateStatus.OK])
@@ -238,10 +245,14 @@ class _Batch:
         return _blocks(self.points, self.normals, [0, *self.ends[:-1]])
 
 
-def update_together(estimators, points, normals, *, record_at=()) -> list:
+def update_together(estimators, points, normals, *, record_at=(), states=None) -> list:
     """:meth:`QuadricEstimator.update_many` of several estimators of one dimension on the
     same measurements, each as if alone: the batch is checked and its blocks built once (a
     run comparing the five methods had done it five times).
+
+    ``states``, per estimator, are its :func:`contact_step` states after each measurement,
+    shape ``(N, size)``, computed elsewhere from its :meth:`~QuadricEstimator.loop_start`
+    (inside a compiled loop): it takes them instead of folding the batch itself.
 
     Returns
     -------
@@ -264,7 +275,14 @@ def update_together(estimators, points, normals, *, record_at=()) -> list:
     use = np.flatnonzero(codes == _CODE[UpdateStatus.OK])
     batch = (_Batch(c, n, cuts) if len(use) == len(codes)
              else _Batch(c[use], n[use], np.searchsorted(use, cuts).tolist()))
-    return [est._update(codes.copy(), use, batch) for est in estimators]
+    if states is None:
+        return [est._update(codes.copy(), use, batch) for est in estimators]
+    if len(states) != len(estimators):
+        raise ParameterError(f"states: expected one array per estimator "
+                             f"({len(estimators)}), got {len(states)}")
+    every = len(use) == len(codes)
+    return [est._update(codes.copy(), use, batch, given if every else given[use])
+            for est, given in zip(estimators, states, strict=True)]
 
 
 class QuadricEstimator:
@@ -328,6 +346,7 @@ class QuadricEstimator:
         self.min_excitation = positive("min_excitation", min_excitation)
         self._plan = _sum_plan(self.layout.n_params, method == "bias_compensated")
         self._width = int(max(self._plan[0].max(), self._plan[1].max())) + 1
+        self.fold_size = contact_step(dim, shape, method).numel_in(0)
         self.reset()
 
     def reset(self) -> None:
@@ -403,12 +422,13 @@ class QuadricEstimator:
         """
         return update_together([self], points, normals, record_at=record_at)[0]
 
-    def _update(self, codes, use, batch) -> list:
+    def _update(self, codes, use, batch, states=None) -> list:
         """The statuses of a checked batch (:func:`update_together`): ``codes`` the checks'
-        (changed here), ``use`` where they are ``OK``, ``batch`` the candidates."""
+        (changed here), ``use`` where they are ``OK``, ``batch`` the candidates, ``states``
+        the fold's after each candidate when computed elsewhere."""
         # Until dim * n_samples reaches the parameter count the data cannot determine them.
         short = max(0, -(-self.layout.n_params // self.dim) - 1 - self.n_samples)
-        kept = self._accept(batch)
+        kept = self._accept(batch, states)
         if not kept.all():
             codes[use[~kept]] = _CODE[UpdateStatus.REPEATED]
             use = use[kept]
@@ -427,14 +447,18 @@ class QuadricEstimator:
         self.last_status = status[-1]
         return status
 
-    def _accept(self, batch):
+    def _accept(self, batch, given=None):
         """The candidates of ``batch`` in order, recording the estimate after the first ``k``
-        of them for each ``k`` of its cuts; which the spacing rule kept, shape ``(N,)``."""
+        of them for each ``k`` of its cuts; which the spacing rule kept, shape ``(N,)``.
+        ``given``: the fold's states after each candidate, shape ``(N, size)``, computed
+        from :meth:`loop_start`; not read when that had nothing to start from."""
         c, n, cuts = batch.points, batch.normals, batch.cuts
         count = len(c)
         if not count:
             self._records.extend([self._snapshot()] * len(cuts))
             return np.zeros(0, dtype=bool)
+        if not self.loop_start()[1]:
+            given = None
         if self._frame is None:
             self._start(c[0], n[0])  # kept: nothing was before it
         reading = self._reading()
@@ -443,17 +467,22 @@ class QuadricEstimator:
         # alone would be: at the start of a run the normal equations of a few clustered
         # contacts are nearly singular, and summing in another order moved the radii
         # recorded from them by 1e-9 relative.
-        ends, blocks = batch.ends, batch.blocks
+        ends = batch.ends
         # From which candidate on the parameters are stepped.
         stepped = count + 1 if self.method in ("lsq", "bias_compensated") else 0
-        if self.method == "rls" and self._cov is None:
+        if given is not None:
+            states = np.empty((given.shape[1], count + 1))
+            states[:, 0], states[:, 1:] = self._fold_start(), given.T
+        elif self.method == "rls" and self._cov is None:
             # Not started: the sums alone, up to the contact from which on it can be (on a
             # copy: the other estimators of the batch read the blocks as built).
-            blocks = blocks.copy()
+            blocks = batch.blocks.copy()
             blocks[:count, -2] = 0.0
             stepped = self._start_within(blocks, self._fold(blocks, count), ends)
             blocks[stepped:count, -2] = 1.0
-        states = self._fold(blocks, count)
+            states = self._fold(blocks, count)
+        else:
+            states = self._fold(batch.blocks, count)
         dim, size = self.dim, self._sums.size
         kept = states[dim, 1:] > 0.5
         total = np.cumsum(kept)
@@ -476,18 +505,35 @@ class QuadricEstimator:
 
     def _fold(self, blocks, count, state=None):
         """The states of :func:`_contact_fold` over the first ``count`` of padded ``blocks``
-        (:func:`_blocks`), one column each, the first ``state`` (by default: the estimator's
-        last point, no contact summed yet, its stepped parameters)."""
-        if state is None:
-            p = self.layout.n_params
-            parts = [np.full(self.dim, np.inf) if self._last is None else self._last,
-                     np.zeros(1 + self._sums.size)]
-            if self.method in ("paper", "gradient", "rls"):
-                parts.append(self._theta)
-            if self.method == "rls":  # and its covariance, zero before the start
-                parts.append(np.zeros(p * p) if self._cov is None
-                             else self._cov.ravel(order="F"))
-            state = np.concatenate(parts)
+        (:func:`_blocks`), one column each, the first ``state`` (by default
+        :meth:`_fold_start`)."""
+        return fold_states(_contact_fold(self.dim, self.layout.shape, self.method),
+                           self._fold_start() if state is None else state, blocks,
+                           self._fold_constants(), count)
+
+    def _fold_start(self) -> np.ndarray:
+        """The state :func:`contact_step` starts a batch from: the estimator's last point, no
+        contact summed yet, its stepped parameters."""
+        p = self.layout.n_params
+        parts = [np.full(self.dim, np.inf) if self._last is None else self._last,
+                 np.zeros(1 + self._sums.size)]
+        if self.method in ("paper", "gradient", "rls"):
+            parts.append(self._theta)
+        if self.method == "rls":  # and its covariance, zero before the start
+            parts.append(np.zeros(p * p) if self._cov is None else self._cov.ravel(order="F"))
+        return np.concatenate(parts)
+
+    def loop_start(self) -> tuple[np.ndarray, bool]:
+        """``(state, ready)``: the state :func:`contact_step` continues from in a compiled
+        loop, and whether it can (the frame is set, and ``"rls"`` has started; else the
+        state is zeros, and the estimator folds its next batch itself)."""
+        ready = self._frame is not None and (self.method != "rls" or self._cov is not None)
+        if not ready:
+            return np.zeros(self.fold_size), False
+        return self._fold_start(), True
+
+    def _fold_constants(self) -> np.ndarray:
+        """The constants of :func:`contact_step` in its order, once the frame is set."""
         constants = [*self._frame.center, self.length_scale, self._w_point, self._w_normal,
                      self.min_spacing**2]
         if self.method == "paper":
@@ -497,8 +543,7 @@ class QuadricEstimator:
         elif self.method == "rls":
             constants += [*self._targets, self.forgetting,
                           self._max_trace if self._cov is not None else np.inf]
-        return fold_states(_contact_fold(self.dim, self.layout.shape, self.method), state,
-                           blocks, np.array(constants), count)
+        return np.array(constants)
 
     def _set_stepped(self, stepped):
         """The stepped parameters (and ``"rls"``'s covariance) from the end of a state of

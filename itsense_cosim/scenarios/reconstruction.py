@@ -1,9 +1,11 @@
 """Online surface reconstruction during a run: the valid IT contacts feed the estimators.
 
-Between chunks of the closed loop the runner hands over the chunk's records; each valid
-contact (contact centroid and the object's outward normal, the opposite of the fingertip's)
-updates the online estimators in order, exactly as if they ran inside the loop, since the
-estimate does not act back on the control. A planar exploration fits a conic in the plane
+Each valid contact (contact centroid and the object's outward normal, the opposite of the
+fingertip's) updates the online estimators in order. Their per-contact steps run inside the
+compiled loop (:mod:`~itsense_cosim.scenarios.loop_estimators`); between chunks the runner
+hands over the chunk's records and those steps' states, from which the estimators make
+their records and solves (without the states, they fold the contacts themselves: the same
+result to round-off). A planar exploration fits a conic in the plane
 of motion, a spatial one the 10-parameter quadric. At the end the batch fits (least squares
 and the geometric fit) are made on all contacts, the baselines the paper compares with.
 
@@ -21,10 +23,17 @@ import pandas as pd
 from ..errors import ITSenseError, ScenarioError
 from ..estimation import METHODS, QuadricEstimator, fit_quadrics, update_together
 
-__all__ = ["Reconstruction", "ContactMeans", "CONVERGED_WITHIN"]
+__all__ = ["Reconstruction", "ContactMeans", "CONVERGED_WITHIN", "estimated_methods"]
 
 CONVERGED_WITHIN = 1e-3
 """Radius error (m) under which the estimate counts as converged."""
+
+
+def estimated_methods(scenario) -> tuple:
+    """The online methods a scenario runs: its ``estimator.method``, or all of them with
+    ``estimator.compare``."""
+    est = scenario.values["estimator"]
+    return METHODS if est["compare"] else (est["method"],)
 
 
 class ContactMeans:
@@ -42,7 +51,8 @@ class ContactMeans:
 
     def add(self, points, normals, times):
         """``(points, normals, times)`` of the runs completed by these contacts, shapes
-        ``(M, dim)``, ``(M, dim)`` and ``(M,)`` (the time of each run's last contact)."""
+        ``(M, dim)``, ``(M, dim)`` and ``(M,)`` (the time, or any label, of each run's last
+        contact)."""
         if self.size == 1:
             return points, normals, times  # a run of one is its own mean, nothing pending
         points, normals, times = (np.concatenate([old, new]) for old, new in
@@ -53,6 +63,18 @@ class ContactMeans:
         return (points[:whole].reshape(shape).mean(axis=1),
                 normals[:whole].reshape(shape).mean(axis=1),
                 times[self.size - 1:whole:self.size])
+
+    def open_run(self) -> list:
+        """The run not complete yet as a compiled loop continues it: the sums of its points
+        and of its normals, added in order, and its length (nothing when runs are of
+        one)."""
+        if self.size == 1:
+            return []
+        points, normals, _ = self._pending
+        sums = np.zeros(2 * points.shape[1])
+        for row in np.hstack([points, normals]):
+            sums = sums + row
+        return [sums, [float(len(points))]]
 
 
 class Reconstruction:
@@ -79,7 +101,7 @@ class Reconstruction:
         self.dim = dim
         self._axes = ("x", "y", "z")[:dim]
         self.primary = est["method"]
-        self.methods = METHODS if est["compare"] else (self.primary,)
+        self.methods = estimated_methods(scenario)
         self.shape = est["shape"]
         self.record_every = est["record_every"]
         self.average = est["average"]
@@ -111,11 +133,29 @@ class Reconstruction:
                 self._index["sensed"].append(where["sensed_normal_force"])
         return self._index
 
-    def update(self, rows: np.ndarray, columns, times: np.ndarray) -> None:
+    @property
+    def fed(self) -> int:
+        """Updates given to the estimators so far."""
+        return self._count
+
+    def open_means(self) -> list:
+        """The run of contacts :class:`ContactMeans` has not completed yet, as
+        :meth:`~itsense_cosim.scenarios.loop_estimators.EstimatorStage.seed` hands it to a
+        compiled loop."""
+        return self._means.open_run()
+
+    def update(self, rows: np.ndarray, columns, times: np.ndarray, states=None) -> None:
         """Feed the valid contacts among ``rows`` (one per control period) at ``times`` (s),
         each run of ``estimator.average`` consecutive ones as their mean, in order, to the
         estimators (:func:`~itsense_cosim.estimation.update_together`), recording the
-        estimate every ``estimator.record_every`` updates."""
+        estimate every ``estimator.record_every`` updates.
+
+        ``states``: the methods' step states after each of the periods, one after the
+        other in the order of the methods (shape ``(periods, total size)``), computed in
+        the compiled loop from
+        :meth:`~itsense_cosim.scenarios.loop_estimators.EstimatorStage.seed`; the
+        estimators then read them at their contacts instead of folding the contacts
+        themselves."""
         ix = self._columns(columns)
         use = np.flatnonzero((rows[:, ix["contact_valid"]] > 0.5) & (rows[:, ix["phase"]] >= 1))
         sensed = rows[:, ix["sensed"]][use]
@@ -126,14 +166,21 @@ class Reconstruction:
             # here): the object's surface lies that far out along its normal.
             force = np.maximum(sensed[:, -1], 0.0)
             points = points + (force / self.contact_stiffness)[:, None] ** (2.0 / 3.0) * normals
-        points, normals, ends = self._means.add(points, normals, times[use])
+        points, normals, at = self._means.add(points, normals, use.astype(float))
         if not len(points):
             return
+        at = at.astype(int)
+        ends = times[at]
         done = self._count
         cuts = [k - done for k in range(done + self.record_every
                                         - done % self.record_every, done + len(points) + 1,
                                         self.record_every)]
-        update_together(self.estimators.values(), points, normals, record_at=cuts)
+        if states is not None:
+            picked = states[at]
+            cut = np.cumsum([0, *(est.fold_size for est in self.estimators.values())])
+            states = [picked[:, a:b] for a, b in zip(cut[:-1], cut[1:], strict=True)]
+        update_together(self.estimators.values(), points, normals, record_at=cuts,
+                        states=states)
         self._records.extend((done + stop, ends[stop - 1]) for stop in cuts)
         self._count += len(points)
         if self._count > len(self._fitted):

@@ -1,10 +1,11 @@
 """Running a scenario: build the blocks, compose them, step the loop, summarise.
 
 The plant, the force/torque sensor and the hybrid controller are native blocks composed
-into one CasADi Function per control period. The runner advances it a chunk of periods per
-call (written as C by :mod:`~itsense_cosim.cosim.lanes`, one lane, compiled once per model
-and cached), feeds the valid IT contacts to
-the surface estimator between chunks, and stops with the time and the reason at the first
+into one CasADi Function per control period, the online estimators' per-contact steps after
+them (:mod:`~itsense_cosim.scenarios.loop_estimators`). The runner advances it a chunk of
+periods per call (written as C by :mod:`~itsense_cosim.cosim.lanes`, one lane, compiled
+once per model and cached), hands the estimators their states between chunks for their
+records and solves, and stops with the time and the reason at the first
 non-finite or physically impossible state, keeping what it had computed. :func:`run_lanes`
 steps many loops of one structure together, in the SIMD lanes of one compiled call
 (:mod:`~itsense_cosim.cosim.lanes`), as a sweep does. With ``simulation.plant = "fmu"`` the
@@ -37,8 +38,9 @@ from ..plant.integrators import integrator_states
 from ..sensing.sensor_block import sensor_block, sensor_parameters
 from ..sensing.sensor_model import ForceTorqueSensor
 from .exploration import check_motion, exploration_strategy
+from .loop_estimators import estimator_stage, with_estimators
 from .metrics import summarise
-from .reconstruction import Reconstruction
+from .reconstruction import Reconstruction, estimated_methods
 from .results import SimulationResult
 from .scenario import Scenario, load_scenario
 from .spec import CONTROL_KEYS, CONTROL_SWITCHES, MOTIONS, OBJECT_KEYS
@@ -93,6 +95,10 @@ class Loop:
         Control period (s).
     columns : list of (str, int, int, str)
         Recorded column name, output index, component, unit.
+    stage : EstimatorStage
+        The scenario's online estimators in the period function, after ``block``
+        (:func:`~itsense_cosim.scenarios.loop_estimators.estimator_stage`); runs step the
+        two together (:meth:`lanes` with ``estimators``).
     """
 
     def __init__(self, scenario: Scenario):
@@ -124,6 +130,13 @@ class Loop:
         self.columns = columns_for(self.block.outputs)
         self.noise_std = 1.0 if v["sensor"]["noise"] else 0.0
         self._lanes = built.lanes
+        est = v["estimator"]
+        self._stage_key = (2 if self.model.chain.is_planar else 3, est["shape"],
+                           estimated_methods(scenario), est["penetration_correction"],
+                           est["average"])
+        if self._stage_key not in built.stages:
+            built.stages[self._stage_key] = estimator_stage(self.block, *self._stage_key)
+        self.stage = built.stages[self._stage_key]
 
     def advance(self, x0, noise, p):
         """``noise.shape[1]`` control periods from state ``x0`` with parameters ``p``, in one
@@ -163,12 +176,17 @@ class Loop:
                                                 np.asarray(p, dtype=float)[:, None])
         return x_end[:, 0], ys[:, :, 0].T, finite[:, 0]
 
-    def lanes(self, count: int = LANES) -> Lanes:
+    def lanes(self, count: int = LANES, estimators: bool = False) -> Lanes:
         """The loop's control period for ``count`` loops of its structure at once
-        (compiled on first use and shared by every loop of the structure)."""
-        if count not in self._lanes:
-            self._lanes[count] = Lanes(self.block.info["step"], count)
-        return self._lanes[count]
+        (compiled on first use and shared by every loop of the structure); with
+        ``estimators``, with its :attr:`stage` after it
+        (:func:`~itsense_cosim.scenarios.loop_estimators.with_estimators`), as runs use it."""
+        key = (count, self._stage_key if estimators else None)
+        if key not in self._lanes:
+            step = self.block.info["step"]
+            self._lanes[key] = Lanes(with_estimators(step, self.stage) if estimators else step,
+                                     count)
+        return self._lanes[key]
 
 
 @dataclass(frozen=True)
@@ -180,6 +198,7 @@ class _Structure:
     block: Block
     controller: HybridController
     lanes: dict = field(default_factory=dict)
+    stages: dict = field(default_factory=dict)
 
 
 @functools.lru_cache(maxsize=8)
@@ -360,9 +379,12 @@ def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:
     """Step a built loop through its scenario's duration."""
     with _one_blas_thread():
         run = _Run(loop, progress, loop.x0)
+        lanes = loop.lanes(1, estimators=True)
         while run.running:
-            x_end, ys, finite = loop.advance_to_end(run.x, run.next_noise().T, run.p)
-            run.take(ys.T, x_end, finite)  # ys.T: the lane's (periods, ny) array, not a copy
+            x, p = run.inputs()
+            x_end, ys, finite = lanes.final(x[:, None], run.next_noise()[:, :, None],
+                                            p[:, None])
+            run.take(ys[:, :, 0], x_end[:, 0], finite[:, 0])
         return run.finish()
 
 
@@ -400,7 +422,7 @@ def run_lanes(loops, progress: bool | None = None) -> list:
                                  "differ in structure (finger, object kind, rate or scheme); "
                                  "run_lanes steps loops of one structure")
     with _one_blas_thread():
-        return _lanes_outcomes(loops, first.lanes(), progress)
+        return _lanes_outcomes(loops, first.lanes(estimators=True), progress)
 
 
 def _lanes_outcomes(loops, lanes: Lanes, progress) -> list:
@@ -418,10 +440,11 @@ def _lanes_outcomes(loops, lanes: Lanes, progress) -> list:
             live = next(run for run in runs if run.running)
             use = [run if run.running else live for run in runs]
             use += [live] * (lanes.lanes - len(use))
-            x_end, ys, finite = lanes.final(np.column_stack([run.x for run in use]),
+            inputs = [run.inputs() for run in use]
+            x_end, ys, finite = lanes.final(np.column_stack([x for x, _ in inputs]),
                                             np.stack([run.next_noise() for run in use],
                                                      axis=-1),
-                                            np.column_stack([run.p for run in use]))
+                                            np.column_stack([p for _, p in inputs]))
             # Each lane's outputs made contiguous once: picked lane by lane, the strided
             # views cost more than the lanes' arithmetic.
             ys = ys.transpose(2, 0, 1).copy()
@@ -472,6 +495,13 @@ class _Run:
         """The sensor noise of the next chunk, ``(periods, 6)``."""
         return self.noise[self.done:self.done + self.periods]
 
+    def inputs(self) -> tuple[np.ndarray, np.ndarray]:
+        """The state and parameters the next chunk starts from, the estimators' stage's
+        (:meth:`~itsense_cosim.scenarios.loop_estimators.EstimatorStage.seed`) after the
+        loop's."""
+        s, c = self.loop.stage.seed(self.tracker)
+        return np.concatenate([self.x, s]), np.concatenate([self.p, c])
+
     def take(self, ys: np.ndarray, x_end: np.ndarray, finite: np.ndarray) -> None:
         loop, done = self.loop, self.done
         take = min(self.periods, self.n_periods - done)
@@ -484,11 +514,12 @@ class _Run:
             self.failure = f"stopped at t = {self.done * loop.period:.6g} s: {reason}"
             return
         self.frame[1:-1, done:done + take] = block.T
-        self.tracker.update(block, loop.columns, (done + np.arange(take)) * loop.period)
+        self.tracker.update(block, loop.columns, (done + np.arange(take)) * loop.period,
+                            loop.stage.states(ys[:take]))
         self.p = self.strategy.steer(self.p, block)
         # After the run's last period the chunk may go on (a chunk is whole): the state
-        # after it is then not used.
-        self.x = x_end.copy()
+        # after it is then not used. The estimators' states are handed to the loop anew.
+        self.x = x_end[:loop.x0.size].copy()
         self.done += take
         if self.bar is not None:
             self.bar.update(take)
