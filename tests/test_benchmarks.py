@@ -11,6 +11,7 @@ from itsense_cosim.benchmarks.__main__ import (
     _loop,
     _table,
     _whole_runs,
+    _with_estimators,
     main,
     scheme_study,
 )
@@ -30,6 +31,7 @@ def _reported(rows):
             "real_time_factor_fused": 1.0, "schemes": rows,
             "schemes_noisy_sensor": rows, "schemes_unquantised_noise": rows,
             "whole_run_s": {"scenario": 2.5, "ideal_sensor": 2.0},
+            "with_estimators_s": {"scenario": 1.2, "ideal_sensor": 0.9},
             "scaling_duration": [{"duration_s": 1.0, "wall_s": 0.01}],
             "sensitivity": {"delta_rad": 1e-10, "perturbed_at_s": 3.0,
                             "normal_force_change_N": 7e-7, "largest_change_at_s": 5.9,
@@ -64,6 +66,8 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
     assert lanes["wall_s_per_copy"] > 0 and lanes["speedup_over_fused"] > 0
     whole = _whole_runs("rk4", 1e-3, 0.005)
     assert set(whole) == {"scenario", "ideal_sensor"} and min(whole.values()) > 0
+    estimating = _with_estimators("rk4", 1e-3, 0.5)
+    assert set(estimating) == {"scenario", "ideal_sensor"} and min(estimating.values()) > 0
     out = _reported(rows)
     assert "absent" in _table(out) and "rk4" in _table(out)
     assert "parallel efficiency 0.90" in _table(out)
@@ -71,6 +75,8 @@ def test_scheme_study_and_baselines_report_json_ready_numbers():
     assert "a gain of 5e+03" in _table(out)
     assert "8 at once: 4.0x the fused loop's throughput" in _table(out)
     assert "whole run            2.5      2.50  the scenario as simulate() runs it" in _table(out)
+    assert ("estimating           1.2      1.20  the period function as runs step it, with the "
+            "online estimators' steps; ideal sensor 0.9 s") in _table(out)
 
 
 def test_sensitivity_is_linear_and_starts_at_the_contact_stiffness():

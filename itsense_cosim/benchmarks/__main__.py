@@ -28,6 +28,7 @@ from ..cosim.lanes import LANES
 from ..scenarios.runner import (
     CHUNK_PERIODS,
     Loop,
+    _Run,
     forget_structures,
     plant_overrides,
     run_loop,
@@ -119,6 +120,38 @@ def _whole_runs(scheme, step, duration):
     return out
 
 
+def _with_estimators(scheme, step, duration):
+    """Wall time (s) of the period function as runs step it, the online estimators' steps
+    after the controller (:mod:`~itsense_cosim.scenarios.loop_estimators`), chunk by chunk
+    from the estimators' state at the end of a run (every method under way), without the
+    Python between chunks; with and without the sensor noise."""
+    out = {}
+    for label, noise in (("scenario", True), ("ideal_sensor", False)):
+        loop = _loop(scheme, step, **{"sensor.noise": noise, "duration": duration})
+        run = _Run(loop, False, loop.x0)
+        lanes = loop.lanes(1, estimators=True)
+        while run.running:
+            x, p = run.inputs()
+            x_end, ys, finite = lanes.final(x[:, None], run.next_noise()[:, :, None],
+                                            p[:, None])
+            run.take(ys[:, :, 0], x_end[:, 0], finite[:, 0])
+        seed = loop.stage.seed(run.tracker)
+        out[label] = _best(lambda run=run, lanes=lanes, seed=seed:
+                           _estimating_chunks(run, lanes, *seed), 5)
+    return out
+
+
+def _estimating_chunks(run, lanes, s, c):
+    """``run``'s loop from its start, chunk by chunk, the estimators' stage from ``s``
+    with the constants ``c`` in every chunk."""
+    loop, x = run.loop, run.loop.x0
+    for start in range(0, run.n_periods, CHUNK_PERIODS):
+        x_end, _, _ = lanes.final(np.r_[x, s][:, None],
+                                  run.noise[start:start + CHUNK_PERIODS][:, :, None],
+                                  np.r_[loop.p, c][:, None])
+        x = x_end[:loop.x0.size, 0]
+
+
 def _compile_and_cache_hit(scheme, step, build):
     """(first compile s, cache-hit s) of ``build(loop)`` in a fresh cache folder, each loop
     built anew in this process (the hit is the build, the code generation that gives the key
@@ -205,6 +238,7 @@ def run(quick: bool = False, seeds: int = 0) -> dict:
     out["lanes"]["compile_s"], out["lanes"]["cache_hit_s"] = _compile_and_cache_hit(
         scheme, step, lambda lp: lp.lanes())
     out["whole_run_s"] = _whole_runs(scheme, step, duration)
+    out["with_estimators_s"] = _with_estimators(scheme, step, duration)
     out["real_time_factor_fused"] = duration / fused
     out["compile_s"], out["cache_hit_s"], out["fmu_build_s"] = first, hit, build
     out["peak_memory_mb"] = _peak_memory_mb(scheme, step, duration)
@@ -289,6 +323,11 @@ def _table(out):
                  f"{la['lanes']} at once: {la['speedup_over_fused']:.1f}x the fused loop's "
                  f"throughput (compile {la['compile_s']:.1f} s, cache hit "
                  f"{la['cache_hit_s']:.3f} s)")
+    est = out["with_estimators_s"]
+    lines.append(f"{'estimating':<12}{est['scenario']:>12.4g}"
+                 f"{est['scenario'] / out['wall_s']['fused']:>10.2f}  the period function as "
+                 f"runs step it, with the online estimators' steps; ideal sensor "
+                 f"{est['ideal_sensor']:.4g} s")
     whole = out["whole_run_s"]
     lines.append(f"{'whole run':<12}{whole['scenario']:>12.4g}"
                  f"{whole['scenario'] / out['wall_s']['fused']:>10.2f}  the scenario as "
