@@ -65,7 +65,8 @@ class EstimatorStage:
         ``(s, y, c) -> s_next``: the estimators' state after a period from the loop's
         outputs ``y`` at its start and the constants ``c``.
     sizes, n_constants : dict
-        Per method, the size of its step's state and of its constants.
+        Per method, the size of its step's state and of its constants after the frame's
+        (centre, scale, row weights, spacing), which the methods share.
     """
 
     dim: int
@@ -103,15 +104,23 @@ class EstimatorStage:
         constants = [[float(tracker.record_every)]]
         if self.corrected:
             constants.append([tracker.contact_stiffness])
+        n, frame, steps = self.dim + 4, None, []
         for method in self.methods:
             est = tracker.estimators[method]
             start, ready = est.loop_start()
             state.append(start)
-            constants.append([1.0] if ready else [0.0])
-            # Not ready: any finite constants, the states they give are not read.
-            constants.append(est._fold_constants() if ready
-                             else np.ones(self.n_constants[method]))
-        return np.concatenate(state), np.concatenate(constants)
+            if not ready:  # any finite constants: its states are not read
+                steps += [[0.0], np.ones(self.n_constants[method])]
+                continue
+            own = est._fold_constants()
+            # The estimators of a run set their frames from the same first contact.
+            if frame is not None and not np.array_equal(own[:n], frame):
+                raise RuntimeError(f"estimator {method!r}: its frame differs from the "
+                                   "run's other estimators'")
+            frame = own[:n]
+            steps += [[1.0], own[n:]]
+        frame = np.ones(n) if frame is None else frame
+        return np.concatenate(state), np.concatenate([*constants, frame, *steps])
 
 
 def estimator_stage(block, dim: int, shape: str, methods: tuple, corrected: bool,
@@ -140,11 +149,13 @@ def estimator_stage(block, dim: int, shape: str, methods: tuple, corrected: bool
 
     steps = {m: contact_step(dim, shape, m) for m in methods}
     sizes = {m: step.numel_in(0) for m, step in steps.items()}
-    n_constants = {m: sum(step.numel_in(i) for i in range(2, step.n_in()))
+    # The frame's constants (centre, scale, row weights, spacing) are the steps' inputs 2
+    # to 6, one for all: the rows and their products are then computed once for all.
+    n_constants = {m: sum(step.numel_in(i) for i in range(7, step.n_in()))
                    for m, step in steps.items()}
     head = (2 * dim + 1 if average > 1 else 0) + 2
     s = ca.SX.sym("s", head + sum(sizes.values()))
-    c = ca.SX.sym("c", 1 + corrected + sum(1 + n for n in n_constants.values()))
+    c = ca.SX.sym("c", 1 + corrected + dim + 4 + sum(1 + n for n in n_constants.values()))
     record_every = c[0]
     fed = ca.logic_and(rows("controller_contact_valid") > 0.5, rows("controller_phase") >= 1)
     point = rows("controller_sensed_contact_point", dim)
@@ -176,15 +187,17 @@ def estimator_stage(block, dim: int, shape: str, methods: tuple, corrected: bool
     wrapped = counted == record_every
     heads += [ca.if_else(wrapped, 0.0, counted),
               ca.if_else(wrapped, 1.0, ca.if_else(candidate, 0.0, starts))]
-    nexts, at_s, at_c = [], head, 1 + corrected
+    at_c = 1 + corrected
+    frame = ca.vertsplit(c[at_c:at_c + dim + 4], [0, dim, dim + 1, dim + 2, dim + 3, dim + 4])
+    nexts, at_s, at_c = [], head, at_c + dim + 4
+    tangents = _tangents(unit, dim)
     for method, step in steps.items():
-        stepped = c[at_c]
-        block_in = ca.vertcat(point, unit, _tangents(unit, dim), start, stepped, candidate)
-        cut = np.cumsum([at_c + 1] + [step.numel_in(i) for i in range(2, step.n_in())])
-        nexts.append(step(s[at_s:at_s + sizes[method]], block_in,
+        block_in = ca.vertcat(point, unit, tangents, start, c[at_c], candidate)
+        cut = np.cumsum([at_c + 1] + [step.numel_in(i) for i in range(7, step.n_in())])
+        nexts.append(step(s[at_s:at_s + sizes[method]], block_in, *frame,
                           *(c[a:b] for a, b in zip(cut[:-1], cut[1:], strict=True))))
         at_s, at_c = at_s + sizes[method], cut[-1]
-    fn = ca.Function("estimators_step", [s, y, c], [ca.vertcat(*heads, *nexts)],
+    fn = ca.Function("estimators_step", [s, y, c], [ca.cse(ca.vertcat(*heads, *nexts))],
                      ["s", "y", "c"], ["s_next"])
     return EstimatorStage(dim, shape, tuple(methods), corrected, average, fn, sizes,
                           n_constants)
