@@ -129,13 +129,8 @@ def _with_estimators(scheme, step, duration):
     for label, noise in (("scenario", True), ("ideal_sensor", False)):
         loop = _loop(scheme, step, **{"sensor.noise": noise, "duration": duration})
         run = _Run(loop, False, loop.x0)
-        lanes = loop.lanes(1, estimators=True)
-        while run.running:
-            x, p = run.inputs()
-            x_end, ys, finite = lanes.final(x[:, None], run.next_noise()[:, :, None],
-                                            p[:, None])
-            run.take(ys[:, :, 0], x_end[:, 0], finite[:, 0])
-        seed = loop.stage.seed(run.tracker)
+        run.through()
+        lanes, seed = loop.lanes(1, estimators=True), loop.stage.seed(run.tracker)
         out[label] = _best(lambda run=run, lanes=lanes, seed=seed:
                            _estimating_chunks(run, lanes, *seed), 5)
     return out

@@ -379,12 +379,7 @@ def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:
     """Step a built loop through its scenario's duration."""
     with _one_blas_thread():
         run = _Run(loop, progress, loop.x0)
-        lanes = loop.lanes(1, estimators=True)
-        while run.running:
-            x, p = run.inputs()
-            x_end, ys, finite = lanes.final(x[:, None], run.next_noise()[:, :, None],
-                                            p[:, None])
-            run.take(ys[:, :, 0], x_end[:, 0], finite[:, 0])
+        run.through()
         return run.finish()
 
 
@@ -501,6 +496,15 @@ class _Run:
         loop's."""
         s, c = self.loop.stage.seed(self.tracker)
         return np.concatenate([self.x, s]), np.concatenate([self.p, c])
+
+    def through(self) -> None:
+        """Advance to the end, or to the failure, chunk by chunk on one lane."""
+        lanes = self.loop.lanes(1, estimators=True)
+        while self.running:
+            x, p = self.inputs()
+            x_end, ys, finite = lanes.final(x[:, None], self.next_noise()[:, :, None],
+                                            p[:, None])
+            self.take(ys[:, :, 0], x_end[:, 0], finite[:, 0])
 
     def take(self, ys: np.ndarray, x_end: np.ndarray, finite: np.ndarray) -> None:
         loop, done = self.loop, self.done
