@@ -315,6 +315,11 @@ class QuadricEstimator:
         Relative eigenvalue of the information matrix below which a direction counts as
         undetermined (see :attr:`excitation`).
 
+    Attributes
+    ----------
+    fold_size : int
+        Size of the state of its per-contact step (:func:`contact_step`).
+
     Notes
     -----
     Normals must be the outward normals of the explored object (pointing out of it). The
@@ -422,13 +427,13 @@ class QuadricEstimator:
         """
         return update_together([self], points, normals, record_at=record_at)[0]
 
-    def _update(self, codes, use, batch, states=None) -> list:
+    def _update(self, codes, use, batch, given=None) -> list:
         """The statuses of a checked batch (:func:`update_together`): ``codes`` the checks'
-        (changed here), ``use`` where they are ``OK``, ``batch`` the candidates, ``states``
-        the fold's after each candidate when computed elsewhere."""
+        (changed here), ``use`` where they are ``OK``, ``batch`` the candidates, ``given``
+        the fold's states after each candidate when computed elsewhere."""
         # Until dim * n_samples reaches the parameter count the data cannot determine them.
         short = max(0, -(-self.layout.n_params // self.dim) - 1 - self.n_samples)
-        kept = self._accept(batch, states)
+        kept = self._accept(batch, given)
         if not kept.all():
             codes[use[~kept]] = _CODE[UpdateStatus.REPEATED]
             use = use[kept]
@@ -457,7 +462,7 @@ class QuadricEstimator:
         if not count:
             self._records.extend([self._snapshot()] * len(cuts))
             return np.zeros(0, dtype=bool)
-        if not self.loop_start()[1]:
+        if not self._continues:
             given = None
         if self._frame is None:
             self._start(c[0], n[0])  # kept: nothing was before it
@@ -523,12 +528,17 @@ class QuadricEstimator:
             parts.append(np.zeros(p * p) if self._cov is None else self._cov.ravel(order="F"))
         return np.concatenate(parts)
 
+    @property
+    def _continues(self) -> bool:
+        """Whether :func:`contact_step` can continue from the estimator's state elsewhere:
+        the frame is set, and ``"rls"`` has started."""
+        return self._frame is not None and (self.method != "rls" or self._cov is not None)
+
     def loop_start(self) -> tuple[np.ndarray, bool]:
         """``(state, ready)``: the state :func:`contact_step` continues from in a compiled
-        loop, and whether it can (the frame is set, and ``"rls"`` has started; else the
-        state is zeros, and the estimator folds its next batch itself)."""
-        ready = self._frame is not None and (self.method != "rls" or self._cov is not None)
-        if not ready:
+        loop, and whether it can (else the state is zeros, and the estimator folds its next
+        batch itself)."""
+        if not self._continues:
             return np.zeros(self.fold_size), False
         return self._fold_start(), True
 
