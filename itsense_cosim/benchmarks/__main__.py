@@ -212,8 +212,9 @@ def run(quick: bool = False, seeds: int = 0) -> dict:
     out["chosen"] = {"scheme": scheme, "plant_step": step, "meets_1e-4": bool(meeting)}
     loop = _loop(scheme, step)
     fused = _best(lambda: fused_run(loop, duration, states=False), 5)
+    # What a run compiles: the period function with the estimators' steps.
     first, hit = _compile_and_cache_hit(scheme, step,
-                                        lambda lp: lp.lanes(1))
+                                        lambda lp: lp.lanes(1, estimators=True))
     short = 0.2 if quick else 1.0
     master = master_seconds(loop, short) * duration / short
     build, fmu = fmu_seconds(loop, short)
