@@ -536,11 +536,11 @@ class QuadricEstimator:
 
     def loop_start(self) -> tuple[np.ndarray, bool]:
         """``(state, ready)``: the state :func:`contact_step` continues from in a compiled
-        loop, and whether it can (else the state is zeros, and the estimator folds its next
-        batch itself)."""
-        if not self._continues:
+        loop (zeros before the frame is set), and whether it can (else the estimator folds
+        its next batch itself)."""
+        if self._frame is None:
             return np.zeros(self.fold_size), False
-        return self._fold_start(), True
+        return self._fold_start(), self._continues
 
     def _fold_constants(self) -> np.ndarray:
         """The constants of :func:`contact_step` in its order, once the frame is set."""

@@ -67,6 +67,9 @@ class EstimatorStage:
     sizes, n_constants : dict
         Per method, the size of its step's state and of its constants after the frame's
         (centre, scale, row weights, spacing), which the methods share.
+    shared : int
+        The leading states (last point kept, whether it was, the run's sums) the methods
+        other than ``"bias_compensated"`` share, computed once.
     """
 
     dim: int
@@ -77,6 +80,7 @@ class EstimatorStage:
     step: ca.Function
     sizes: dict
     n_constants: dict
+    shared: int
 
     @property
     def head(self) -> int:
@@ -104,11 +108,17 @@ class EstimatorStage:
         constants = [[float(tracker.record_every)]]
         if self.corrected:
             constants.append([tracker.contact_stiffness])
-        n, frame, steps = self.dim + 4, None, []
+        n, frame, steps, shared = self.dim + 4, None, [], None
         for method in self.methods:
             est = tracker.estimators[method]
             start, ready = est.loop_start()
             state.append(start)
+            if method != "bias_compensated":  # the part the stage shares (estimator_stage)
+                common = start[:self.shared]
+                if shared is not None and not np.array_equal(common, shared):
+                    raise RuntimeError(f"estimator {method!r}: its last point or sums differ "
+                                       "from the run's other estimators'")
+                shared = common
             if not ready:  # any finite constants: its states are not read
                 steps += [[0.0], np.ones(self.n_constants[method])]
                 continue
@@ -191,16 +201,25 @@ def estimator_stage(block, dim: int, shape: str, methods: tuple, corrected: bool
     frame = ca.vertsplit(c[at_c:at_c + dim + 4], [0, dim, dim + 1, dim + 2, dim + 3, dim + 4])
     nexts, at_s, at_c = [], head, at_c + dim + 4
     tangents = _tangents(unit, dim)
+    # "lsq"'s state is just that: the last point, whether it was kept, the run's sums.
+    shared, common = None, contact_step(dim, shape, "lsq").numel_in(0)
     for method, step in steps.items():
         block_in = ca.vertcat(point, unit, tangents, start, c[at_c], candidate)
         cut = np.cumsum([at_c + 1] + [step.numel_in(i) for i in range(7, step.n_in())])
-        nexts.append(step(s[at_s:at_s + sizes[method]], block_in, *frame,
+        own = s[at_s:at_s + sizes[method]]
+        if method != "bias_compensated":
+            # The last point kept and the run's sums are the same for these methods (one
+            # spacing rule, one frame, the same contacts; seed checks it): taken from the
+            # first, they are computed once for all.
+            shared = own[:common] if shared is None else shared
+            own = ca.vertcat(shared, own[common:])
+        nexts.append(step(own, block_in, *frame,
                           *(c[a:b] for a, b in zip(cut[:-1], cut[1:], strict=True))))
         at_s, at_c = at_s + sizes[method], cut[-1]
     fn = ca.Function("estimators_step", [s, y, c], [ca.cse(ca.vertcat(*heads, *nexts))],
                      ["s", "y", "c"], ["s_next"])
     return EstimatorStage(dim, shape, tuple(methods), corrected, average, fn, sizes,
-                          n_constants)
+                          n_constants, common)
 
 
 def with_estimators(step: ca.Function, stage: EstimatorStage) -> ca.Function:
