@@ -15,8 +15,9 @@ its starting state again before each chunk (:meth:`EstimatorStage.seed`), so tha
 equals feeding the estimators after each chunk to round-off. An estimator with nothing to
 continue from (no frame before its first contact, ``"rls"`` before its start from the
 batch solution) folds that chunk itself; so do the runs with the plant as an FMU, after
-the run. On ``cylinder_38mm`` the five methods' steps add about 3 ms to the loop and spare
-about as much of the estimators' work after each chunk (``make bench``'s whole run).
+the run. The methods share their frame, and all but ``"bias_compensated"`` their last
+point and run sums, computed once: on ``cylinder_38mm`` the five methods' steps add about
+1 ms to the 26 ms loop on an ideal sensor (``make bench``, row ``estimating``).
 """
 
 from dataclasses import dataclass
