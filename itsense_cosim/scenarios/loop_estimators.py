@@ -30,6 +30,17 @@ from ..estimation.online import contact_step
 
 __all__ = ["EstimatorStage", "estimator_stage", "with_estimators"]
 
+_FRAME = range(2, 7)
+"""The inputs of :func:`~itsense_cosim.estimation.online.contact_step` that hold the frame
+(centre, scale, row weights, spacing): the same for every method of a run."""
+
+
+def _head(dim: int, average: int) -> int:
+    """States of the stage before the methods': the open run of the means (when contacts
+    are averaged), the contacts fed modulo ``record_every`` and whether the next contact
+    starts a run of sums."""
+    return (2 * dim + 1 if average > 1 else 0) + 2
+
 
 def _tangents(unit, dim):
     """The tangent basis of :func:`~itsense_cosim.estimation._layout.tangent_bases`, row
@@ -66,8 +77,10 @@ class EstimatorStage:
         ``(s, y, c) -> s_next``: the estimators' state after a period from the loop's
         outputs ``y`` at its start and the constants ``c``.
     sizes, n_constants : dict
-        Per method, the size of its step's state and of its constants after the frame's
-        (centre, scale, row weights, spacing), which the methods share.
+        Per method, the size of its step's state and of its constants after the frame's.
+    frame : int
+        Size of the frame's constants (centre, scale, row weights, spacing), which the
+        methods share.
     shared : int
         The leading states (last point kept, whether it was, the run's sums) the methods
         other than ``"bias_compensated"`` share, computed once.
@@ -81,13 +94,13 @@ class EstimatorStage:
     step: ca.Function
     sizes: dict
     n_constants: dict
+    frame: int
     shared: int
 
     @property
     def head(self) -> int:
-        """States before the methods': the open run of the means, the contacts fed modulo
-        ``record_every`` and whether the next contact starts a run of sums."""
-        return (2 * self.dim + 1 if self.average > 1 else 0) + 2
+        """States before the methods' (:func:`_head`)."""
+        return _head(self.dim, self.average)
 
     @property
     def nx(self) -> int:
@@ -109,7 +122,7 @@ class EstimatorStage:
         constants = [[float(tracker.record_every)]]
         if self.corrected:
             constants.append([tracker.contact_stiffness])
-        n, frame, steps, shared = self.dim + 4, None, [], None
+        n, frame, steps, shared = self.frame, None, [], None
         for method in self.methods:
             est = tracker.estimators[method]
             start, ready = est.loop_start()
@@ -160,13 +173,14 @@ def estimator_stage(block, dim: int, shape: str, methods: tuple, corrected: bool
 
     steps = {m: contact_step(dim, shape, m) for m in methods}
     sizes = {m: step.numel_in(0) for m, step in steps.items()}
-    # The frame's constants (centre, scale, row weights, spacing) are the steps' inputs 2
-    # to 6, one for all: the rows and their products are then computed once for all.
-    n_constants = {m: sum(step.numel_in(i) for i in range(7, step.n_in()))
+    # One frame for all methods: the rows are then computed once for all.
+    frame_sizes = [steps[methods[0]].numel_in(i) for i in _FRAME]
+    n_constants = {m: sum(step.numel_in(i) for i in range(_FRAME.stop, step.n_in()))
                    for m, step in steps.items()}
-    head = (2 * dim + 1 if average > 1 else 0) + 2
+    head = _head(dim, average)
     s = ca.SX.sym("s", head + sum(sizes.values()))
-    c = ca.SX.sym("c", 1 + corrected + dim + 4 + sum(1 + n for n in n_constants.values()))
+    c = ca.SX.sym("c", 1 + corrected + sum(frame_sizes)
+                  + sum(1 + n for n in n_constants.values()))
     record_every = c[0]
     fed = ca.logic_and(rows("controller_contact_valid") > 0.5, rows("controller_phase") >= 1)
     point = rows("controller_sensed_contact_point", dim)
@@ -199,14 +213,15 @@ def estimator_stage(block, dim: int, shape: str, methods: tuple, corrected: bool
     heads += [ca.if_else(wrapped, 0.0, counted),
               ca.if_else(wrapped, 1.0, ca.if_else(candidate, 0.0, starts))]
     at_c = 1 + corrected
-    frame = ca.vertsplit(c[at_c:at_c + dim + 4], [0, dim, dim + 1, dim + 2, dim + 3, dim + 4])
-    nexts, at_s, at_c = [], head, at_c + dim + 4
+    frame = ca.vertsplit(c[at_c:at_c + sum(frame_sizes)], np.cumsum([0, *frame_sizes]).tolist())
+    nexts, at_s, at_c = [], head, at_c + sum(frame_sizes)
     tangents = _tangents(unit, dim)
     # "lsq"'s state is just that: the last point, whether it was kept, the run's sums.
     shared, common = None, contact_step(dim, shape, "lsq").numel_in(0)
     for method, step in steps.items():
         block_in = ca.vertcat(point, unit, tangents, start, c[at_c], candidate)
-        cut = np.cumsum([at_c + 1] + [step.numel_in(i) for i in range(7, step.n_in())])
+        cut = np.cumsum([at_c + 1]
+                        + [step.numel_in(i) for i in range(_FRAME.stop, step.n_in())])
         own = s[at_s:at_s + sizes[method]]
         if method != "bias_compensated":
             # The last point kept and the run's sums are the same for these methods (one
@@ -220,7 +235,7 @@ def estimator_stage(block, dim: int, shape: str, methods: tuple, corrected: bool
     fn = ca.Function("estimators_step", [s, y, c], [ca.cse(ca.vertcat(*heads, *nexts))],
                      ["s", "y", "c"], ["s_next"])
     return EstimatorStage(dim, shape, tuple(methods), corrected, average, fn, sizes,
-                          n_constants, common)
+                          n_constants, sum(frame_sizes), common)
 
 
 def with_estimators(step: ca.Function, stage: EstimatorStage) -> ca.Function:
