@@ -3,6 +3,7 @@ forms and analytic curvatures, the paper's form's failures, guards and bad data.
 
 import numpy as np
 import pytest
+from conditioning import assert_paths_agree
 
 from itsense_cosim.errors import ITSenseError, ParameterError
 from itsense_cosim.estimation import (
@@ -675,10 +676,15 @@ def test_running_sums_equal_the_normal_equations_summed_here(dim, shape):
 @pytest.mark.parametrize("dim,excitation", [(2, 1e-6), (3, 1e-3)])
 def test_rls_start_inside_a_run_as_in_batches_of_the_runs(dim, excitation):
     """Compared with the same contacts given batch by batch, one batch per run between
-    records, to the last bit, and with update() one at a time (the statuses, counts and
-    estimate to 1e-9): "rls" started from the batch solution at a contact inside a run of
-    one update_many(record_at=...), with repeated points before and after it, and its
-    records before and after the start."""
+    records, to the last bit, and with update() one at a time (the statuses and counts
+    exactly, the estimate within its conditioning): "rls" started from the batch solution at
+    a contact inside a run of one update_many(record_at=...), with repeated points before
+    and after it, and its records before and after the start.
+
+    One at a time and in runs are two rounding paths through the start, a solve of nearly
+    singular normal equations in 3-D (Q moves by 1e-4 relative between BLAS kernels), so
+    their estimates are compared within ten times what perturbing the contacts by a few
+    ulps moves them (tests/conditioning.py)."""
     rng = np.random.default_rng(7)
     if dim == 2:
         t = np.pi / 2 + np.linspace(0, 1.0, 80)
@@ -716,9 +722,19 @@ def test_rls_start_inside_a_run_as_in_batches_of_the_runs(dim, excitation):
     np.testing.assert_array_equal(whole.recorded_radii(), pieces.recorded_radii())
     np.testing.assert_array_equal(whole.estimate().Q, pieces.estimate().Q)
     np.testing.assert_array_equal(whole.estimate().p, pieces.estimate().p)
-    for name in ("Q", "p"):
-        ours, theirs = getattr(whole.estimate(), name), getattr(one.estimate(), name)
-        np.testing.assert_allclose(ours, theirs, rtol=0, atol=1e-9 * np.abs(theirs).max())
+
+    def in_runs(pts, nrm):
+        est = estimator()
+        est.update_many(pts, nrm, record_at=bounds)
+        return est.estimate().Q, est.estimate().p
+
+    def one_at_a_time(pts, nrm):
+        est = estimator()
+        for c, n in zip(pts, nrm, strict=True):
+            est.update(c, n)
+        return est.estimate().Q, est.estimate().p
+
+    assert_paths_agree(in_runs, one_at_a_time, (pts, nrm))
 
 
 def _foot_in_numpy(q, p, u):
