@@ -5,6 +5,7 @@ and itself in CasADi's virtual machine, compiled and in the lanes."""
 import casadi as ca
 import numpy as np
 import pytest
+from conditioning import assert_paths_agree
 
 import itsense_cosim.plant.integrators as integrators
 from itsense_cosim.cosim.codegen import compiled
@@ -130,8 +131,12 @@ def test_period_is_the_same_in_the_virtual_machine_compiled_and_in_lanes():
     """The period with its branches evaluated by CasADi's virtual machine, compiled from
     CasADi's C and written as lanes whose members take different branches (one pressing
     smoothly, others across torque steps, one starting two levels down): the same numbers
-    to round-off (the lanes to the last bits of their vector sin and cos), each lane its
-    own."""
+    to round-off, each lane its own. The compiled C is the virtual machine's sequence of
+    operations (1e-13: the same bits here); the lanes' sin, cos and exp come from libmvec
+    (4 ulp, per machine), which the stiff bristle amplifies: a state near zero moves by
+    2e-12 when the inputs move by 1e-15 relative, 200 times the former atol of 1e-14, so
+    the lanes are compared with the virtual machine within ten times that spread
+    (tests/conditioning.py)."""
     model = build_finger()
     p = model.p_default()
     x0 = np.r_[model.initial_state(PRESSED_Q, p), 0.0]
@@ -144,7 +149,16 @@ def test_period_is_the_same_in_the_virtual_machine_compiled_and_in_lanes():
     us = np.stack([hold, hold + [-0.2, 0.1], hold + [0.3, -0.2], hold, hold], axis=-1)
     xs = np.column_stack([x0, x0, x0, x0 + 1e-4, x0])
     xs[-1, 4] = 2.0  # the depth its first step starts at
-    got = lanes(xs, us[None], np.tile(p[:, None], (1, 5)))[0][0]
+    depths = xs[-1].copy()  # the depth each lane starts at: an integer, not perturbed
+
+    def on_lanes(states, us, p):
+        return lanes(np.vstack([states, depths]), us[None], np.tile(p[:, None], (1, 5)))[0][0]
+
+    def one_by_one(states, us, p):
+        xs = np.vstack([states, depths])
+        return np.column_stack([np.asarray(step(xs[:, k], us[:, k], p)[0]).ravel()
+                                for k in range(5)])
+
     depth = integrators.DOPRI5_DEPTH
     integrators.DOPRI5_DEPTH = 0
     try:
@@ -160,9 +174,7 @@ def test_period_is_the_same_in_the_virtual_machine_compiled_and_in_lanes():
         want = np.asarray(step(xs[:, k], us[:, k], p)[0]).ravel()
         np.testing.assert_allclose(np.asarray(native(xs[:, k], us[:, k], p)[0]).ravel(), want,
                                    rtol=1e-13, atol=1e-16)
-        # The lanes' sin, cos and exp come from libmvec (4 ulp): 1e-12 of a rate after two
-        # steps of the stiff bristle.
-        np.testing.assert_allclose(got[:, k], want, rtol=1e-10, atol=1e-14)
+    assert_paths_agree(on_lanes, one_by_one, (xs[:-1], us, p))
 
 
 def _reference_periods(f, x, torques, h, n, scales, memory):
