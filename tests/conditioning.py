@@ -62,15 +62,25 @@ def _flat(result) -> dict:
     return {"result": np.asarray(result, dtype=float)}
 
 
+def _gap(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``|a - b|``, entry by entry: 0 where both are equal or both NaN (the same "no value",
+    as a result that is NaN where it is undefined gives), inf where only one is NaN."""
+    with np.errstate(invalid="ignore"):
+        gap = np.abs(a - b)
+    gap = np.where(np.isnan(gap), np.inf, gap)
+    return np.where((a == b) | (np.isnan(a) & np.isnan(b)), 0.0, gap)
+
+
 def spread(compute, inputs: tuple, trials: int = 3, rel: float = ULPS) -> dict:
     """The largest change of ``compute(*inputs)``, entry by entry, over ``trials`` reruns on
-    inputs perturbed by ``rel``: how far rounding alone can move each entry."""
+    inputs perturbed by ``rel``: how far rounding alone can move each entry (inf where it
+    turns an entry NaN or back)."""
     base = _flat(compute(*inputs))
     worst = {k: np.zeros_like(v) for k, v in base.items()}
     for seed in range(trials):
         moved = _flat(compute(*perturb(inputs, seed, rel)))
         for k, v in base.items():
-            worst[k] = np.maximum(worst[k], np.abs(moved[k] - v))
+            worst[k] = np.maximum(worst[k], _gap(moved[k], v))
     return worst
 
 
@@ -89,8 +99,8 @@ def assert_paths_agree(first, second, inputs: tuple, *, margin: float = 10.0,
         The tolerance of each entry is ``margin`` times the larger spread of the two paths
         under perturbed inputs (:func:`spread`) ...
     floor : float
-        ... and at least ``floor`` times the largest magnitude of that result (round-off of
-        a well-conditioned result).
+        ... and at least ``floor`` times the largest finite magnitude of that result
+        (round-off of a well-conditioned result).
     trials, rel : int, float
         Number and relative size of the perturbations.
 
@@ -101,8 +111,10 @@ def assert_paths_agree(first, second, inputs: tuple, *, margin: float = 10.0,
 
     The comparison is made on the inputs and again on each perturbed set, so a tolerance
     below the conditioning fails here, as it would on a machine that rounds differently.
+    Entries that are NaN in both paths agree; NaN in one path only does not.
     """
-    tol = {k: np.maximum(margin * np.maximum(a, b), floor * np.abs(v).max(initial=0.0))
+    tol = {k: np.maximum(margin * np.maximum(a, b),
+                         floor * np.abs(v[np.isfinite(v)]).max(initial=0.0))
            for (k, a), b, v in zip(spread(first, inputs, trials, rel).items(),
                                    spread(second, inputs, trials, rel).values(),
                                    _flat(second(*inputs)).values(), strict=True)}
@@ -110,7 +122,7 @@ def assert_paths_agree(first, second, inputs: tuple, *, margin: float = 10.0,
         args = inputs if seed is None else perturb(inputs, seed + trials, rel)
         ours, theirs = _flat(first(*args)), _flat(second(*args))
         for k, want in theirs.items():
-            np.testing.assert_array_less(np.abs(ours[k] - want), tol[k] * (1 + 1e-12) + 1e-300,
+            np.testing.assert_array_less(_gap(ours[k], want), tol[k] * (1 + 1e-12) + 1e-300,
                                          err_msg=f"{k}: the paths differ beyond "
                                          f"{margin} x their spread under {rel:g} perturbations")
     return tol

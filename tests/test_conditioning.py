@@ -46,3 +46,13 @@ def test_a_round_off_tolerance_on_an_ill_conditioned_comparison_fails():
 def test_paths_that_really_differ_fail():
     with pytest.raises(AssertionError, match="result"):
         assert_paths_agree(np.sin, lambda x: np.sin(x) + 1e-9, (np.linspace(0, 1, 5),))
+
+
+def test_entries_nan_in_both_paths_agree():
+    """A result undefined (NaN) at the same entries of both paths agrees there; NaN in one
+    path only does not."""
+    x = np.array([1.0, np.nan, 2.0])
+    assert_paths_agree(lambda x: 2.0 * x, lambda x: x + x, (x,))
+    with pytest.raises(AssertionError, match="result"):
+        assert_paths_agree(lambda x: 2.0 * x, lambda x: np.where(np.isnan(x), 0.0, x + x),
+                           (x,))

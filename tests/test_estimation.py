@@ -469,24 +469,39 @@ def test_recorded_radii_equal_the_radius_read_at_each_record(method, name, shape
     measurement, some while the data are too few (rls before its start), a repeated record
     with no measurement in between, and a reset; and the same records made by one
     update_many(record_at=...) over the whole batch, to the last bit (its runs between
-    records are summed as the batches of the first way are)."""
+    records are summed as the batches of the first way are).
+
+    Solved together (stacks) and one at a time are two rounding paths: while the data are
+    too few for a general conic or quadric, the radius moves by up to 5 times itself when
+    the contacts move by 1e-15 relative (1e-8 for the ellipse), so the two are compared
+    within ten times that spread, and at least 1e-12 of the largest radius
+    (tests/conditioning.py), not at the former 1e-9 relative."""
     _, pts, nrm, dim = _case(name, n=120)
     rng = np.random.default_rng(4)
     pts = pts + rng.normal(scale=1e-4, size=pts.shape)
-    est = QuadricEstimator(dim, method, shape=shape)
-    est.record()
-    want = [np.nan]
     bounds = [0, 1, 2, 3, 5, 8, 8, 13, 30, 60, 120]
-    for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
-        est.update_many(pts[start:stop], nrm[start:stop])
+
+    def read_one_at_a_time(pts, nrm):
+        est = QuadricEstimator(dim, method, shape=shape)
         est.record()
-        try:
-            radius = est.equivalent_radius()
-        except (ITSenseError, ArithmeticError, ValueError, np.linalg.LinAlgError):
-            radius = np.nan
-        want.append(radius if np.isfinite(radius) else np.nan)
+        want = [np.nan]
+        for start, stop in zip(bounds[:-1], bounds[1:], strict=True):
+            est.update_many(pts[start:stop], nrm[start:stop])
+            est.record()
+            try:
+                radius = est.equivalent_radius()
+            except (ITSenseError, ArithmeticError, ValueError, np.linalg.LinAlgError):
+                radius = np.nan
+            want.append(radius if np.isfinite(radius) else np.nan)
+        return est, np.array(want)
+
+    def solved_together(pts, nrm):
+        return read_one_at_a_time(pts, nrm)[0].recorded_radii()
+
+    assert_paths_agree(solved_together, lambda pts, nrm: read_one_at_a_time(pts, nrm)[1],
+                       (pts, nrm))
+    est, _ = read_one_at_a_time(pts, nrm)
     got = est.recorded_radii()
-    np.testing.assert_allclose(got, want, rtol=1e-9)
     assert np.isnan(got[0]) and np.isfinite(got[-1])
     np.testing.assert_array_equal(est.recorded_radii(), got)  # solved once, kept
     # The same records made by one update_many over the whole batch.
@@ -534,8 +549,11 @@ def test_geometric_fit_equals_scipy_least_squares(name, shape):
     fit's previous implementation, with its tolerances of 1e-14) on the same residuals from
     the same least-squares start: noisy samples (0.1 mm, 5 mrad), a circle fitted to an
     ellipse among them (large residuals: Gauss-Newton converges slowly there). The
-    parameters agree to 1e-9 of the largest, within what the two stopping rules leave, and
-    the costs to 1e-12."""
+    parameters agree to 1e-9 of the largest, within what the two stopping rules leave, or
+    to ten times what perturbing the contacts by 1e-15 relative moves them if that is more
+    (tests/conditioning.py): a general quadric on a cylinder, nearly degenerate along its
+    axis, moves by 5e-10 of the largest parameter, half the fixed 1e-9. The costs agree to
+    1e-12."""
     from scipy.optimize import least_squares
 
     from itsense_cosim.estimation._frame import Frame
@@ -547,16 +565,25 @@ def test_geometric_fit_equals_scipy_least_squares(name, shape):
     pts = pts + rng.normal(scale=1e-4, size=pts.shape)
     nrm = nrm + rng.normal(scale=0.005, size=nrm.shape)
     nrm /= np.linalg.norm(nrm, axis=1)[:, None]
-    got = fit_quadric(pts, nrm, "geometric", shape=shape, length_scale=0.02)
-    start = fit_quadric(pts, nrm, "lsq", shape=shape, length_scale=0.02)
     layout = Layout(dim, shape)
-    u = Frame.from_contact(pts[0], nrm[0], 0.02).to_internal(pts)
-    evaluate = geometric_residuals(layout, contact_rows(layout, u, nrm), 1e-4 / 0.02, 0.005)
-    want = least_squares(lambda th: evaluate(th)[0], layout.pack(start._q, start._p),
-                         jac=lambda th: evaluate(th)[1], method="lm", x_scale="jac",
-                         xtol=1e-14, ftol=1e-14, gtol=1e-14).x
-    theta = layout.pack(got._q, got._p)
-    np.testing.assert_allclose(theta, want, rtol=0, atol=1e-9 * np.abs(want).max())
+
+    def residuals(pts, nrm):
+        u = Frame.from_contact(pts[0], nrm[0], 0.02).to_internal(pts)
+        return geometric_residuals(layout, contact_rows(layout, u, nrm), 1e-4 / 0.02, 0.005)
+
+    def ours(pts, nrm):
+        got = fit_quadric(pts, nrm, "geometric", shape=shape, length_scale=0.02)
+        return layout.pack(got._q, got._p)
+
+    def minpack(pts, nrm):
+        start = fit_quadric(pts, nrm, "lsq", shape=shape, length_scale=0.02)
+        evaluate = residuals(pts, nrm)
+        return least_squares(lambda th: evaluate(th)[0], layout.pack(start._q, start._p),
+                             jac=lambda th: evaluate(th)[1], method="lm", x_scale="jac",
+                             xtol=1e-14, ftol=1e-14, gtol=1e-14).x
+
+    assert_paths_agree(ours, minpack, (pts, nrm), floor=1e-9)
+    theta, want, evaluate = ours(pts, nrm), minpack(pts, nrm), residuals(pts, nrm)
     cost = [np.sum(evaluate(th)[0] ** 2) for th in (theta, want)]
     assert cost[0] == pytest.approx(cost[1], rel=1e-12)
 
