@@ -1,7 +1,8 @@
 """The force/torque sensor as a discrete-time block running at the control rate.
 
 The same signal chain as :class:`~itsense_cosim.sensing.sensor_model.ForceTorqueSensor`
-describes (first-order low-pass, bias, white noise, quantisation, delay), sampled once per
+describes (first-order low-pass, calibration error, bias and its drift, white noise,
+quantisation, delay), sampled once per
 control period so that it composes with the controller and the plant into one CasADi
 Function. The noise enters as an input of standard-normal samples, drawn by the runner
 from the scenario's seed, which keeps the Function deterministic and the run reproducible.
@@ -21,7 +22,7 @@ from ..errors import ParameterError
 from ..plant.parameters import Parameter
 from .sensor_model import ForceTorqueSensor
 
-__all__ = ["sensor_block", "sensor_parameters", "DEFAULT_MAX_LATENCY"]
+__all__ = ["sensor_block", "sensor_parameters", "sensor_initial_state", "DEFAULT_MAX_LATENCY"]
 
 DEFAULT_MAX_LATENCY = 0.02
 """Longest delay (s) a sensor block can represent unless built for more."""
@@ -44,6 +45,14 @@ def _parameters(max_latency):
             unit = _UNITS[axis.split("_")[0]]
             pars.append(Parameter(f"{axis.split('_')[0]}_{what}_{axis[-1]}", unit,
                                   float(default), lower, math.inf, f"{field}, {axis} axis"))
+    for c, default in zip(_XYZ, nano17.force_drift, strict=True):
+        pars.append(Parameter(f"force_drift_{c}", "N/s", float(default), -math.inf, math.inf,
+                              f"drift of the force bias, force_{c} axis"))
+    pars.append(Parameter("scale_error", "1", nano17.scale_error, -1.0, math.inf,
+                          "relative gain error of every axis", lower_inclusive=False))
+    pars.append(Parameter("crosstalk", "1", nano17.crosstalk, -math.inf, math.inf,
+                          "each axis reads this times the sum of the two other axes of its "
+                          "kind (force or torque) more"))
     pars.append(Parameter("bandwidth", "Hz", nano17.bandwidth, 0.0, _OPEN_BANDWIDTH,
                           "first-order low-pass -3 dB frequency", lower_inclusive=False))
     pars.append(Parameter("latency", "s", min(1e-3, max_latency), 0.0, max_latency,
@@ -58,12 +67,29 @@ def sensor_parameters(block: Block, sensor: ForceTorqueSensor, latency: float) -
     for what in ("noise", "resolution", "bias"):
         for axis, v in zip(_AXES, sensor._arrays[what], strict=True):
             values[f"{axis.split('_')[0]}_{what}_{axis[-1]}"] = float(v)
+    values.update({f"force_drift_{c}": float(v)
+                   for c, v in zip(_XYZ, sensor.force_drift, strict=True)})
+    values["scale_error"], values["crosstalk"] = sensor.scale_error, sensor.crosstalk
     values["bandwidth"] = min(sensor.bandwidth, _OPEN_BANDWIDTH)
     values["latency"] = latency
     out = []
     for par in block.parameters:
         out.append(par.check(values[par.name]))
     return np.array(out)
+
+
+def sensor_initial_state(block: Block, p: np.ndarray) -> np.ndarray:
+    """The state of ``block`` with parameters ``p`` streaming in free space before the run:
+    the filter settled at a zero wrench and the delay line holding its reading, the bias
+    (quantised, without noise); all zero for a sensor without bias."""
+    depth = block.info["delay_depth"]
+    values = dict(zip((par.name for par in block.parameters), np.asarray(p, dtype=float),
+                      strict=True))
+    bias = np.array([values[f"{a.split('_')[0]}_bias_{a[-1]}"] for a in _AXES])
+    res = np.array([values[f"{a.split('_')[0]}_resolution_{a[-1]}"] for a in _AXES])
+    step = np.where(res > 0, res, 1.0)
+    reading = np.where(res > 0, np.floor(bias / step + 0.5) * step, bias)
+    return np.concatenate([np.zeros(6), np.tile(reading, depth), np.zeros(3)])
 
 
 def sensor_block(period: float, max_latency: float = DEFAULT_MAX_LATENCY) -> Block:
@@ -81,9 +107,16 @@ def sensor_block(period: float, max_latency: float = DEFAULT_MAX_LATENCY) -> Blo
     -----
     Inputs ``force_true`` (N), ``torque_true`` (N m) in the sensor frame and ``noise`` (six
     standard-normal samples); outputs ``force`` and ``torque`` as read. State: the filter
-    output (6) and the readings of the last ``round(max_latency / period)`` periods, newest
-    first. With a zero latency the reading of this period passes straight through, so the
-    block declares direct feedthrough.
+    output (6), the readings of the last ``round(max_latency / period)`` periods, newest
+    first, and the force bias's drift so far (N, 3; constant without drift, so a loop at
+    rest is at an equilibrium). With a zero
+    latency the reading of this period passes straight through, so the block declares
+    direct feedthrough.
+
+    The reading is ``(1 + scale_error) (w + crosstalk o)`` of the filtered wrench ``w``,
+    ``o`` holding for each axis the sum of the two other axes of its kind, plus the bias,
+    the drift (``force_drift`` times the time since the first reading) on the forces, and
+    the noise, then quantised.
     """
     if not (math.isfinite(max_latency) and max_latency >= 0):
         raise ParameterError(f"max_latency: expected a delay >= 0 s, got {max_latency!r}")
@@ -95,12 +128,18 @@ def sensor_block(period: float, max_latency: float = DEFAULT_MAX_LATENCY) -> Blo
     def per_axis(what):
         return ca.vertcat(*(P[f"{a.split('_')[0]}_{what}_{a[-1]}"] for a in _AXES))
 
-    x = ca.SX.sym("x", 6 * (1 + depth))
+    x = ca.SX.sym("x", 6 * (1 + depth) + 3)
+    drifted = x[-3:]
     f_true, m_true = ca.SX.sym("force_true", 3), ca.SX.sym("torque_true", 3)
     noise = ca.SX.sym("noise", 6)
     pole = ca.exp(-2 * math.pi * P["bandwidth"] * period)
     filtered = pole * x[:6] + (1 - pole) * ca.vertcat(f_true, m_true)
-    raw = filtered + per_axis("bias") + per_axis("noise") * noise
+    # Calibration error: each axis (1 + scale) (own + crosstalk * the two others of its kind).
+    others = ca.vertcat(*(ca.sum1(filtered[3 * b:3 * b + 3]) - filtered[3 * b + i]
+                          for b in range(2) for i in range(3)))
+    seen = (1 + P["scale_error"]) * (filtered + P["crosstalk"] * others)
+    raw = seen + (per_axis("bias") + ca.vertcat(drifted, ca.DM.zeros(3))) \
+        + per_axis("noise") * noise
     res = per_axis("resolution")
     step = ca.if_else(res > 0, res, 1.0)
     reading = ca.if_else(res > 0, ca.floor(raw / step + 0.5) * step, raw)
@@ -109,6 +148,8 @@ def sensor_block(period: float, max_latency: float = DEFAULT_MAX_LATENCY) -> Blo
     for i in range(1, depth + 1):
         out += x[6 * i:6 * i + 6] * (lag == i)
     x_next = ca.vertcat(filtered, reading, x[6:6 * depth]) if depth else filtered
+    drift = ca.vertcat(*(P[f"force_drift_{c}"] for c in _XYZ))
+    x_next = ca.vertcat(x_next, drifted + period * drift)
     names = ["x", "force_true", "torque_true", "noise", "p"]
     args = [x, f_true, m_true, noise, p]
     output = ca.Function("sensor_output", args, [out[:3], out[3:]], names, ["force", "torque"])
@@ -116,6 +157,7 @@ def sensor_block(period: float, max_latency: float = DEFAULT_MAX_LATENCY) -> Blo
     states = (Port("filtered", 6, "1", "low-pass output: force (N) then torque (N m)"),)
     if depth:
         states += (Port("delay_line", 6 * depth, "1", "past readings, newest first"),)
+    states += (Port("drift", 3, "N", "the force bias's drift since the first reading"),)
     return Block(
         name="sensor",
         inputs=(Port("force_true", 3, "N", "true force on the fingertip, sensor frame", _XYZ),

@@ -8,8 +8,11 @@ Signal chain per axis, at each sample instant ``k / sample_rate``:
 
 1. first-order low-pass of the true wrench, ``tau y' = u - y`` with
    ``tau = 1 / (2 pi bandwidth)``, discretised exactly for the input held over a sample;
-2. plus bias and zero-mean Gaussian white noise (added after the filter so that the output
-   noise equals the stated ``*_noise``, as a data sheet quotes it);
+2. through the calibration error (``scale_error``, ``crosstalk``: see
+   :attr:`ForceTorqueSensor.calibration`), plus bias, the force bias's drift
+   (``force_drift`` times the sample's time since the first sample) and zero-mean Gaussian
+   white noise (added after the filter so that the output noise equals the stated
+   ``*_noise``, as a data sheet quotes it);
 3. rounded to a multiple of the resolution;
 4. delayed by ``latency`` whole samples; between samples the output is held.
 
@@ -66,6 +69,17 @@ class ForceTorqueSensor:
         Quantisation step of the torque (N m), >= 0. Default 1/64 N mm = 1.5625e-5 N m.
     force_bias, torque_bias : float or (3,)
         Constant offsets (N, N m). Default 0.
+    force_drift : float or (3,)
+        Drift of the force bias (N/s): the force reads ``force_bias + force_drift t`` more,
+        ``t`` the time since the first sample. Default 0.
+    scale_error : float
+        Relative gain error of every axis (a reading is ``1 + scale_error`` times the
+        truth), > -1. Default 0.
+    crosstalk : float
+        Relative coupling between the axes of one kind: each force axis reads
+        ``crosstalk`` times the sum of the two other force axes more, each torque axis
+        likewise of the torques (a symmetric pattern, the worst case of a calibration
+        matrix's off-diagonal terms of one size). Default 0.
     bandwidth : float
         -3 dB frequency of the first-order low-pass (Hz), > 0; ``inf`` disables it.
         Default 500 Hz.
@@ -81,6 +95,9 @@ class ForceTorqueSensor:
     torque_resolution: tuple = NANO17_TORQUE_RESOLUTION
     force_bias: tuple = 0.0
     torque_bias: tuple = 0.0
+    force_drift: tuple = 0.0
+    scale_error: float = 0.0
+    crosstalk: float = 0.0
     bandwidth: float = 500.0
     sample_rate: float = 7200.0
     latency: int = 1
@@ -89,12 +106,18 @@ class ForceTorqueSensor:
     def __post_init__(self):
         arrays = {}
         for name in ("force_noise", "torque_noise", "force_resolution", "torque_resolution",
-                     "force_bias", "torque_bias"):
+                     "force_bias", "torque_bias", "force_drift"):
             values = _per_axis(name, getattr(self, name))
-            if "bias" not in name and min(values) < 0:
+            if name.endswith(("noise", "resolution")) and min(values) < 0:
                 raise ParameterError(f"{name}: expected values >= 0, got {values}")
             object.__setattr__(self, name, values)
             arrays[name] = np.asarray(values)
+        scale = float(finite_array("scale_error", self.scale_error, ()))
+        if scale <= -1:
+            raise ParameterError(f"scale_error: expected a relative error > -1, got {scale!r}")
+        object.__setattr__(self, "scale_error", scale)
+        object.__setattr__(self, "crosstalk",
+                           float(finite_array("crosstalk", self.crosstalk, ())))
         bandwidth = float(self.bandwidth) if self.bandwidth == np.inf else positive(
             "bandwidth", self.bandwidth)
         object.__setattr__(self, "bandwidth", bandwidth)
@@ -109,6 +132,7 @@ class ForceTorqueSensor:
             "resolution": np.concatenate([arrays["force_resolution"],
                                           arrays["torque_resolution"]]),
             "bias": np.concatenate([arrays["force_bias"], arrays["torque_bias"]]),
+            "drift": np.concatenate([arrays["force_drift"], np.zeros(3)]),
         })
 
     @classmethod
@@ -118,6 +142,14 @@ class ForceTorqueSensor:
                   "torque_resolution": 0.0, "bandwidth": np.inf, "latency": 0}
         params.update(overrides)
         return cls(**params)
+
+    @property
+    def calibration(self) -> np.ndarray:
+        """The 6 x 6 matrix from the true wrench to the reading's: ``1 + scale_error``
+        times the identity plus ``crosstalk`` in the off-diagonal entries of the force and
+        torque blocks."""
+        block = np.eye(3) + self.crosstalk * (np.ones((3, 3)) - np.eye(3))
+        return (1.0 + self.scale_error) * np.kron(np.eye(2), block)
 
     @property
     def filter_pole(self) -> float:
@@ -150,10 +182,14 @@ class ForceTorqueSensor:
         out = self._output_stage(np.concatenate([f, m], axis=-1), rng)
         return out[..., :3], out[..., 3:]
 
-    def _output_stage(self, filtered, rng):
-        """Bias, noise and quantisation of filtered wrenches (..., 6)."""
+    def _output_stage(self, filtered, rng, times=0.0):
+        """Calibration error, bias, drift, noise and quantisation of filtered wrenches
+        (..., 6) sampled at ``times`` (s since the first sample; scalar or (...,))."""
         arrays = self._arrays
-        raw = filtered + arrays["bias"] + arrays["noise"] * rng.standard_normal(filtered.shape)
+        if self.scale_error or self.crosstalk:
+            filtered = filtered @ self.calibration.T
+        bias = arrays["bias"] + arrays["drift"] * np.asarray(times, dtype=float)[..., None]
+        raw = filtered + bias + arrays["noise"] * rng.standard_normal(filtered.shape)
         res = arrays["resolution"]
         step = np.where(res > 0, res, 1.0)
         return np.where(res > 0, np.round(raw / step) * step, raw)
@@ -172,6 +208,7 @@ class SensorState:
         self._filtered = None
         self._delay = deque(maxlen=sensor.latency + 1)
         self._since_sample = 0.0
+        self._samples = 0  # samples taken before the newest
 
     def measure(self, force, torque, dt) -> tuple[np.ndarray, np.ndarray]:
         """Advance by ``dt`` with the true wrench held and return the latest output.
@@ -206,9 +243,11 @@ class SensorState:
             # Only the newest latency + 1 samples can reach the output; the filter state
             # after j held-input samples is u + (y0 - u) pole^j.
             kept = min(count, self._delay.maxlen)
-            powers = sensor.filter_pole ** np.arange(count - kept + 1, count + 1)
-            filtered = u + (self._filtered - u) * powers[:, None]
+            steps = np.arange(count - kept + 1, count + 1)
+            filtered = u + (self._filtered - u) * sensor.filter_pole ** steps[:, None]
             self._filtered = filtered[-1]
-            self._delay.extend(sensor._output_stage(filtered, self.rng))
+            times = (self._samples + steps) / sensor.sample_rate
+            self._samples += count
+            self._delay.extend(sensor._output_stage(filtered, self.rng, times))
         out = self._delay[0]
         return out[:3].copy(), out[3:].copy()
