@@ -12,7 +12,9 @@ def setup():
     loop = build_loop(load_scenario("cylinder_38mm"))
     block = loop.controller.block
     names = [q.name for q in block.parameters]
-    p = loop.p[-len(names):]
+    p = loop.p[-len(names):].copy()
+    # The synthetic contacts are there from the first period: no free space to tare in.
+    p[names.index("tare")] = 0.0
     x0 = loop.x0[-block.nx:]
     theta = loop.x0[2 * loop.model.n_joints:3 * loop.model.n_joints]
     # The controller sees the finger at its actuator angles: build the contact there.

@@ -105,6 +105,7 @@ def _rolling_controller():
     names = [par.name for par in block.parameters]
     p = loop.p[-len(names):].copy()
     p[names.index("press_dwell")] = 0.0
+    p[names.index("tare")] = 0.0  # the contact is there from the first period
     n = loop.model.n_joints
     tip = controller_tip(loop.model, loop.p_plant)
 

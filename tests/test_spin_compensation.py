@@ -32,6 +32,7 @@ def test_spin_compensation_is_the_filtered_torque_through_j_w():
     for on in (0.0, 1.0):
         p = loop.p[-len(names):].copy()
         p[names.index("press_dwell")] = 0.0
+        p[names.index("tare")] = 0.0  # the contact is there from the first period
         p[names.index("spin_compensation")] = on
         x = loop.x0[-block.nx:]
         for _ in range(300):  # 50 filter time constants

@@ -160,7 +160,31 @@ def controller_parameters() -> tuple:
           "with the link angles estimated as theta - tau / K (the joints' quasi-static "
           "deflection), 0 with the actuator angles"),
         P("jacobian_damping", "m", 2e-3, 0.0, 1.0, "damping of the pseudo-inverse (eq. 3)"),
+        *_TARE_PARAMETERS,
     )
+
+
+# Taring, as a robot does before touching: the wrench read in free space during the first
+# tare_time of the approach is averaged and subtracted from every later reading, so the
+# sensor's offset (and its drift up to then) does not enter IT sensing or the force law.
+# The tare is held in whole counts of the sensor's resolution, as a sensor's own bias
+# command keeps it, so the tared readings stay on the sensor's grid and the average of
+# free-space noise (a sixth of a count for the Nano17 over 40 ms) subtracts nothing.
+# The plant's sensor wrench is the contact wrench alone (the fingertip's weight is lumped
+# into the distal link's mass), so the tare leaves no posture-dependent gravity error.
+_TARE_PARAMETERS = (
+    Parameter("tare", "1", 1.0, 0.0, 1.0, "1 to tare the sensor in free space: the wrench "
+              "averaged over the first tare_time of the approach is subtracted from every "
+              "reading (the finger must start clear of the object by approach_speed * "
+              "tare_time)"),
+    Parameter("tare_time", "s", 0.04, 0.0, 10.0, "how long the tare averages the wrench "
+              "at the start of the approach: 0.2 mm at approach_speed's default, inside the "
+              "0.3 mm gap the scenarios start with"),
+    Parameter("tare_force_step", "N", 0.0, 0.0, 1.0, "the force tare is held in whole "
+              "multiples of this (the sensor's force resolution; 0: not rounded)"),
+    Parameter("tare_torque_step", "N m", 0.0, 0.0, 1.0, "the torque tare is held in whole "
+              "multiples of this (the sensor's torque resolution; 0: not rounded)"),
+)
 
 
 def model_parameters(finger) -> tuple:
@@ -257,7 +281,8 @@ def build_hybrid_controller(finger, period: float,
               ("force_int", n, "N m s"), ("force_prev", n, "N m"), ("force_der", n, "N m/s"),
               ("pos_int", n, "rad s"), ("pos_prev", n, "rad"), ("pos_der", n, "rad/s"),
               ("theta_prev", n, "rad"), ("theta_rate", n, "rad/s"), ("tau_prev", n, "N m"),
-              ("last_normal", 3, "1"), ("last_point", 3, "m"))
+              ("last_normal", 3, "1"), ("last_point", 3, "m"),
+              ("tare_wrench", 6, "1"), ("tare_count", 1, "1"))
     x = ca.SX.sym("x", sum(size for _, size, _ in layout))
     X, offset = {}, 0
     for name, size, _ in layout:
@@ -277,7 +302,9 @@ def build_hybrid_controller(finger, period: float,
     approach = approach / ca.norm_2(approach)
     axis = ca.vertcat(*(P[f"explore_axis_{c}"] for c in _XYZ))
 
-    contact = contact_expressions(force, torque, tip, **(sensing_options or {}))
+    # IT sensing and the laws read the tared wrench.
+    force_t, torque_t, tare_wrench, tare_count = _tared(force, torque, X, P, period)
+    contact = contact_expressions(force_t, torque_t, tip, **(sensing_options or {}))
     origin, rot, jac_w = frame(theta)
     valid = contact["valid"] * (contact["normal_force"] > P["contact_threshold"])
     f_n = valid * contact["normal_force"]
@@ -352,7 +379,7 @@ def build_hybrid_controller(finger, period: float,
                   / (P["position_tf"] + period))
     tau_v = -P["joint_damping"] * theta_rate
 
-    f_tip_world = ca.mtimes(rot, force)
+    f_tip_world = ca.mtimes(rot, force_t)
     friction_now = valid * (f_tip_world - ca.dot(f_tip_world, normal) * normal)
     friction_mean = ((P["compensation_filter"] * X["friction_mean"] + period * friction_now)
                      / (P["compensation_filter"] + period))
@@ -371,7 +398,7 @@ def build_hybrid_controller(finger, period: float,
                    force_int=f_int, force_prev=f_prev,
                    force_der=f_der, pos_int=q_int, pos_prev=q_prev, pos_der=q_der,
                    theta_prev=theta, theta_rate=theta_rate, tau_prev=tau, last_normal=normal,
-                   last_point=point_s)
+                   last_point=point_s, tare_wrench=tare_wrench, tare_count=tare_count)
     # Reported contact: located with the link angles, the actuator angles less the springs'
     # deflection under the last command (the encoders are on the actuator side).
     links = theta - P["deflection_compensation"] * X["tau_prev"] / stiffness
@@ -444,6 +471,22 @@ def build_hybrid_controller(finger, period: float,
     initial = ca.Function("controller_initial_state", [theta0, tau0, p], [x0],
                           ["theta", "tau", "p"], ["x0"])
     return HybridController(block, initial)
+
+
+def _tared(force, torque, X, P, period):
+    """The measured wrench less the tare, and the tare's next state: while ``tare`` is on,
+    the approach has not touched and fewer than ``tare_time`` periods are averaged, each
+    reading joins the running mean, which is subtracted in whole tare steps (the first
+    reading, with an offset, reads zero but for the rounding)."""
+    wrench = ca.vertcat(force, torque)
+    averaging = (P["tare"] * (X["phase"] == 0)
+                 * (X["tare_count"] < ca.floor(P["tare_time"] / period + 0.5)))
+    count = X["tare_count"] + averaging
+    mean = X["tare_wrench"] + averaging * (wrench - X["tare_wrench"]) / ca.fmax(count, 1.0)
+    step = ca.vertcat(*([P["tare_force_step"]] * 3), *([P["tare_torque_step"]] * 3))
+    unit = ca.if_else(step > 0, step, 1.0)
+    tared = wrench - ca.if_else(step > 0, ca.floor(mean / unit + 0.5) * unit, mean)
+    return tared[:3], tared[3:], mean, count
 
 
 def _pack(layout, **values):

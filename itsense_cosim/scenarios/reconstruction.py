@@ -117,10 +117,12 @@ class Reconstruction:
 
     @classmethod
     def for_loop(cls, loop) -> "Reconstruction":
-        """The estimators of a built loop's scenario, with its plant's contact stiffness."""
+        """The estimators of a built loop's scenario, with its plant's contact stiffness
+        as the estimators know it (times one plus ``model_error.contact_stiffness``)."""
         values = loop.model.parameter_set.as_dict(loop.p_plant)
+        error = loop.scenario.values["model_error"]["contact_stiffness"]
         return cls(loop.scenario, dim=2 if loop.model.chain.is_planar else 3,
-                   contact_stiffness=values["contact_stiffness"])
+                   contact_stiffness=values["contact_stiffness"] * (1.0 + error))
 
     def _columns(self, columns):
         """Where the rows hold validity, phase, contact point, normal and normal force."""

@@ -35,7 +35,7 @@ from ..plant.block import plant_block
 from ..plant.chain import CHAINS
 from ..plant.finger import build_finger
 from ..plant.integrators import integrator_states
-from ..sensing.sensor_block import sensor_block, sensor_parameters
+from ..sensing.sensor_block import sensor_block, sensor_initial_state, sensor_parameters
 from ..sensing.sensor_model import ForceTorqueSensor
 from .exploration import check_motion, exploration_strategy
 from .loop_estimators import estimator_stage, with_estimators
@@ -43,11 +43,11 @@ from .metrics import summarise
 from .reconstruction import Reconstruction, estimated_methods
 from .results import SimulationResult
 from .scenario import Scenario, load_scenario
-from .spec import CONTROL_KEYS, CONTROL_SWITCHES, MOTIONS, OBJECT_KEYS
+from .spec import CONTROL_KEYS, CONTROL_SWITCHES, MOTIONS, OBJECT_KEYS, SENSOR_DERIVED
 
 __all__ = ["simulate", "build_loop", "run_loop", "run_lanes", "Loop", "CHUNK_PERIODS",
            "MAX_PENETRATION", "CONNECTIONS", "columns_for", "sensor_noise", "progress_bar",
-           "penetration_failure", "make_result", "forget_structures"]
+           "penetration_failure", "make_result", "forget_structures", "model_errors"]
 
 CHUNK_PERIODS = 1000
 """Control periods advanced per call of the compiled loop (1 s at 1 kHz)."""
@@ -124,7 +124,7 @@ class Loop:
         theta0 = x0_plant[2 * self.model.n_joints:3 * self.model.n_joints]
         hold = self.model.holding_torque(q0, self.p_plant)
         memory = integrator_states(v["simulation"]["scheme"])
-        rest = [np.zeros(sensor.nx), self.controller.x0(theta0, hold, p_ctrl)]
+        rest = [sensor_initial_state(sensor, p_sensor), self.controller.x0(theta0, hold, p_ctrl)]
         self.x0 = np.concatenate([x0_plant, [s.start for s in memory], *rest])
         self.lane_x0 = np.concatenate([x0_plant, [s.lane_start for s in memory], *rest])
         self.columns = columns_for(self.block.outputs)
@@ -261,7 +261,8 @@ def place_below_fingertip(model, p, q0, scenario: Scenario) -> np.ndarray:
 
 def controller_vector(scenario: Scenario, ctrl, model, p_plant) -> np.ndarray:
     """The controller's parameter vector: the ``[control]`` table, and its model of the
-    finger (``model_*``) equal to the plant's parameters ``p_plant`` of ``model``."""
+    finger (``model_*``): the plant's parameters ``p_plant`` of ``model`` with the
+    ``[model_error]`` table's errors (:func:`model_errors`)."""
     c = dict(scenario.values["control"])
     c.pop("rate")
     for key, names in CONTROL_KEYS.items():
@@ -269,20 +270,47 @@ def controller_vector(scenario: Scenario, ctrl, model, p_plant) -> np.ndarray:
     for name in CONTROL_SWITCHES:
         c[name] = float(c[name])
     c["motion"] = float(MOTIONS.index(c["motion"]))
-    for name, value in model.parameter_set.as_dict(p_plant).items():
+    sensor = scenario.values["sensor"]
+    c.update({name: sensor[key] if sensor["noise"] else 0.0
+              for name, key in SENSOR_DERIVED.items()})
+    for name, value in model_errors(scenario, model.parameter_set.as_dict(p_plant)).items():
         c[f"{MODEL_PREFIX}{name}"] = value
     return np.array([float(c[par.name]) for par in ctrl.parameters])
 
 
+def model_errors(scenario: Scenario, values: dict) -> dict:
+    """The plant parameters ``values`` (by name) as the controller models them, with the
+    ``[model_error]`` table's errors: link lengths and joint stiffnesses scaled by one plus
+    their relative error, the fingertip radius (each semi-axis) moved by its error."""
+    err = scenario.values["model_error"]
+    out = dict(values)
+    for name, value in values.items():
+        if name.startswith("link") and name.endswith("_length"):
+            out[name] = value * (1.0 + err["link_lengths"])
+        elif name.startswith("joint") and name.endswith("_stiffness"):
+            out[name] = value * (1.0 + err["joint_stiffness"])
+        elif name == "tip_radius" or name.startswith("tip_semi_axis_"):
+            out[name] = value + err["tip_radius"]
+            if not out[name] > 0:
+                raise ScenarioError(f"{scenario.source}: model_error.tip_radius: expected an "
+                                    f"error leaving the modelled {name} > 0, got "
+                                    f"{err['tip_radius']:g} m on {value:g} m")
+    return out
+
+
 def sensor_from(scenario: Scenario) -> ForceTorqueSensor:
-    """The sensor model of the ``[sensor]`` table (ideal when ``noise = false``)."""
+    """The sensor model of the ``[sensor]`` table (without noise and quantisation when
+    ``noise = false``; its bias, drift and calibration errors either way)."""
     s = scenario.values["sensor"]
+    errors = dict(force_bias=s["bias_force"], torque_bias=s["bias_torque"],
+                  force_drift=s["bias_drift"], scale_error=s["scale_error"],
+                  crosstalk=s["crosstalk"])
     if not s["noise"]:
-        return ForceTorqueSensor.ideal(bandwidth=s["bandwidth"])
+        return ForceTorqueSensor.ideal(bandwidth=s["bandwidth"], **errors)
     return ForceTorqueSensor(force_noise=s["force_noise"], torque_noise=s["torque_noise"],
                              force_resolution=s["force_resolution"],
                              torque_resolution=s["torque_resolution"],
-                             bandwidth=s["bandwidth"])
+                             bandwidth=s["bandwidth"], **errors)
 
 
 def controller_tip(model, p):

@@ -86,7 +86,10 @@ class Field:
         if self.kind == "vector":
             if not isinstance(value, (list, tuple)) or len(value) != self.size:
                 raise fail(value)
-            return tuple(self._number(v, f"{where}[{i}]") for i, v in enumerate(value))
+            numbers = tuple(self._number(v, f"{where}[{i}]") for i, v in enumerate(value))
+            for i, number in enumerate(numbers):
+                self._check_range(number, f"{where}[{i}]")
+            return numbers
         number = self._number(value, where)
         self._check_range(number, where)
         return number

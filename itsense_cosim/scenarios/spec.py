@@ -5,8 +5,10 @@ parameter is described once. A scenario file is TOML with these tables:
 
 ``duration``, ``name``, ``description`` at the top; ``[object]`` (kind, radius, pose);
 ``[finger]`` (fingertip shape, starting posture); ``[plant]`` (every other plant parameter
-by its name: link stiffness, friction, contact); ``[sensor]`` (noise model and seed);
-``[control]`` (rate and controller parameters); ``[estimator]``; ``[simulation]``
+by its name: link stiffness, friction, contact); ``[sensor]`` (noise model and seed, bias,
+drift and calibration errors); ``[control]`` (rate and controller parameters);
+``[model_error]`` (the controller's and estimators' model of the finger against the
+plant's: all zero for a perfect model); ``[estimator]``; ``[simulation]``
 (integration scheme and step; the plant native or as an FMU under the master).
 """
 
@@ -25,7 +27,7 @@ from .exploration import STRATEGIES
 from .schema import Field, Section
 
 __all__ = ["scenario_schema", "OBJECT_KEYS", "CONTROL_KEYS", "CONTROL_SWITCHES", "PLANT_RUNS",
-           "MOTIONS"]
+           "MOTIONS", "SENSOR_DERIVED"]
 
 PLANT_RUNS = ("native", "fmu")
 """How ``simulation.plant`` runs the plant: compiled into the loop, or as an FMU."""
@@ -35,7 +37,11 @@ MOTIONS = ("slide", "roll")
 """``control.motion``: the exploratory motion, in the order of the controller's ``motion``
 parameter (0, 1)."""
 
-CONTROL_SWITCHES = ("friction_compensation", "spin_compensation")
+CONTROL_SWITCHES = ("friction_compensation", "spin_compensation", "tare")
+
+SENSOR_DERIVED = {"tare_force_step": "force_resolution", "tare_torque_step": "torque_resolution"}
+"""Controller parameters the runner sets from the ``[sensor]`` table (no ``[control]`` key):
+the controller holds its tare in counts of the sensor's resolution (none without noise)."""
 """Controller parameters that are on/off switches (1 or 0), booleans in a scenario."""
 
 # [object] key -> plant parameter names it sets.
@@ -94,7 +100,8 @@ def _sensor_section() -> Section:
     return Section({
         "seed": Field("int", 0, lower=0, description="seed of the noise generator"),
         "noise": Field("bool", True, description="false for an ideal sensor (no noise, "
-                       "quantisation or bias)"),
+                       "quantisation, filter or delay; the bias, drift and calibration keys "
+                       "below still apply)"),
         "force_noise": Field("float", nano17.force_noise[0], "N", lower=0.0,
                              description="white noise standard deviation per force axis"),
         "torque_noise": Field("float", nano17.torque_noise[0], "N m", lower=0.0,
@@ -109,6 +116,19 @@ def _sensor_section() -> Section:
         "max_latency": Field("float", DEFAULT_MAX_LATENCY, "s", lower=0.0, upper=1.0,
                              description="longest latency the compiled loop can represent: "
                              "latencies up to it need no recompilation"),
+        "bias_force": Field("vector", (0.0, 0.0, 0.0), "N", lower=-10.0, upper=10.0,
+                            description="constant offset of the force reading, sensor frame"),
+        "bias_torque": Field("vector", (0.0, 0.0, 0.0), "N m", lower=-0.1, upper=0.1,
+                             description="constant offset of the torque reading"),
+        "bias_drift": Field("vector", (0.0, 0.0, 0.0), "N/s", lower=-1.0, upper=1.0,
+                            description="drift of the force offset from the start of the run "
+                            "(thermal drift)"),
+        "scale_error": Field("float", 0.0, "1", lower=-0.5, upper=0.5, description="relative "
+                             "gain error of every axis: a reading is 1 + scale_error times "
+                             "the truth"),
+        "crosstalk": Field("float", 0.0, "1", lower=-0.2, upper=0.2, description="relative "
+                           "coupling: each axis also reads crosstalk times the sum of the two "
+                           "other axes of its kind (force or torque)"),
     }, "six-axis force/torque sensor (defaults: ATI Nano17 SI-12-0.12)")
 
 
@@ -118,10 +138,10 @@ def _control_section() -> Section:
                             description="control rate")}
     grouped = {n for names in CONTROL_KEYS.values() for n in names}
     for name, par in params.items():
-        if name in grouped:
+        if name in grouped or name in SENSOR_DERIVED:
             continue
         if name in CONTROL_SWITCHES:
-            fields[name] = Field("bool", False, description=par.description)
+            fields[name] = Field("bool", bool(par.default), description=par.description)
         elif name == "motion":
             fields[name] = Field("str", MOTIONS[0], choices=MOTIONS, description="exploratory "
                                  "motion: 'slide' translates the contact point along the "
@@ -148,6 +168,23 @@ def _control_section() -> Section:
                                      lower_open=True, description="distance between two legs "
                                      "of the raster (also the active strategy's first ones)")
     return Section(fields, "hybrid force/position controller")
+
+
+def _model_error_section() -> Section:
+    return Section({
+        "link_lengths": Field("float", 0.0, "1", lower=-0.5, upper=0.5, description="relative "
+                              "error of the controller's kinematic model: its link lengths "
+                              "are the plant's times 1 + link_lengths"),
+        "joint_stiffness": Field("float", 0.0, "1", lower=-1.0, lower_open=True, upper=10.0,
+                                 description="relative error of the controller's joint "
+                                 "stiffnesses (its deflection compensation)"),
+        "tip_radius": Field("float", 0.0, "m", lower=-0.005, upper=0.005, description="error "
+                            "added to the fingertip radius (each semi-axis of an ellipsoidal "
+                            "tip) that IT sensing and the controller's model use"),
+        "contact_stiffness": Field("float", 0.0, "1", lower=-1.0, lower_open=True, upper=10.0,
+                                   description="relative error of the pad stiffness the "
+                                   "estimators' penetration correction uses"),
+    }, "errors of the model the controller and the estimators have of the finger (0: exact)")
 
 
 def scenario_schema(raw: dict | None = None) -> Section:
@@ -184,6 +221,7 @@ def scenario_schema(raw: dict | None = None) -> Section:
         "plant": Section(plant_fields, "finger, contact and friction parameters by name"),
         "sensor": _sensor_section(),
         "control": _control_section(),
+        "model_error": _model_error_section(),
         "estimator": Section({
             "method": Field("str", "lsq", choices=METHODS,
                             description="online estimator whose estimate the summary reports"),
