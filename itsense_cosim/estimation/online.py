@@ -1,258 +1,38 @@
 """Online quadric (3-D) or conic (2-D) estimation from contact points and normals (sect. 3).
 
-Each measurement, a contact point ``c`` and the outward unit normal ``n`` there, gives the
-point row of eq. 7 and the normal rows. Methods:
-
-``"paper"``
-    Eqs. 10-15 as written: parameters ``(theta, k)``, rows ``W`` of eq. 9 (point row and
-    ``J(c) theta + k n = 0``), gain ``c = 2 / trace(W W^T)``. ``k`` stands for the gradient
-    magnitude and is taken constant, which holds on circles, spheres and circular cylinders
-    only; on an ellipse or ellipsoid no ``(theta, k)`` satisfies all rows and the estimate
-    settles on a wrong surface. Used one row at a time the gain is a reflection and the
-    error never shrinks (see :func:`~itsense_cosim.estimation.steps.projection_step`).
-``"gradient"``
-    The corrected form: ``k`` is eliminated with the tangent rows ``t_j . J(c) theta = 0``
-    (``n x (Q c + p) = 0``), the gain is ``mu / trace(W W^T)``. One measurement per step.
-``"rls"``
-    Recursive least squares on the same rows with a forgetting factor, started from the
-    batch solution once the data determine every parameter.
-``"lsq"``
-    Least squares on the same rows, solved on demand from the accumulated normal equations
-    (``O(n^2)`` per update), guarded against ill-conditioning.
-``"bias_compensated"``
-    ``"lsq"`` with the expected contribution of the noise removed from the normal equations.
-    The rows are quadratic in the measured point and use the measured normal, so the noise
-    adds a systematic term to the sums, and ``"lsq"`` converges to a wrong surface: on a
-    12 mm patch of a 25 mm sphere with a Nano17's noise, radii several millimetres off
-    whatever the number of contacts. This method subtracts that term, to second order in
-    the noise, at the level the residuals show (see ``_bias``): consistent, with the rows,
-    weights and guard of ``"lsq"`` and two more running sums. :attr:`noise_scale` is the
-    estimated level.
-
-Every method also accumulates the normal equations, which give :attr:`excitation` and
-:meth:`fit`. Rows are weighted by the expected noise: the point row's residual is about
-``2 |Q c + p| d / scale`` for a distance error ``d``, a tangent row's ``|Q c + p| alpha`` for
-a normal error ``alpha``, so the weights are ``(scale / (2 point_noise))^2`` and
-``1 / normal_noise^2`` (the common factor ``|Q c + p|`` is constant on a circle or sphere).
+:class:`QuadricEstimator` takes measurements one at a time or in batches, checks them
+(:mod:`~.inputs`), folds the contact step of its method over them (:mod:`~.contacts`) and
+reads its estimate as the method's table says (:mod:`~.methods`: ``"paper"``,
+``"gradient"``, ``"rls"``, ``"lsq"``, ``"bias_compensated"``).
 """
 
 import bisect
-import enum
-import functools
 
-import casadi as ca
 import numpy as np
 
 from .._checks import positive
 from ..errors import ITSenseError, ParameterError
 from ._bias import NoiseTerms, compensated_solve
 from ._frame import Frame
-from ._layout import Layout, check_options, row_norms, tangent_bases
+from ._layout import Layout, check_options
 from ._solve import guarded_solve
+from .contacts import contact_fold, contact_step, sum_plan
 from .estimate import QuadricEstimate, curvature_radii
-from .steps import blank_blocks, compiled_fold, fold_states, step_function
+from .inputs import UpdateStatus, check_batch, code, statuses
+from .methods import METHOD_TABLE, METHODS
+from .steps import fold_states
 
 __all__ = ["METHODS", "QuadricEstimator", "UpdateStatus", "update_together"]
-
-METHODS = ("paper", "gradient", "rls", "lsq", "bias_compensated")
-
-
-class UpdateStatus(enum.Enum):
-    """What :meth:`QuadricEstimator.update` did with a measurement."""
-
-    OK = "ok"
-    """Used; the data so far determine every parameter."""
-    UNDERDETERMINED = "underdetermined"
-    """Used, but the data do not determine every parameter yet (too few or clustered
-    points); undetermined directions keep their previous value."""
-    NOT_FINITE = "not_finite"
-    """Ignored: NaN or inf in the point or normal."""
-    BAD_SHAPE = "bad_shape"
-    """Ignored: point or normal not of shape ``(dim,)``."""
-    ZERO_NORMAL = "zero_normal"
-    """Ignored: the normal has no direction."""
-    REPEATED = "repeated"
-    """Ignored: closer than ``min_spacing`` to the previous accepted point."""
-
-    @property
-    def accepted(self) -> bool:
-        """Whether the measurement entered the estimate."""
-        return self in (UpdateStatus.OK, UpdateStatus.UNDERDETERMINED)
-
-
-# A batch's statuses are integer codes until they are returned: a Python list of enum members
-# per contact had cost more than building the contacts' rows.
-_STATUSES = tuple(UpdateStatus)
-_CODE = {status: code for code, status in enumerate(_STATUSES)}
-_STATUS_OF = np.array(_STATUSES, dtype=object)
-
-
-def _sum_plan(p: int, noise: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """How the running sums of ``p`` parameters are built: each is the sum, over the rows of
-    the contacts, of the product of two entries of a row extended to ``[w, a, 1, g]``, with
-    ``w`` the weighted row, ``a = n^T J(u)`` and 1 in a contact's first row (0 in the
-    others), and ``g`` the row of ``J_Q(n)`` (see :class:`~._bias.NoiseTerms`) when there
-    is ``noise``.
-
-    Returns
-    -------
-    first, second : numpy.ndarray of int
-        The two entries of each sum: the upper triangle of ``sum w w^T`` (the information
-        matrix); with noise that of ``sum a a^T`` and ``sum g g^T``; then ``sum a`` and
-        ``sum w`` (the right-hand side without its weight).
-    full : numpy.ndarray of int, shape ``(1 or 3, p, p)``
-        Where each element of the symmetric matrices lies among the sums.
-    """
-    upper = np.triu_indices(p)
-    size = len(upper[0])
-    index = np.empty((p, p), dtype=int)
-    index[upper] = index[upper[::-1]] = np.arange(size)
-    one = 2 * p
-    groups = [(0, 0)] + ([(p, p), (one + 1, one + 1)] if noise else [])
-    first = [offset + upper[0] for offset, _ in groups] + [p + np.arange(p), np.arange(p)]
-    second = ([offset + upper[1] for _, offset in groups] + [np.full(p, one)] * 2)
-    full = np.array([k * size + index for k in range(len(groups))])
-    return np.concatenate(first), np.concatenate(second), full
-
-
-@functools.cache
-def _contact_fold(dim: int, shape: str, method: str):
-    """:func:`contact_step` folded over blocks of candidates and compiled
-    (:func:`~.steps.compiled_fold`)."""
-    return compiled_fold(contact_step(dim, shape, method), 1)
-
-
-@functools.cache
-def contact_step(dim: int, shape: str, method: str) -> ca.Function:
-    """The spacing rule, a contact's rows, their run sums and the step of ``method``, for
-    one candidate: ``(state, block, *constants) -> state``.
-
-    A block is a candidate: its point (m) and unit normal, its tangent basis (``dim - 1``
-    columns, row after row), and three flags: it starts a run of contacts summed on their
-    own, it is stepped, it is a candidate (0 for the padding). The state is the last point
-    kept, whether the candidate was (farther than ``min_spacing`` from the last point kept
-    before it: the spacing rule, sequential by nature; a resting finger gives thousands of
-    candidates in a row), the run's sums of :func:`_sum_plan` (each added to in order,
-    contact after contact and row after row), then the stepped parameters (``"rls"``: and
-    its covariance, column-major). The constants are the estimation frame's centre (m) and
-    scale (m), the weights of the point and tangent rows, ``min_spacing**2`` (m^2), then the
-    step's targets and options (:func:`~.steps.step_function`).
-
-    The rows are those of the module docstring; ``J(u)`` is linear in ``u``, taken from the
-    layout at the origin and the axes.
-    """
-    layout = Layout(dim, shape)
-    p, noise = layout.n_params, method == "bias_compensated"
-    first, second, _ = _sum_plan(p, noise)
-    origin = layout.gradient_map(np.zeros(dim))
-    base = ca.sparsify(ca.DM(origin))
-    axes = [ca.sparsify(ca.DM(layout.gradient_map(axis) - origin)) for axis in np.eye(dim)]
-
-    def linear(v):
-        """``J(v) - J(0)``, sparse: its structural zeros cost no operations."""
-        return sum((v[i] * axes[i] for i in range(1, dim)), v[0] * axes[0])
-
-    state = ca.SX.sym("state", dim + 1 + len(first))
-    last, sums = state[:dim], state[dim + 1:]
-    contact = ca.SX.sym("contact", 2 * dim + dim * (dim - 1) + 3)
-    point, normal = contact[:dim], contact[dim:2 * dim]
-    tangents = ca.reshape(contact[2 * dim:-3], dim - 1, dim).T
-    start, stepped, candidate = contact[-3], contact[-2], contact[-1]
-    center, scale = ca.SX.sym("center", dim), ca.SX.sym("scale")
-    w_point, w_normal, near = ca.SX.sym("w_point"), ca.SX.sym("w_normal"), ca.SX.sym("near")
-    keep = ca.logic_and(candidate > 0, ca.sumsqr(point - last) > near)
-    u = (point - center) / scale
-    jac = base + linear(u)
-    phi = ca.mtimes(u.T, jac) + ca.mtimes(u.T, base)  # u^T Q u + 2 p^T u, p^T u = u^T J(0)
-    rows = ca.vertcat(w_point * phi, w_normal * ca.mtimes(tangents.T, jac))
-    # The entries the sums multiply, zero for a contact not kept (times 1 or 0 exactly).
-    along, gram = keep * ca.mtimes(normal.T, jac), keep * linear(normal) if noise else None
-    run = ca.if_else(start > 0, ca.DM.zeros(len(first)), sums)
-    for k in range(dim):
-        head = [along, keep] if k == 0 else [ca.DM.zeros(1, p), ca.DM.zeros(1, 1)]
-        extended = ca.horzcat(keep * rows[k, :], *head, *([gram[k, :]] if noise else [])).T
-        run = run + extended[first.tolist()] * extended[second.tolist()]
-    outputs, constants = [ca.if_else(keep, point, last), keep, run], []
-    if method in ("paper", "gradient", "rls"):
-        kind = "rls" if method == "rls" else "projection"
-        block = (ca.vertcat(ca.horzcat(phi, 0), ca.horzcat(jac, normal))
-                 if method == "paper" else rows)
-        step = step_function(kind, *block.shape)
-        inner = ca.SX.sym("stepped", step.numel_in(0))
-        constants = [ca.SX.sym(step.name_in(i), step.sparsity_in(i))
-                     for i in range(3, step.n_in())]
-        state = ca.vertcat(state, inner)
-        outputs.append(step(inner, ca.vec(block.T), keep * stepped, *constants))
-    return ca.Function(f"contacts_{method}_{dim}d_{shape}",
-                       [state, contact, center, scale, w_point, w_normal, near, *constants],
-                       [ca.vertcat(*outputs)])
-
-
-def _checked(dim, points, normals):
-    """``(points, unit normals, status codes)`` of a batch: shapes ``(N, dim)`` twice and
-    ``(N,)`` indices into :data:`_STATUSES` (all None when the arrays are not numbers of
-    shape ``(N, dim)``); the ones not ``OK`` are not used, the others are candidates for
-    the spacing rule (:func:`_contact_fold`)."""
-    try:
-        c = np.array(points, dtype=float, ndmin=2)
-        n = np.array(normals, dtype=float, ndmin=2)
-    except (TypeError, ValueError):
-        return None, None, None
-    if c.ndim != 2 or c.shape[1] != dim or n.shape != c.shape:
-        return None, None, None
-    # Whole batches are finite as a rule: rows are looked at only when one is not.
-    finite = None
-    if not (np.isfinite(c).all() and np.isfinite(n).all()):
-        finite = np.isfinite(c).all(axis=1) & np.isfinite(n).all(axis=1)
-        n = np.where(finite[:, None], n, 1.0)
-    size = row_norms(n)
-    ok = size >= 1e-12
-    if finite is None and ok.all():
-        return c, n / size[:, None], np.full(len(c), _CODE[UpdateStatus.OK])
-    codes = np.where(ok, _CODE[UpdateStatus.OK], _CODE[UpdateStatus.ZERO_NORMAL])
-    if finite is not None:
-        ok &= finite
-        codes[~finite] = _CODE[UpdateStatus.NOT_FINITE]
-    return c, n / np.where(ok, size, 1.0)[:, None], codes
-
-
-def _blocks(c, n, starts):
-    """The blocks of :func:`_contact_fold` of candidates ``c``, unit normals ``n``, the
-    runs of contacts starting at positions ``starts``, stepped from the first on; with
-    the padding after them (:func:`~.steps.blank_blocks`)."""
-    count, dim = c.shape
-    blocks = blank_blocks(count, 2 * dim + dim * (dim - 1) + 3)
-    blocks[:count, :dim], blocks[:count, dim:2 * dim] = c, n
-    blocks[:count, 2 * dim:-3] = tangent_bases(n).reshape(count, -1)
-    blocks[:count, -2:] = 1.0
-    blocks[starts, -3] = 1.0
-    return blocks
-
-
-class _Batch:
-    """Candidates of a checked batch, as :meth:`QuadricEstimator._accept` takes them:
-    ``points``, unit ``normals`` (shapes ``(N, dim)``), ``cuts`` (positions after which the
-    estimate is recorded, ascending), and, built once for every estimator given the batch,
-    ``ends`` (where each run of summed contacts ends) and the fold's ``blocks``."""
-
-    def __init__(self, points, normals, cuts):
-        self.points, self.normals, self.cuts = points, normals, cuts
-        count = len(points)
-        self.ends = sorted({cut for cut in cuts if 0 < cut < count} | {count})
-
-    @functools.cached_property
-    def blocks(self):
-        return _blocks(self.points, self.normals, [0, *self.ends[:-1]])
 
 
 def update_together(estimators, points, normals, *, record_at=(), states=None) -> list:
     """:meth:`QuadricEstimator.update_many` of several estimators of one dimension on the
-    same measurements, each as if alone: the batch is checked and its blocks built once (a
-    run comparing the five methods had done it five times).
+    same measurements, each as if alone: the batch is checked and its blocks built once.
 
-    ``states``, per estimator, are its :func:`contact_step` states after each measurement,
-    shape ``(N, size)``, computed elsewhere from its :meth:`~QuadricEstimator.loop_start`
-    (inside a compiled loop): it takes them instead of folding the batch itself.
+    ``states``, per estimator, are its :func:`~.contacts.contact_step` states after each
+    measurement, shape ``(N, size)``, computed elsewhere from its
+    :meth:`~QuadricEstimator.loop_start` (inside a compiled loop): it takes them instead of
+    folding the batch itself.
 
     Returns
     -------
@@ -264,17 +44,7 @@ def update_together(estimators, points, normals, *, record_at=(), states=None) -
     if len(dims) > 1:
         raise ParameterError(f"estimators: expected one dimension, got {dims}")
     dim = dims[0] if dims else np.shape(points)[-1]
-    c, n, codes = _checked(dim, points, normals)
-    if codes is None:
-        raise ParameterError(f"points, normals: expected two arrays of shape (N, {dim}), "
-                             f"got {np.shape(points)} and {np.shape(normals)}")
-    cuts = np.asarray(record_at, dtype=int).ravel().tolist()
-    if cuts and (cuts[0] < 0 or cuts[-1] > len(codes) or cuts != sorted(cuts)):
-        raise ParameterError(f"record_at: expected ascending positions from 0 to "
-                             f"{len(codes)}, got {cuts}")
-    use = np.flatnonzero(codes == _CODE[UpdateStatus.OK])
-    batch = (_Batch(c, n, cuts) if len(use) == len(codes)
-             else _Batch(c[use], n[use], np.searchsorted(use, cuts).tolist()))
+    codes, use, batch = check_batch(dim, points, normals, record_at)
     if states is None:
         return [est._update(codes.copy(), use, batch) for est in estimators]
     if len(states) != len(estimators):
@@ -293,8 +63,8 @@ class QuadricEstimator:
     dim : int
         3 for a surface, 2 for a conic in the plane of a planar exploration.
     method : str
-        ``"paper"``, ``"gradient"``, ``"rls"``, ``"lsq"`` or ``"bias_compensated"`` (see the
-        module docstring).
+        ``"paper"``, ``"gradient"``, ``"rls"``, ``"lsq"`` or ``"bias_compensated"`` (see
+        :data:`~.methods.METHOD_TABLE`).
     shape : str
         ``"general"`` (any quadric) or ``"sphere"`` (``Q = q I``: a sphere, or a circle in 2-D).
     length_scale : float
@@ -318,7 +88,7 @@ class QuadricEstimator:
     Attributes
     ----------
     fold_size : int
-        Size of the state of its per-contact step (:func:`contact_step`).
+        Size of the state of its per-contact step (:func:`~.contacts.contact_step`).
 
     Notes
     -----
@@ -340,7 +110,7 @@ class QuadricEstimator:
             raise ParameterError(f"mu: expected a value in (0, 2), got {mu!r}")
         if not 0 < positive("forgetting", forgetting) <= 1:
             raise ParameterError(f"forgetting: expected a value in (0, 1], got {forgetting!r}")
-        self.dim, self.method = dim, method
+        self.dim, self.method, self._method = dim, method, METHOD_TABLE[method]
         self.layout = Layout(dim, shape)
         self.length_scale = scale
         self._w_point = scale / (2.0 * point_noise)
@@ -349,7 +119,7 @@ class QuadricEstimator:
         self.mu, self.forgetting = float(mu), float(forgetting)
         self.min_spacing = positive("min_spacing", min_spacing, allow_zero=True)
         self.min_excitation = positive("min_excitation", min_excitation)
-        self._plan = _sum_plan(self.layout.n_params, method == "bias_compensated")
+        self._plan = sum_plan(self.layout.n_params, self._method.compensated)
         self._width = int(max(self._plan[0].max(), self._plan[1].max())) + 1
         self.fold_size = contact_step(dim, shape, method).numel_in(0)
         self.reset()
@@ -358,16 +128,16 @@ class QuadricEstimator:
         """Forget every measurement, the estimation frame and the records."""
         n = self.layout.n_params
         self._frame = None
-        self._theta = np.zeros(n + (self.method == "paper"))
+        self._theta = np.zeros(n + self._method.with_k)
         # The running sums of the contacts, in one array (see _split). This array, the
         # parameters and the last point are replaced by each update, never changed in place,
         # so that the records share them.
         self._sums = np.zeros(len(self._plan[0]))
-        self._cov = None
+        self._cov, self._max_trace = None, np.inf
         self._last = None
         self._cache = {}
         self._noise = (NoiseTerms(self.layout, self._noise_ratio)
-                       if self.method == "bias_compensated" else None)
+                       if self._method.compensated else None)
         self._targets = np.zeros(self.dim)
         self._targets[0] = self._w_point
         self._paper_targets = np.zeros(self.dim + 1)
@@ -435,21 +205,13 @@ class QuadricEstimator:
         short = max(0, -(-self.layout.n_params // self.dim) - 1 - self.n_samples)
         kept = self._accept(batch, given)
         if not kept.all():
-            codes[use[~kept]] = _CODE[UpdateStatus.REPEATED]
+            codes[use[~kept]] = code(UpdateStatus.REPEATED)
             use = use[kept]
         if short:
-            codes[use[:short]] = _CODE[UpdateStatus.UNDERDETERMINED]
-        met = np.bincount(codes, minlength=len(_STATUSES)).tolist()
-        for code, count in enumerate(met):
-            if count:
-                self.counts[_STATUSES[code]] += count
-        if not len(codes):
-            return []
-        # A batch of one status, as a rule, is a list of it.
-        first = int(codes[0])
-        status = ([_STATUSES[first]] * len(codes) if met[first] == len(codes)
-                  else _STATUS_OF[codes].tolist())
-        self.last_status = status[-1]
+            codes[use[:short]] = code(UpdateStatus.UNDERDETERMINED)
+        status = statuses(codes, self.counts)
+        if status:
+            self.last_status = status[-1]
         return status
 
     def _accept(self, batch, given=None):
@@ -474,11 +236,11 @@ class QuadricEstimator:
         # recorded from them by 1e-9 relative.
         ends = batch.ends
         # From which candidate on the parameters are stepped.
-        stepped = count + 1 if self.method in ("lsq", "bias_compensated") else 0
+        stepped = count + 1 if self._method.step is None else 0
         if given is not None:
             states = np.empty((given.shape[1], count + 1))
             states[:, 0], states[:, 1:] = self._fold_start(), given.T
-        elif self.method == "rls" and self._cov is None:
+        elif self._waiting:
             # Not started: the sums alone, up to the contact from which on it can be (on a
             # copy: the other estimators of the batch read the blocks as built).
             blocks = batch.blocks.copy()
@@ -509,56 +271,67 @@ class QuadricEstimator:
         return kept
 
     def _fold(self, blocks, count, state=None):
-        """The states of :func:`_contact_fold` over the first ``count`` of padded ``blocks``
-        (:func:`_blocks`), one column each, the first ``state`` (by default
-        :meth:`_fold_start`)."""
-        return fold_states(_contact_fold(self.dim, self.layout.shape, self.method),
+        """The states of :func:`~.contacts.contact_fold` over the first ``count`` of padded
+        ``blocks`` (:attr:`~.contacts.Batch.blocks`), one column each, the first ``state``
+        (by default :meth:`_fold_start`)."""
+        return fold_states(contact_fold(self.dim, self.layout.shape, self.method),
                            self._fold_start() if state is None else state, blocks,
                            self._fold_constants(), count)
 
     def _fold_start(self) -> np.ndarray:
-        """The state :func:`contact_step` starts a batch from: the estimator's last point, no
-        contact summed yet, its stepped parameters."""
+        """The state :func:`~.contacts.contact_step` starts a batch from: the estimator's
+        last point, no contact summed yet, its stepped parameters (and covariance, zero
+        before the start)."""
         p = self.layout.n_params
         parts = [np.full(self.dim, np.inf) if self._last is None else self._last,
                  np.zeros(1 + self._sums.size)]
-        if self.method in ("paper", "gradient", "rls"):
+        if self._method.step is not None:
             parts.append(self._theta)
-        if self.method == "rls":  # and its covariance, zero before the start
+        if self._method.covariance:
             parts.append(np.zeros(p * p) if self._cov is None else self._cov.ravel(order="F"))
         return np.concatenate(parts)
 
     @property
+    def _waiting(self) -> bool:
+        """Whether the method waits for its start: one with a covariance starts from the
+        batch solution, once the data determine every parameter."""
+        return self._method.covariance and self._cov is None
+
+    @property
+    def _stepping(self) -> bool:
+        """Whether the contacts step the parameters now."""
+        return self._method.step is not None and not self._waiting
+
+    @property
     def _continues(self) -> bool:
-        """Whether :func:`contact_step` can continue from the estimator's state elsewhere:
-        the frame is set, and ``"rls"`` has started."""
-        return self._frame is not None and (self.method != "rls" or self._cov is not None)
+        """Whether :func:`~.contacts.contact_step` can continue from the estimator's state
+        elsewhere: the frame is set, and the method has started."""
+        return self._frame is not None and not self._waiting
 
     def loop_start(self) -> tuple[np.ndarray, bool]:
-        """``(state, ready)``: the state :func:`contact_step` continues from in a compiled
-        loop (zeros before the frame is set), and whether it can (else the estimator folds
-        its next batch itself)."""
+        """``(state, ready)``: the state :func:`~.contacts.contact_step` continues from in a
+        compiled loop (zeros before the frame is set), and whether it can (else the
+        estimator folds its next batch itself)."""
         if self._frame is None:
             return np.zeros(self.fold_size), False
         return self._fold_start(), self._continues
 
     def _fold_constants(self) -> np.ndarray:
-        """The constants of :func:`contact_step` in its order, once the frame is set."""
+        """The constants of :func:`~.contacts.contact_step` in its order, once the frame is
+        set: the frame's, then the step's targets and options (:attr:`~.methods.Method.options`)."""
         constants = [*self._frame.center, self.length_scale, self._w_point, self._w_normal,
                      self.min_spacing**2]
-        if self.method == "paper":
-            constants += [*self._paper_targets, 2.0]
-        elif self.method == "gradient":
-            constants += [*self._targets, self.mu]
-        elif self.method == "rls":
-            constants += [*self._targets, self.forgetting,
-                          self._max_trace if self._cov is not None else np.inf]
+        if self._method.step is not None:
+            options = {"reflection": 2.0, "mu": self.mu, "forgetting": self.forgetting,
+                       "max_trace": self._max_trace}
+            constants += [*(self._paper_targets if self._method.with_k else self._targets),
+                          *(options[name] for name in self._method.options)]
         return np.array(constants)
 
     def _set_stepped(self, stepped):
-        """The stepped parameters (and ``"rls"``'s covariance) from the end of a state of
+        """The stepped parameters (and covariance) from the end of a state of
         :meth:`_fold`."""
-        if self.method == "rls":
+        if self._method.covariance:
             p = self.layout.n_params
             self._theta, self._cov = stepped[:p], stepped[p:].reshape(p, p).T
         else:
@@ -621,8 +394,8 @@ class QuadricEstimator:
         self._frame = Frame.from_contact(np.array(c), np.array(n), self.length_scale)
         q, p = np.zeros((self.dim, self.dim)), -0.5 * np.array(n)
         self._prior = self.layout.pack(q, p)
-        # J(u1) theta + k n = -n / 2 + k n = 0 for "paper"'s k
-        self._theta = np.r_[self._prior, 0.5] if self.method == "paper" else self._prior.copy()
+        # J(u1) theta + k n = -n / 2 + k n = 0 for eq. 9's k
+        self._theta = np.r_[self._prior, 0.5] if self._method.with_k else self._prior.copy()
 
     def _start_rls(self, info, rhs):
         """Exact initialisation: the batch solution of ``info``, ``rhs`` and the inverse
@@ -659,11 +432,7 @@ class QuadricEstimator:
     def _reading(self):
         """How :meth:`estimate` reads the state: None, the stepped parameters; False or
         True, :meth:`_solution` without or with compensation."""
-        if self.method == "bias_compensated":
-            return True
-        if self.method == "lsq" or (self.method == "rls" and self._cov is None):
-            return False
-        return None
+        return None if self._stepping else self._method.compensated
 
     @property
     def excitation(self) -> float:

@@ -5,7 +5,7 @@ After the controller, each period's IT contact goes through what
 does to the contacts of a chunk, operation for operation: taken when valid and pressing,
 moved out by the pad's penetration, averaged over runs of ``estimator.average``, checked
 (finite, a normal with a direction), its normal made unit with its tangent basis, and then
-each method's per-contact step (:func:`~itsense_cosim.estimation.online.contact_step`: the
+each method's per-contact step (:func:`~itsense_cosim.estimation.contacts.contact_step`: the
 spacing rule, the rows, the run sums and the step), a run of sums starting at the first
 contact of a chunk and after every ``estimator.record_every`` contacts fed. The steps'
 states are written out every period after the loop's own outputs; the estimators read them
@@ -16,8 +16,7 @@ equals feeding the estimators after each chunk to round-off. An estimator with n
 continue from (no frame before its first contact, ``"rls"`` before its start from the
 batch solution) folds that chunk itself; so do the runs with the plant as an FMU, after
 the run. The methods share their frame, and all but ``"bias_compensated"`` their last
-point and run sums, computed once: on ``cylinder_38mm`` the five methods' steps add about
-1 ms to the 26 ms loop on an ideal sensor (``make bench``, row ``estimating``).
+point and run sums, computed once.
 """
 
 from dataclasses import dataclass
@@ -26,12 +25,12 @@ import casadi as ca
 import numpy as np
 
 from ..cosim.block import output_rows
-from ..estimation.online import contact_step
+from ..estimation.contacts import contact_step
 
 __all__ = ["EstimatorStage", "estimator_stage", "with_estimators"]
 
 _FRAME = range(2, 7)
-"""The inputs of :func:`~itsense_cosim.estimation.online.contact_step` that hold the frame
+"""The inputs of :func:`~itsense_cosim.estimation.contacts.contact_step` that hold the frame
 (centre, scale, row weights, spacing): the same for every method of a run."""
 
 
@@ -44,7 +43,7 @@ def _head(dim: int, average: int) -> int:
 
 def _tangents(unit, dim):
     """The tangent basis of :func:`~itsense_cosim.estimation._layout.tangent_bases`, row
-    after row as a block of :func:`~itsense_cosim.estimation.online.contact_step` holds it,
+    after row as a block of :func:`~itsense_cosim.estimation.contacts.contact_step` holds it,
     in the same operations."""
     if dim == 2:
         return ca.vertcat(-unit[1], unit[0])

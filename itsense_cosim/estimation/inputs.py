@@ -1,0 +1,130 @@
+"""The checks of a batch of measurements and the statuses they give."""
+
+import enum
+
+import numpy as np
+
+from ..errors import ParameterError
+from ._layout import row_norms
+from .contacts import Batch
+
+__all__ = ["UpdateStatus", "check_batch", "code", "statuses"]
+
+
+class UpdateStatus(enum.Enum):
+    """What :meth:`QuadricEstimator.update` did with a measurement."""
+
+    OK = "ok"
+    """Used; the data so far determine every parameter."""
+    UNDERDETERMINED = "underdetermined"
+    """Used, but the data do not determine every parameter yet (too few or clustered
+    points); undetermined directions keep their previous value."""
+    NOT_FINITE = "not_finite"
+    """Ignored: NaN or inf in the point or normal."""
+    BAD_SHAPE = "bad_shape"
+    """Ignored: point or normal not of shape ``(dim,)``."""
+    ZERO_NORMAL = "zero_normal"
+    """Ignored: the normal has no direction."""
+    REPEATED = "repeated"
+    """Ignored: closer than ``min_spacing`` to the previous accepted point."""
+
+    @property
+    def accepted(self) -> bool:
+        """Whether the measurement entered the estimate."""
+        return self in (UpdateStatus.OK, UpdateStatus.UNDERDETERMINED)
+
+
+# A batch's statuses are integer codes until they are returned: a list of enum members per
+# contact would cost more than the contacts' rows.
+_STATUSES = tuple(UpdateStatus)
+_CODE = {status: index for index, status in enumerate(_STATUSES)}
+_STATUS_OF = np.array(_STATUSES, dtype=object)
+
+
+def code(status: UpdateStatus) -> int:
+    """The integer code of ``status`` in the arrays of :func:`check_batch`."""
+    return _CODE[status]
+
+
+def _checked(dim, points, normals):
+    """``(points, unit normals, status codes)`` of a batch: shapes ``(N, dim)`` twice and
+    ``(N,)`` (all None when the arrays are not numbers of shape ``(N, dim)``); the ones not
+    ``OK`` are not used, the others are candidates for the spacing rule."""
+    try:
+        c = np.array(points, dtype=float, ndmin=2)
+        n = np.array(normals, dtype=float, ndmin=2)
+    except (TypeError, ValueError):
+        return None, None, None
+    if c.ndim != 2 or c.shape[1] != dim or n.shape != c.shape:
+        return None, None, None
+    # Whole batches are finite as a rule: rows are looked at only when one is not.
+    finite = None
+    if not (np.isfinite(c).all() and np.isfinite(n).all()):
+        finite = np.isfinite(c).all(axis=1) & np.isfinite(n).all(axis=1)
+        n = np.where(finite[:, None], n, 1.0)
+    size = row_norms(n)
+    ok = size >= 1e-12
+    if finite is None and ok.all():
+        return c, n / size[:, None], np.full(len(c), _CODE[UpdateStatus.OK])
+    codes = np.where(ok, _CODE[UpdateStatus.OK], _CODE[UpdateStatus.ZERO_NORMAL])
+    if finite is not None:
+        ok &= finite
+        codes[~finite] = _CODE[UpdateStatus.NOT_FINITE]
+    return c, n / np.where(ok, size, 1.0)[:, None], codes
+
+
+def check_batch(dim: int, points, normals, record_at=()) -> tuple[np.ndarray, np.ndarray, Batch]:
+    """Check a batch of measurements and keep its candidates.
+
+    Parameters
+    ----------
+    dim : int
+        2 or 3.
+    points, normals : array_like
+        Shapes ``(N, dim)``: contact points (m) and outward normals.
+    record_at : sequence of int
+        Ascending positions from 0 to ``N`` after which the estimate is recorded.
+
+    Returns
+    -------
+    codes : numpy.ndarray of int
+        Per measurement, the code of its status so far (:func:`code`): ``OK`` or why it is
+        not used.
+    use : numpy.ndarray of int
+        Where ``codes`` are ``OK``: the candidates for the spacing rule.
+    batch : Batch
+        The candidates, their unit normals and the cuts among them.
+
+    Raises
+    ------
+    ParameterError
+        When the arrays are not numbers of shape ``(N, dim)`` or ``record_at`` is not
+        ascending within the batch.
+    """
+    c, n, codes = _checked(dim, points, normals)
+    if codes is None:
+        raise ParameterError(f"points, normals: expected two arrays of shape (N, {dim}), "
+                             f"got {np.shape(points)} and {np.shape(normals)}")
+    cuts = np.asarray(record_at, dtype=int).ravel().tolist()
+    if cuts and (cuts[0] < 0 or cuts[-1] > len(codes) or cuts != sorted(cuts)):
+        raise ParameterError(f"record_at: expected ascending positions from 0 to "
+                             f"{len(codes)}, got {cuts}")
+    use = np.flatnonzero(codes == _CODE[UpdateStatus.OK])
+    batch = (Batch(c, n, cuts) if len(use) == len(codes)
+             else Batch(c[use], n[use], np.searchsorted(use, cuts).tolist()))
+    return codes, use, batch
+
+
+def statuses(codes: np.ndarray, counts: dict) -> list:
+    """The statuses of status ``codes``, each also counted in ``counts`` (by status)."""
+    met = np.bincount(codes, minlength=len(_STATUSES)).tolist()
+    for index, count in enumerate(met):
+        if count:
+            counts[_STATUSES[index]] += count
+    if not len(codes):
+        return []
+    # A batch of one status, as a rule, is a list of it.
+    first = int(codes[0])
+    if met[first] == len(codes):
+        return [_STATUSES[first]] * len(codes)
+    return _STATUS_OF[codes].tolist()
