@@ -1,35 +1,124 @@
-"""SI units and the few non-SI spellings a scenario file may use for convenience.
+"""Unit strings: the one parser of every unit the project reads or writes, and SI conversion.
+
+A unit is a product of symbols with optional exponents, separated by ``.``, ``*`` or
+spaces, with at most one ``/`` whose right side is the denominator: ``"N.m"``, ``"N m"``,
+``"N*m"``, ``"kg.m2"``, ``"kg m^2"``, ``"m/s^2"``, ``"N m/rad"``, ``"1/m^2"``, ``"s/m"``.
+An exponent may be written with a caret and may be a decimal fraction (``"N/m^1.5"``, the
+Hunt-Crossley stiffness). ``""`` and ``"1"`` are dimensionless. :func:`parse_unit` reduces
+a unit to a factor and exponents over :data:`BASE_UNITS`, so two spellings of one unit
+compare equal (:func:`same_unit`).
 
 Every quantity is stored in SI. A scenario may give a bare number, read in the field's SI
-unit, or a string such as ``"19 mm"``; the string is converted to SI here and its unit must
-have the field's dimension.
+unit, or a string such as ``"19 mm"``; :func:`to_si` converts the string to SI, and its unit
+must have the field's dimension.
 """
 
 import math
 import re
+from fractions import Fraction
 
-from .errors import ScenarioError
+from .errors import ParameterError, ScenarioError
 
-__all__ = ["to_si", "UNITS"]
+__all__ = ["BASE_UNITS", "parse_unit", "same_unit", "to_si"]
 
-# unit spelling -> (SI unit it converts to, factor)
-UNITS: dict[str, tuple[str, float]] = {
-    "m": ("m", 1.0), "cm": ("m", 1e-2), "mm": ("m", 1e-3), "um": ("m", 1e-6),
-    "s": ("s", 1.0), "ms": ("s", 1e-3), "us": ("s", 1e-6),
-    "Hz": ("Hz", 1.0), "kHz": ("Hz", 1e3),
-    "N": ("N", 1.0), "mN": ("N", 1e-3), "N/s": ("N/s", 1.0), "mN/s": ("N/s", 1e-3),
-    "N m": ("N m", 1.0), "N mm": ("N m", 1e-3), "mN m": ("N m", 1e-3),
-    "rad": ("rad", 1.0), "deg": ("rad", math.pi / 180.0),
-    "m/s": ("m/s", 1.0), "mm/s": ("m/s", 1e-3),
-    "rad/s": ("rad/s", 1.0), "deg/s": ("rad/s", math.pi / 180.0),
-    "N/m": ("N/m", 1.0), "N/mm": ("N/m", 1e3),
-    "N s/m": ("N s/m", 1.0),
-    "N m/rad": ("N m/rad", 1.0), "N m s/rad": ("N m s/rad", 1.0),
-    "1/m": ("1/m", 1.0), "1/mm": ("1/m", 1e3),
-    "kg": ("kg", 1.0), "g": ("kg", 1e-3),
-    "kg m^2": ("kg m^2", 1.0), "g mm^2": ("kg m^2", 1e-9),
-    "1": ("1", 1.0),
+# Order and names of the base units (those of the FMI BaseUnit attributes).
+BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+
+# symbol -> (factor to SI, exponents over BASE_UNITS)
+_SYMBOLS = {
+    "kg": (1.0, (1, 0, 0, 0, 0, 0, 0, 0)),
+    "g": (1e-3, (1, 0, 0, 0, 0, 0, 0, 0)),
+    "m": (1.0, (0, 1, 0, 0, 0, 0, 0, 0)),
+    "cm": (1e-2, (0, 1, 0, 0, 0, 0, 0, 0)),
+    "mm": (1e-3, (0, 1, 0, 0, 0, 0, 0, 0)),
+    "um": (1e-6, (0, 1, 0, 0, 0, 0, 0, 0)),
+    "s": (1.0, (0, 0, 1, 0, 0, 0, 0, 0)),
+    "ms": (1e-3, (0, 0, 1, 0, 0, 0, 0, 0)),
+    "us": (1e-6, (0, 0, 1, 0, 0, 0, 0, 0)),
+    "A": (1.0, (0, 0, 0, 1, 0, 0, 0, 0)),
+    "K": (1.0, (0, 0, 0, 0, 1, 0, 0, 0)),
+    "mol": (1.0, (0, 0, 0, 0, 0, 1, 0, 0)),
+    "cd": (1.0, (0, 0, 0, 0, 0, 0, 1, 0)),
+    "rad": (1.0, (0, 0, 0, 0, 0, 0, 0, 1)),
+    "deg": (math.pi / 180.0, (0, 0, 0, 0, 0, 0, 0, 1)),
+    "N": (1.0, (1, 1, -2, 0, 0, 0, 0, 0)),
+    "mN": (1e-3, (1, 1, -2, 0, 0, 0, 0, 0)),
+    "J": (1.0, (1, 2, -2, 0, 0, 0, 0, 0)),
+    "W": (1.0, (1, 2, -3, 0, 0, 0, 0, 0)),
+    "Pa": (1.0, (1, -1, -2, 0, 0, 0, 0, 0)),
+    "Hz": (1.0, (0, 0, -1, 0, 0, 0, 0, 0)),
+    "kHz": (1e3, (0, 0, -1, 0, 0, 0, 0, 0)),
+    "V": (1.0, (1, 2, -3, -1, 0, 0, 0, 0)),
+    "1": (1.0, (0, 0, 0, 0, 0, 0, 0, 0)),
 }
+_TOKEN = re.compile(r"^([A-Za-z]+|1)(?:\^?(-?[0-9]+(?:\.[0-9]+)?))?$")
+# A dot separates symbols ("N.m") unless it is the decimal point of an exponent.
+_SEPARATOR = re.compile(r"(?:[* ]|\.(?=[A-Za-z]))+")
+
+
+def parse_unit(unit: str, argument: str = "unit") -> tuple[float, tuple[Fraction, ...]]:
+    """Return ``(factor, exponents)`` of ``unit`` over :data:`BASE_UNITS`.
+
+    The exponents are exact fractions (integers for every unit without a fractional power),
+    so two spellings of one unit compare equal.
+
+    Parameters
+    ----------
+    unit : str
+        A unit string (see the module docstring).
+    argument : str
+        What ``unit`` is, for the error message.
+
+    Returns
+    -------
+    factor : float
+        The SI value of one ``unit`` (``1e-3`` for ``"mm"``).
+    exponents : tuple of fractions.Fraction
+        The powers of the base units, in the order of :data:`BASE_UNITS`.
+
+    Raises
+    ------
+    ParameterError
+        If ``unit`` is not a string built from the known symbols; the message names
+        ``argument``.
+    """
+    if not isinstance(unit, str):
+        raise ParameterError(f"{argument}: expected a unit string, got {unit!r}")
+    text = unit.strip()
+    if text in ("", "1"):
+        return 1.0, (Fraction(0),) * len(BASE_UNITS)
+    parts = text.split("/")
+    if len(parts) > 2 or not all(p.strip() for p in parts):
+        raise ParameterError(f"{argument}: expected at most one '/' between units, got {unit!r}")
+    factor, exponents = 1.0, [Fraction(0)] * len(BASE_UNITS)
+    for sign, part in zip((1, -1), parts, strict=False):
+        for token in _SEPARATOR.split(part.strip()):
+            match = _TOKEN.match(token)
+            if not match or match.group(1) not in _SYMBOLS:
+                raise ParameterError(
+                    f"{argument}: unknown unit {token!r} in {unit!r}; known: "
+                    f"{', '.join(sorted(_SYMBOLS))}"
+                )
+            power = sign * Fraction(match.group(2) or 1)
+            f, exps = _SYMBOLS[match.group(1)]
+            factor *= f ** float(power)
+            exponents = [e + power * x for e, x in zip(exponents, exps, strict=True)]
+    return factor, tuple(exponents)
+
+
+def same_unit(a: str, b: str) -> bool:
+    """Whether unit strings ``a`` and ``b`` denote the same unit.
+
+    ``"N m"``, ``"N.m"`` and ``"N*m"`` are one unit, as are ``""`` and ``"1"``; strings the
+    parser does not know are the same only if they are spelled the same.
+    """
+    try:
+        fa, ea = parse_unit(a or "1")
+        fb, eb = parse_unit(b or "1")
+    except ParameterError:
+        return (a or "1").strip() == (b or "1").strip()
+    return ea == eb and math.isclose(fa, fb, rel_tol=1e-12)
+
 
 _QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$")
 
@@ -40,11 +129,17 @@ def to_si(value, unit: str, where: str) -> float:
     Parameters
     ----------
     value : int, float or str
-        A bare number (taken as already in ``unit``) or a quantity string ``"<number> <unit>"``.
+        A bare number (taken as already in ``unit``) or a quantity string ``"<number> <unit>"``
+        whose unit has the dimension of ``unit``.
     unit : str
         The SI unit the field is stored in, e.g. ``"m"``.
     where : str
         ``file: key`` prefix for error messages.
+
+    Raises
+    ------
+    ScenarioError
+        If ``value`` is not a number or a quantity in a known unit of ``unit``'s dimension.
     """
     if isinstance(value, bool):
         raise ScenarioError(f"{where}: expected a number in {unit}, got a boolean")
@@ -60,9 +155,11 @@ def to_si(value, unit: str, where: str) -> float:
     if not spelled:
         raise ScenarioError(f"{where}: {value!r} is a string without a unit; write a number "
                             f"(read in {unit}) or a quantity with its unit, e.g. '{number} {unit}'")
-    if spelled not in UNITS:
-        raise ScenarioError(f"{where}: unknown unit {spelled!r} in {value!r}")
-    si, factor = UNITS[spelled]
-    if si != unit:
+    try:
+        factor, exponents = parse_unit(spelled, where)
+    except ParameterError:
+        raise ScenarioError(f"{where}: unknown unit {spelled!r} in {value!r}") from None
+    si_factor, si_exponents = parse_unit(unit, f"{where}: field unit")
+    if exponents != si_exponents:
         raise ScenarioError(f"{where}: unit {spelled!r} is not a unit of {unit}")
-    return float(number) * factor
+    return float(number) * factor / si_factor

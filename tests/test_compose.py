@@ -4,7 +4,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from itsense_cosim.cosim import Block, Connection, Port, compose
+from itsense_cosim.cosim import Block, Connection, Port, compose, graph_problems
 from itsense_cosim.errors import ParameterError
 from itsense_cosim.plant.parameters import Parameter
 
@@ -57,6 +57,14 @@ def test_unit_mismatch_and_unknown_ports():
     with pytest.raises(ParameterError, match="has no output 'z'"):
         compose("loop", [_integrator(), _gain()],
                 [Connection("plant.z", "ctrl.y"), LOOP[1]], external=["ctrl.r"])
+
+
+def test_graph_problems_lists_every_problem_and_compares_units_by_meaning():
+    """The validator returns its problems; "N*m" and "N m" (or "m" and "m") are one unit."""
+    assert graph_problems([_integrator(unit="N*m"), _gain(unit="N m")], LOOP, ["ctrl.r"]) == []
+    problems = graph_problems([_integrator(unit="rad"), _gain()], LOOP[:1])
+    assert problems == ["connection plant.y -> ctrl.y: units 'rad' and 'm' differ",
+                        "input plant.u is not connected", "input ctrl.r is not connected"]
 
 
 def test_algebraic_loop_is_detected():

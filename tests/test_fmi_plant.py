@@ -9,9 +9,10 @@ from fmpy.validation import validate_fmu
 
 from itsense_cosim.errors import ParameterError
 from itsense_cosim.fmi.plant_fmu import export_plant_fmu, plant_exportable
-from itsense_cosim.fmi.units import base_unit_attributes, parse_unit
+from itsense_cosim.fmi.units import base_unit_attributes
 from itsense_cosim.plant import NOMINAL_Q, build_finger, fixed_step, simulate_reference
 from itsense_cosim.plant.integrators import plant_period
+from itsense_cosim.units import parse_unit
 
 STEP = 1e-4  # s, the plant's recommended ROS2 step
 MODEL = build_finger()

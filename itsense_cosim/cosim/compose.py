@@ -1,100 +1,16 @@
-"""Composition of blocks into one block, with the graph checked before anything runs."""
+"""Composition of blocks into one block, with the graph checked before anything runs.
 
-from dataclasses import dataclass, replace
+The check is :func:`~itsense_cosim.cosim.graph.check_graph`, the master's too.
+"""
+
+from dataclasses import replace
 
 import casadi as ca
 
-from ..errors import ParameterError
 from .block import Block, Port
+from .graph import check_graph, split_ref
 
-__all__ = ["Connection", "compose", "check_graph"]
-
-
-@dataclass(frozen=True)
-class Connection:
-    """``target`` input ``"block.port"`` is driven by ``source`` output ``"block.port"``."""
-
-    source: str
-    target: str
-
-
-def _split(ref: str, what: str):
-    block, sep, port = ref.partition(".")
-    if not sep:
-        raise ParameterError(f"{what} {ref!r}: expected 'block.port'")
-    return block, port
-
-
-def check_graph(blocks, connections, external=()):
-    """Return the evaluation order of ``blocks`` after checking the graph.
-
-    Every input must be driven exactly once, by an output of the same size and unit or
-    by one of the ``external`` inputs (``"block.port"``); there must be no algebraic loop
-    through blocks with direct feedthrough.
-
-    Raises
-    ------
-    ParameterError
-        Listing every problem found.
-    """
-    by_name = {}
-    problems = []
-    for b in blocks:
-        if b.name in by_name:
-            problems.append(f"two blocks are named {b.name!r}")
-        by_name[b.name] = b
-    drivers: dict[str, str] = {}
-    for c in connections:
-        try:
-            sb, sp = _split(c.source, "source")
-            tb, tp = _split(c.target, "target")
-            src = by_name[sb].port(sp, output=True) if sb in by_name else None
-            dst = by_name[tb].port(tp, output=False) if tb in by_name else None
-        except ParameterError as exc:
-            problems.append(str(exc))
-            continue
-        if src is None or dst is None:
-            missing = sb if src is None else tb
-            problems.append(f"connection {c.source} -> {c.target}: no block {missing!r}")
-            continue
-        if c.target in drivers or c.target in external:
-            problems.append(f"input {c.target} is driven twice")
-        drivers[c.target] = c.source
-        if src.size != dst.size:
-            problems.append(f"connection {c.source} -> {c.target}: sizes {src.size} and "
-                            f"{dst.size} differ")
-        if src.unit != dst.unit:
-            problems.append(f"connection {c.source} -> {c.target}: units {src.unit!r} and "
-                            f"{dst.unit!r} differ")
-    for b in blocks:
-        for port in b.inputs:
-            ref = f"{b.name}.{port.name}"
-            if ref not in drivers and ref not in external:
-                problems.append(f"input {ref} is not connected")
-    if problems:
-        raise ParameterError("invalid block graph:\n  " + "\n  ".join(problems))
-
-    # Kahn's algorithm over feedthrough edges: a block's outputs are ready once every block
-    # feeding one of its inputs directly has produced its outputs.
-    deps = {b.name: set() for b in blocks}
-    for target, source in drivers.items():
-        tb, _ = _split(target, "target")
-        sb, _ = _split(source, "source")
-        if by_name[tb].feedthrough and by_name[sb].feedthrough:
-            deps[tb].add(sb)
-    order, ready = [], [b.name for b in blocks if not deps[b.name]]
-    while ready:
-        name = ready.pop(0)
-        order.append(name)
-        for other, d in deps.items():
-            if name in d:
-                d.discard(name)
-                if not d and other not in order and other not in ready:
-                    ready.append(other)
-    if len(order) != len(blocks):
-        loop = sorted(n for n in deps if n not in order)
-        raise ParameterError(f"invalid block graph: algebraic loop through {', '.join(loop)}")
-    return [by_name[n] for n in order]
+__all__ = ["compose"]
 
 
 def compose(name: str, blocks, connections, external=()) -> Block:
@@ -106,13 +22,13 @@ def compose(name: str, blocks, connections, external=()) -> Block:
     (named ``block_port``). ``info["step"]`` is ``(x, inputs..., p) -> (x_next, y)`` with
     ``y`` every output stacked, evaluating each block once.
     """
-    order = check_graph(blocks, connections, external)
+    order = check_graph(blocks, connections, external, kind="block")
     sym = ca.MX.sym
     xs = {b.name: sym(f"x_{b.name}", b.nx) for b in blocks}
     ps = {b.name: sym(f"p_{b.name}", b.n_params) for b in blocks}
     ext_ports, ext_syms = [], {}
     for ref in external:
-        bname, pname = _split(ref, "external")
+        bname, pname = split_ref(ref, "external", "block")
         port = next(b for b in blocks if b.name == bname).port(pname, output=False)
         flat = f"{bname}_{pname}"
         ext_ports.append(Port(flat, port.size, port.unit, port.description, port.labels))

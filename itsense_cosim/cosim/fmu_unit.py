@@ -2,7 +2,8 @@
 
 Ports come from the modelDescription (read with ``fmpy.read_model_description``): every
 Float64/Real variable of causality input or output, with its unit. Variables named
-``base[1] .. base[n]`` (or ``base[i,j]`` over a whole matrix, column by column, as the
+``base[1] .. base[n]`` in one unit (:func:`~itsense_cosim.units.same_unit`), or
+``base[i,j]`` over a whole matrix, column by column, as the
 project's exporter flattens matrices) form one vector port ``base``; any other name is a
 scalar port. Parameters are the variables of causality parameter.
 
@@ -31,6 +32,7 @@ import numpy as np
 
 from ..errors import ParameterError, SimulationError
 from ..plant.parameters import Parameter
+from ..units import same_unit
 from .block import Port
 from .master import Unit
 
@@ -113,14 +115,14 @@ def _group_ports(variables, causality: str) -> tuple:
                 ports.append(Port(v.name, 1, v.unit or "1", v.description or ""))
                 variables_of[v.name] = [v]
             continue
-        units = {v.unit or "1" for _, v in key}
-        if len(units) > 1:
+        units = [v.unit or "1" for _, v in key]
+        if not all(same_unit(units[0], u) for u in units[1:]):
             for _, v in key:
                 ports.append(Port(v.name, 1, v.unit or "1", v.description or ""))
                 variables_of[v.name] = [v]
             continue
         labels = tuple("_".join(map(str, i)) for i, _ in key)
-        ports.append(Port(base, len(key), units.pop(), key[0][1].description or "", labels))
+        ports.append(Port(base, len(key), units[0], key[0][1].description or "", labels))
         variables_of[base] = [v for _, v in key]
     return tuple(ports), variables_of
 
@@ -216,7 +218,11 @@ class FMUUnit(Unit):
         self.step_size = None if step_size is None else float(step_size)
         self.label = label
         self._fmu = None
+        self._extract(workdir)
 
+    def _extract(self, workdir) -> None:
+        """Extract the archive into ``workdir``'s subfolder of the unit's name, or into a
+        temporary folder removed by :meth:`close`; closes the unit if extraction fails."""
         if workdir is None:
             self._folder = Path(tempfile.mkdtemp(prefix="itsense-fmu-unit-"))
             self._cleanup = weakref.finalize(self, shutil.rmtree, self._folder, True)

@@ -6,7 +6,8 @@ with its inputs held. :class:`BlockUnit` adapts a native :class:`Block`;
 :class:`~itsense_cosim.cosim.fmu_unit.FMUUnit` wraps an FMI 2 or 3 FMU. Connections are
 ``Connection("unit.port", "unit.port")`` as for :func:`~itsense_cosim.cosim.compose.compose`,
 checked by :func:`check_connections` (existence, causality, size, unit, every input driven
-once, no algebraic loop) before anything runs.
+once, no algebraic loop: :func:`~itsense_cosim.cosim.graph.check_graph`, as for a
+composition) before anything runs.
 
 Each macro step ``H`` of :class:`Master` does, at ``t_k = k H``:
 
@@ -23,18 +24,16 @@ with its inputs held (e.g. plant substeps within the controller period).
 """
 
 import math
-from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 import pandas as pd
 
 from ..errors import ParameterError, SimulationError
-from ..fmi.units import parse_unit
 from .block import Block, Port, find_port
-from .compose import Connection, check_graph
+from .graph import Connection, check_graph, split_ref
 
-__all__ = ["ALGORITHMS", "BlockUnit", "Master", "Unit", "check_connections", "same_unit"]
+__all__ = ["ALGORITHMS", "BlockUnit", "Master", "Unit", "check_connections"]
 
 ALGORITHMS = ("jacobi", "gauss-seidel")
 
@@ -158,53 +157,6 @@ def _vector(what: str, value, size: int) -> np.ndarray:
     return arr
 
 
-def same_unit(a: str, b: str) -> bool:
-    """True if unit strings ``a`` and ``b`` denote the same unit (``"N m"`` == ``"N.m"``,
-    ``""`` == ``"1"``); strings the unit parser does not know must match exactly."""
-    try:
-        fa, ea = parse_unit(a or "1")
-        fb, eb = parse_unit(b or "1")
-    except ParameterError:
-        return (a or "1").strip() == (b or "1").strip()
-    return ea == eb and math.isclose(fa, fb, rel_tol=1e-12)
-
-
-def _split(ref: str, what: str) -> tuple[str, str]:
-    unit, sep, port = ref.partition(".")
-    if not sep or not unit or not port:
-        raise ParameterError(f"{what} {ref!r}: expected 'unit.port'")
-    return unit, port
-
-
-def _find(unit: Unit, port: str, want_output: bool, ref: str) -> tuple[Port | None, str]:
-    """The port, or None and the reason it cannot be used that way."""
-    own = {p.name: p for p in (unit.outputs if want_output else unit.inputs)}
-    if port in own:
-        return own[port], ""
-    other = {p.name for p in (unit.inputs if want_output else unit.outputs)}
-    params = {p.name for p in unit.parameters}
-    kind, need = ("input", "output") if want_output else ("output", "input")
-    if port in other:
-        return None, f"{ref} is an {kind}, not an {need} (causality)"
-    if port in params:
-        return None, f"{ref} is a parameter, not an {need}: set it on the unit"
-    known = ", ".join(sorted(own)) or "none"
-    return None, f"unit {unit.name!r} has no {need} {port!r} ({need}s: {known})"
-
-
-@dataclass(frozen=True)
-class _GraphView:
-    """A unit's ports as compose.check_graph reads them (units already checked here)."""
-
-    name: str
-    inputs: tuple
-    outputs: tuple
-    feedthrough: bool
-
-    def port(self, name: str, *, output: bool = True) -> Port:
-        return next(p for p in (self.outputs if output else self.inputs) if p.name == name)
-
-
 def check_connections(units, connections, external=()) -> list:
     """Check the co-simulation graph and return the units in feedthrough order.
 
@@ -222,66 +174,14 @@ def check_connections(units, connections, external=()) -> list:
         Listing every problem: unknown units or ports, wrong causality, size or unit
         mismatches, inputs driven twice or not at all, algebraic loops.
     """
-    problems, by_name = [], {}
+    units = list(units)
     for u in units:
         if not isinstance(u, Unit):
             raise ParameterError(f"units: expected Unit objects, got {type(u).__name__}")
-        if u.name in by_name:
-            problems.append(f"two units are named {u.name!r}")
-        by_name[u.name] = u
-    driven = {}
-    for ref in external:
-        try:
-            name, port = _split(ref, "external input")
-        except ParameterError as exc:
-            problems.append(str(exc))
-            continue
-        if name not in by_name:
-            problems.append(f"external input {ref}: no unit {name!r}")
-            continue
-        found, why = _find(by_name[name], port, False, ref)
-        if found is None:
-            problems.append(f"external input {ref}: {why}")
-        driven[ref] = "external"
     for c in connections:
         if not isinstance(c, Connection):
             raise ParameterError(f"connections: expected Connection objects, got {c!r}")
-        label = f"connection {c.source} -> {c.target}"
-        try:
-            (sn, sp), (tn, tp) = _split(c.source, "source"), _split(c.target, "target")
-        except ParameterError as exc:
-            problems.append(f"{label}: {exc}")
-            continue
-        missing = [n for n in (sn, tn) if n not in by_name]
-        if missing:
-            known = ", ".join(by_name)
-            problems.append(f"{label}: no unit {missing[0]!r} (units: {known})")
-            continue
-        src, why_s = _find(by_name[sn], sp, True, c.source)
-        dst, why_t = _find(by_name[tn], tp, False, c.target)
-        problems.extend(f"{label}: {why}" for why in (why_s, why_t) if why)
-        if src is None or dst is None:
-            continue
-        if c.target in driven:
-            problems.append(f"input {c.target} is driven twice")
-        driven[c.target] = c.source
-        if src.size != dst.size:
-            problems.append(f"{label}: sizes {src.size} and {dst.size} differ")
-        if not same_unit(src.unit, dst.unit):
-            problems.append(f"{label}: units {src.unit!r} and {dst.unit!r} differ")
-    for u in units:
-        for p in u.inputs:
-            if f"{u.name}.{p.name}" not in driven:
-                problems.append(f"input {u.name}.{p.name} is not connected")
-    if problems:
-        raise ParameterError("invalid co-simulation graph:\n  " + "\n  ".join(problems))
-    # Units agree semantically; give check_graph one spelling so it orders the units and
-    # finds algebraic loops with the composition's own rules.
-    views = [_GraphView(u.name, tuple(Port(p.name, p.size, "1") for p in u.inputs),
-                        tuple(Port(p.name, p.size, "1") for p in u.outputs), u.feedthrough)
-             for u in units]
-    order = check_graph(views, connections, tuple(external))
-    return [by_name[v.name] for v in order]
+    return check_graph(units, connections, tuple(external), kind="unit")
 
 
 class Master:
@@ -324,8 +224,8 @@ class Master:
             self.substeps[u.name] = (n, self.step / n)
         self._drivers = {}
         for c in self.connections:
-            self._drivers.setdefault(_split(c.target, "target")[0], []).append(
-                (_split(c.target, "target")[1], *_split(c.source, "source")))
+            self._drivers.setdefault(split_ref(c.target, "target")[0], []).append(
+                (split_ref(c.target, "target")[1], *split_ref(c.source, "source")))
         self._by_name = {u.name: u for u in self.units}
         # Feedthrough units in graph order (their drivers are fed before them), then the
         # others, whose outputs do not depend on their inputs: every input then holds its
@@ -337,7 +237,7 @@ class Master:
         for port, src_unit, src_port in self._drivers.get(unit.name, []):
             unit.set_input(port, self._by_name[src_unit].get_output(src_port))
         for ref, value in self.external.items():
-            name, port = _split(ref, "external")
+            name, port = split_ref(ref, "external")
             if name == unit.name:
                 unit.set_input(port, value(t) if callable(value) else value)
 
@@ -378,7 +278,7 @@ class Master:
                 else list(record))
         ports = []
         for ref in refs:
-            name, port = _split(ref, "record")
+            name, port = split_ref(ref, "record")
             if name not in self._by_name:
                 raise ParameterError(f"record {ref!r}: no unit {name!r}")
             ports.append((self._by_name[name], self._by_name[name].port(port)))

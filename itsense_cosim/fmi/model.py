@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import casadi as ca
 
 from ..errors import ParameterError
-from .units import parse_unit
+from ..units import parse_unit
 
 __all__ = ["ExportableModel", "Variable"]
 

@@ -30,12 +30,13 @@ import numpy as np
 
 from ..cosim.block import Port
 from ..cosim.codegen import cache_dir
-from ..cosim.compose import Connection
 from ..cosim.fmu_unit import FMUUnit
-from ..cosim.master import BlockUnit, Master, Unit, same_unit
+from ..cosim.graph import Connection
+from ..cosim.master import BlockUnit, Master, Unit
 from ..errors import ParameterError, ScenarioError, SimulationError
 from ..fmi.export import export_fmu
 from ..fmi.plant_fmu import plant_exportable
+from ..units import same_unit
 from .reconstruction import Reconstruction
 from .results import SimulationResult
 from .runner import (
