@@ -24,6 +24,7 @@ with its inputs held (e.g. plant substeps within the controller period).
 """
 
 import math
+from abc import ABC, abstractmethod
 
 import casadi as ca
 import numpy as np
@@ -38,8 +39,11 @@ __all__ = ["ALGORITHMS", "BlockUnit", "Master", "Unit", "check_connections"]
 ALGORITHMS = ("jacobi", "gauss-seidel")
 
 
-class Unit:
+class Unit(ABC):
     """What the master needs from a co-simulation unit.
+
+    Subclasses implement :meth:`setup`, :meth:`set_input`, :meth:`get_output` and
+    :meth:`do_step`, and set the attributes below.
 
     Attributes
     ----------
@@ -67,24 +71,25 @@ class Unit:
         return find_port(self.outputs if output else self.inputs, name, f"unit {self.name!r}",
                          "output" if output else "input")
 
+    @abstractmethod
     def setup(self, start_time: float) -> None:
         """(Re)start at ``start_time`` (s) from the initial state and parameters."""
-        raise NotImplementedError
 
+    @abstractmethod
     def set_input(self, name: str, value: np.ndarray) -> None:
         """Hold input port ``name`` at ``value`` from now on."""
-        raise NotImplementedError
 
+    @abstractmethod
     def get_output(self, name: str) -> np.ndarray:
         """Current value of output port ``name`` (with the current inputs)."""
-        raise NotImplementedError
 
+    @abstractmethod
     def do_step(self, time: float, step: float) -> None:
         """Advance from ``time`` by ``step`` (s) with the inputs held."""
-        raise NotImplementedError
 
     def close(self) -> None:
-        """Release resources (instances, extracted files)."""
+        """Release resources (instances, extracted files); by default there are none."""
+        return
 
 
 class BlockUnit(Unit):

@@ -150,6 +150,10 @@ class _Guard(Unit):
         if depth > MAX_PENETRATION:
             raise SimulationError(penetration_failure(depth), time=self.steps * self.step_size)
 
+    def get_output(self, name: str) -> np.ndarray:
+        """The guard has no outputs: a ParameterError naming ``name``."""
+        raise ParameterError(f"unit {self.name!r} has no output {name!r} (it has: none)")
+
     def do_step(self, time: float, step: float) -> None:
         self.steps += 1
         if self.bar is not None:
