@@ -6,9 +6,9 @@ import pytest
 from scipy.signal import find_peaks
 
 from itsense_cosim.errors import ParameterError
-from itsense_cosim.plant.benchmarks import ideal_stick_slip, mass_spring_lugre
 from itsense_cosim.plant.friction import FrictionCoefficients, lugre
 from itsense_cosim.plant.integrators import fixed_step, simulate_fixed, simulate_reference
+from itsense_cosim.plant.mass_spring import ideal_stick_slip, mass_spring_lugre
 
 DT = 1e-4
 T_END = 22.0

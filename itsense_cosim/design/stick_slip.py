@@ -32,8 +32,8 @@ import numpy as np
 
 from .._checks import finite_array
 from ..errors import ParameterError
-from ..plant.benchmarks import mass_spring_lugre
 from ..plant.friction import FrictionCoefficients
+from ..plant.mass_spring import mass_spring_lugre
 
 __all__ = ["sliding_characteristic", "sliding_poles", "stable_stiffness",
            "critical_velocity", "sticks_again", "StickSlipRun", "simulate_drag", "StabilityMap",
@@ -332,7 +332,7 @@ def stability_map(stiffness, velocity, *, cycles: float = 4.0, min_horizon: floa
     -------
     StabilityMap
     """
-    from ..plant.benchmarks import ideal_stick_slip
+    from ..plant.mass_spring import ideal_stick_slip
 
     ks = finite_array("stiffness", stiffness, (None,))
     vs = finite_array("velocity", velocity, (None,))

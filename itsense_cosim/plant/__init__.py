@@ -5,11 +5,11 @@ outputs, Jacobians) with the metadata (names, units, defaults, ranges) the close
 FMU export read.
 """
 
-from .benchmarks import LuGreBenchmark, ideal_stick_slip, mass_spring_lugre
 from .chain import Chain, Joint, Link, planar_two_link, spatial_three_joint
 from .finger import NOMINAL_Q, NOMINAL_Q_SPATIAL, FingerModel, build_finger
 from .friction import FrictionCoefficients, lugre
 from .integrators import fixed_step, period_function, simulate_fixed, simulate_reference
+from .mass_spring import LuGreBenchmark, ideal_stick_slip, mass_spring_lugre
 from .parameters import Parameter, ParameterSet
 
 __all__ = [

@@ -48,7 +48,7 @@ of the patch slipping at ``r w``:
 In steady spinning the torque is then ``fn (3 pi / 16) a g((3 pi / 16) a |w|)``.
 
 Everything here is written for CasADi expressions (SX, MX or DM); evaluate numerically by
-wrapping it in a ``ca.Function``, as the benchmarks do.
+wrapping it in a ``ca.Function``, as :mod:`~itsense_cosim.plant.mass_spring` does.
 """
 
 import math

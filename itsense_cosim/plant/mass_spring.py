@@ -1,4 +1,4 @@
-"""The Canudas de Wit 1995 mass-spring LuGre benchmark, built on the finger's friction code.
+"""The Canudas de Wit 1995 mass-spring LuGre reference problem, on the finger's friction code.
 
 A mass ``m`` on a surface is pulled through a spring ``k`` whose far end moves at ``V``
 (Canudas de Wit, Olsson, Astrom & Lischinsky, IEEE TAC 40(3), 1995, Sect. IV and Table I).
