@@ -7,9 +7,9 @@ from pathlib import Path
 import pandas as pd
 
 from .._checks import positive
-from .design import SweepSpec, load_sweep, sweep_from_dict
 from .executors import execute
 from .plot import save_sweep_map, save_sweep_plot
+from .spec import SweepSpec, load_sweep, sweep_from_dict
 from .store import ResultStore
 
 __all__ = ["run_sweep", "FLUSH_SECONDS"]
