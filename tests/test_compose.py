@@ -88,7 +88,7 @@ def test_merged_step_evaluates_a_feedthrough_block_once_and_agrees():
 def test_buffered_call_equals_the_function_call():
     """BufferedCall writes into preallocated arrays exactly what the Function returns, and
     rejects an argument of the wrong shape by name."""
-    from itsense_cosim.cosim.codegen import BufferedCall
+    from itsense_cosim.compiled.codegen import BufferedCall
 
     x, p = ca.SX.sym("x", 3), ca.SX.sym("p", 2)
     fn = ca.Function("f", [x, p], [ca.mtimes(x, p.T), ca.sin(x) * p[0]], ["x", "p"],
@@ -110,7 +110,7 @@ def test_buffered_call_keeps_each_threads_arrays_apart():
     threads. Compared with the Function's own results."""
     import threading
 
-    from itsense_cosim.cosim.codegen import BufferedCall
+    from itsense_cosim.compiled.codegen import BufferedCall
 
     x = ca.SX.sym("x", 2)
     fn = ca.Function("f", [x], [3.0 * x])
@@ -131,7 +131,7 @@ def test_threads_building_one_library_at_once_all_get_it(tmp_path, monkeypatch):
     five), and CasADi's code generation in four threads at once once corrupted the heap."""
     import threading
 
-    from itsense_cosim.cosim.codegen import compiled
+    from itsense_cosim.compiled.codegen import compiled
 
     x = ca.SX.sym("x", 3)
     for trial in range(4):

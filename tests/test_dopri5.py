@@ -8,8 +8,8 @@ import pytest
 from conditioning import assert_paths_agree
 
 import itsense_cosim.plant.integrators as integrators
-from itsense_cosim.cosim.codegen import compiled
-from itsense_cosim.cosim.lanes import Lanes
+from itsense_cosim.compiled.codegen import compiled
+from itsense_cosim.compiled.lanes import Lanes
 from itsense_cosim.errors import ParameterError
 from itsense_cosim.plant import build_finger
 from itsense_cosim.plant.integrators import (

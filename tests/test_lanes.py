@@ -6,7 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from itsense_cosim.cosim.lanes import LANES, Lanes, lane_source
+from itsense_cosim.compiled.lanes import LANES, Lanes, lane_source
 from itsense_cosim.errors import ParameterError, SimulationError
 from itsense_cosim.scenarios.runner import build_loop, run_lanes, run_loop
 from itsense_cosim.scenarios.scenario import load_scenario
@@ -251,7 +251,7 @@ def test_loops_of_another_structure_are_refused(ideal_loops):
 
 def test_without_a_compiler_lanes_warn_and_run_on_casadis_virtual_machine(monkeypatch):
     """The same numbers as the compiled lanes' reference, CasADi's evaluation, exactly."""
-    import itsense_cosim.cosim.lanes as lanes_module
+    import itsense_cosim.compiled.lanes as lanes_module
 
     monkeypatch.setattr(lanes_module, "has_compiler", lambda: False)
     fn = _every_operation()
@@ -290,7 +290,7 @@ def test_final_keeps_the_last_state_and_which_were_finite(periods):
 def test_without_a_vector_math_library_lanes_compile_scalar(monkeypatch):
     """Where the first build fails (no libmvec outside glibc, say), the same C without the
     vector declarations is built: scalar libm, CasADi's numbers to the last bits."""
-    import itsense_cosim.cosim.lanes as lanes_module
+    import itsense_cosim.compiled.lanes as lanes_module
 
     real, calls = lanes_module.build_library, []
 
@@ -312,7 +312,7 @@ def test_without_a_vector_math_library_lanes_compile_scalar(monkeypatch):
 def test_a_step_calling_compiled_code_is_refused_with_the_reason():
     """A compiled (external) Function has no instruction list to write out: the error names
     the step and the call."""
-    from itsense_cosim.cosim.codegen import compiled
+    from itsense_cosim.compiled.codegen import compiled
 
     x, u, p = ca.MX.sym("x"), ca.MX.sym("u"), ca.MX.sym("p")
     inner = compiled(ca.Function("inner_ext", [x], [2 * x]))

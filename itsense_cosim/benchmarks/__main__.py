@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cosim.lanes import LANES
+from ..compiled.lanes import LANES
 from ..scenarios.runner import (
     CHUNK_PERIODS,
     Loop,

@@ -16,7 +16,7 @@ import functools
 import casadi as ca
 import numpy as np
 
-from ..cosim.codegen import BufferedCall, compiled
+from ..compiled.codegen import BufferedCall, compiled
 from ..errors import ParameterError
 
 __all__ = ["projection_step", "rls_step"]

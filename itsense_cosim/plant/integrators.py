@@ -318,7 +318,7 @@ def _parametric(expr: ca.SX, p: ca.SX):
     """``expr`` with what depends on the parameters ``p`` alone (the object's rotation, the
     links' inertia terms) lifted into a symbol ``w``, and the Function ``p -> w``, so that
     it is computed once per control period instead of once per stage of every step (in the
-    compiled loop once a chunk of periods, :mod:`~itsense_cosim.cosim.lanes`).
+    compiled loop once a chunk of periods, :mod:`~itsense_cosim.compiled.lanes`).
 
     Returns
     -------
@@ -375,7 +375,7 @@ class IntegratorState(NamedTuple):
     """Its value at the start of a run."""
     lane_start: float
     """Its value at the start of a run in SIMD lanes
-    (:class:`~itsense_cosim.cosim.lanes.Lanes`)."""
+    (:class:`~itsense_cosim.compiled.lanes.Lanes`)."""
 
 
 def integrator_states(scheme: str) -> tuple:

@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..compiled.codegen import cache_dir
 from ..cosim.block import Port
-from ..cosim.codegen import cache_dir
 from ..cosim.fmu_unit import FMUUnit
 from ..cosim.graph import Connection
 from ..cosim.master import BlockUnit, Master, Unit

@@ -22,6 +22,7 @@ import numpy as np
 import pandas as pd
 from threadpoolctl import threadpool_limits
 
+from ..compiled.lanes import LANES, Lanes
 from ..control.hybrid import (
     MODEL_PREFIX,
     HybridController,
@@ -29,7 +30,6 @@ from ..control.hybrid import (
     sensor_frame_tip,
 )
 from ..cosim import Block, Connection, compose
-from ..cosim.lanes import LANES, Lanes
 from ..errors import ParameterError, ScenarioError, SimulationError
 from ..plant.block import plant_block
 from ..plant.chain import CHAINS

@@ -2,14 +2,14 @@
 
 Each executor takes the base scenario and the points, and yields ``(point, row)`` pairs as
 points finish, in whatever order they finish. The task, :func:`run_points`, runs a batch of
-up to :data:`~itsense_cosim.cosim.lanes.LANES` points, those of one loop structure together
+up to :data:`~itsense_cosim.compiled.lanes.LANES` points, those of one loop structure together
 in the SIMD lanes of one compiled call (:func:`~itsense_cosim.scenarios.runner.run_lanes`),
 and turns every outcome into a row, so one bad point never stops a sweep; an
 executor-level failure (a worker process that died) becomes an ``error`` row for each point
 of its batch.
 
 A row is what :func:`~itsense_cosim.scenarios.runner.simulate` reports for its point, up to
-the lanes' transcendental functions (:mod:`~itsense_cosim.cosim.lanes`): equal to round-off
+the lanes' transcendental functions (:mod:`~itsense_cosim.compiled.lanes`): equal to round-off
 on an ideal sensor, statistically equal with a quantising one. It does not depend on which
 points share its batch, so a resumed sweep gives the rows an uninterrupted one gives.
 
@@ -29,7 +29,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from datetime import UTC, datetime
 
-from ..cosim.lanes import LANES
+from ..compiled.lanes import LANES
 from ..errors import ITSenseError, ParameterError, SimulationError
 from ..scenarios.runner import build_loop, run_lanes, simulate
 

@@ -467,7 +467,7 @@ class Lanes:
     and ``p`` of shape ``(np, lanes)`` returns ``xs`` of shape ``(periods, nx, lanes)``, the
     states after each period, and ``ys`` of shape ``(periods, ny, lanes)``, the outputs at
     its start: column ``k`` is copy ``k``. The C is compiled once per step and machine
-    (:func:`~itsense_cosim.cosim.codegen.build_library`).
+    (:func:`~itsense_cosim.compiled.codegen.build_library`).
     """
 
     def __init__(self, step: ca.Function, lanes: int = LANES):
