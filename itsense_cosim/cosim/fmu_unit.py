@@ -221,8 +221,11 @@ class FMUUnit(Unit):
         self._extract(workdir)
 
     def _extract(self, workdir) -> None:
-        """Extract the archive into ``workdir``'s subfolder of the unit's name, or into a
-        temporary folder removed by :meth:`close`; closes the unit if extraction fails."""
+        """Extract the archive, closing the unit if that fails.
+
+        Into ``workdir``'s subfolder named after the unit, or into a temporary folder that
+        :meth:`close` removes if ``workdir`` is None.
+        """
         if workdir is None:
             self._folder = Path(tempfile.mkdtemp(prefix="itsense-fmu-unit-"))
             self._cleanup = weakref.finalize(self, shutil.rmtree, self._folder, True)

@@ -53,6 +53,7 @@ def _find(node, port: str, want_output: bool, ref: str, kind: str):
 
 
 def _external_problems(by_name, external, kind: str) -> list[str]:
+    """The problems of the external inputs: malformed, unknown or not an input."""
     problems = []
     for ref in external:
         try:
@@ -73,8 +74,8 @@ def _connection_problems(by_name, c, kind: str) -> tuple[list[str], bool]:
     """The problems of connection ``c``, and whether both of its ports exist."""
     label = f"connection {c.source} -> {c.target}"
     try:
-        (sn, sp), (tn, tp) = split_ref(c.source, "source", kind), split_ref(c.target, "target",
-                                                                            kind)
+        sn, sp = split_ref(c.source, "source", kind)
+        tn, tp = split_ref(c.target, "target", kind)
     except ParameterError as exc:
         return [f"{label}: {exc}"], False
     missing = [n for n in (sn, tn) if n not in by_name]
@@ -93,9 +94,11 @@ def _connection_problems(by_name, c, kind: str) -> tuple[list[str], bool]:
 
 
 def _feedthrough_order(nodes, by_name, drivers: dict) -> list[str]:
-    """Names of ``nodes`` in evaluation order (Kahn's algorithm over feedthrough edges): a
-    node's outputs are ready once every node feeding one of its inputs directly has produced
-    its outputs. Nodes on an algebraic loop are left out."""
+    """Names of ``nodes`` in evaluation order; those on an algebraic loop are left out.
+
+    Kahn's algorithm over feedthrough edges: a node's outputs are ready once every node
+    feeding one of its inputs directly has produced its outputs.
+    """
     deps = {n.name: set() for n in nodes}
     for target, source in drivers.items():
         tn, sn = target.partition(".")[0], source.partition(".")[0]
@@ -138,6 +141,7 @@ def _analyse(nodes, connections, external, kind: str):
 
 def _examine(nodes, connections, external, kind: str) -> tuple[list[str], list]:
     """The graph's problems and, if there are none, its nodes in evaluation order."""
+    nodes = list(nodes)
     problems, by_name, drivers = _analyse(nodes, connections, tuple(external), kind)
     if problems:
         return problems, []
