@@ -802,7 +802,7 @@ def test_curvature_radii_equal_every_step_in_numpy(dim, count, monkeypatch):
     for random quadrics and points near them, a quadric with no surface near its point
     (Newton wanders for all thirty steps: failure 2), a point at a centre (failure 1) and a
     non-finite one; each point alone and all in one stack."""
-    from itsense_cosim.estimation import estimate
+    from itsense_cosim.geometry import quadric as estimate
 
     rng = np.random.default_rng(12 + count)
     q = np.eye(dim) + 0.3 * rng.normal(size=(count, dim, dim))

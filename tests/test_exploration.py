@@ -10,14 +10,10 @@ import pytest
 from itsense_cosim import simulate
 from itsense_cosim.errors import ScenarioError
 from itsense_cosim.geometry import Cylinder, Ellipsoid, Sphere
+from itsense_cosim.geometry.quadric import classify_radii, principal_frame, project_on
 from itsense_cosim.geometry.surfaces import rotation_matrix
 from itsense_cosim.scenarios import build_loop, load_scenario
-from itsense_cosim.scenarios.exploration import (
-    STEER_PERIODS,
-    classify_radii,
-    principal_frame,
-    project_on,
-)
+from itsense_cosim.scenarios.exploration import STEER_PERIODS
 from itsense_cosim.scenarios.reconstruction import Reconstruction
 from itsense_cosim.scenarios.runner import CHUNK_PERIODS, sensor_noise
 

@@ -13,7 +13,7 @@ import numpy as np
 from .._checks import positive
 from ..errors import ParameterError
 
-__all__ = ["SHAPES", "Layout", "check_options", "tangent_bases"]
+__all__ = ["SHAPES", "Layout", "check_options"]
 
 SHAPES = ("general", "sphere")
 
@@ -87,32 +87,3 @@ def check_options(dim, method, methods, shape, length_scale, point_noise, normal
         raise ParameterError(f"shape: expected one of {', '.join(SHAPES)}, got {shape!r}")
     return (positive("length_scale", length_scale), positive("point_noise", point_noise),
             positive("normal_noise", normal_noise))
-
-
-def tangent_bases(normals: np.ndarray) -> np.ndarray:
-    """Orthonormal bases of the tangent lines or planes of unit vectors ``normals`` (shape
-    ``(N, dim)``), shape ``(N, dim, dim - 1)``: in 3-D the first tangent is ``n`` crossed with
-    the axis least aligned with it (never parallel to it), the second ``n`` crossed with the
-    first."""
-    if normals.shape[1] == 2:
-        return np.stack([-normals[:, 1], normals[:, 0]], 1)[:, :, None]
-    k = np.argmin(np.abs(normals), axis=1)
-    t1 = _cross(normals, np.eye(3)[k])
-    t1 /= row_norms(t1)[:, None]
-    return np.stack([t1, _cross(normals, t1)], 2)
-
-
-def row_norms(a: np.ndarray) -> np.ndarray:
-    """The Euclidean norm of each row of ``a``, its squares added in order: einsum may fuse
-    them, and the compiled loop's estimators (:mod:`~itsense_cosim.scenarios.loop_estimators`)
-    add them in order."""
-    squares = a[:, 0] * a[:, 0]
-    for k in range(1, a.shape[1]):
-        squares = squares + a[:, k] * a[:, k]
-    return np.sqrt(squares)
-
-
-def _cross(a, b):
-    # Row-wise a x b; numpy.cross costs ten times as much on the few rows of one update.
-    return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1], a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
-                     a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], 1)

@@ -21,8 +21,9 @@ import numpy as np
 
 from .._checks import finite_array
 from ..errors import ParameterError
+from ..geometry.quadric import tangent_bases
 from ._frame import Frame
-from ._layout import Layout, check_options, tangent_bases
+from ._layout import Layout, check_options
 from ._solve import guarded_solve
 from .estimate import QuadricEstimate
 

@@ -13,7 +13,8 @@ import functools
 import casadi as ca
 import numpy as np
 
-from ._layout import Layout, tangent_bases
+from ..geometry.quadric import tangent_bases
+from ._layout import Layout
 from .methods import METHOD_TABLE
 from .steps import blank_blocks, compiled_fold, step_function
 

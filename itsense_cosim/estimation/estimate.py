@@ -1,62 +1,15 @@
 """A quadric (3-D) or conic (2-D) estimate and what is read from it: ``Q``, ``p``, principal
 radii, the shape and its semi-axes."""
 
-import functools
-from dataclasses import dataclass
-
 import numpy as np
 
 from ..errors import ITSenseError, ParameterError
+from ..geometry import Quadric
+from ..geometry.quadric import QuadricShape, curvature_radii, quadric_shape
 from ._frame import Frame
-from ._layout import Layout, tangent_bases
+from ._layout import Layout
 
 __all__ = ["QuadricEstimate", "QuadricShape"]
-
-# |curvature| below this (in units of 1 / frame scale) counts as flat: radius reported inf.
-_FLAT = 1e-8
-_PROJECTION_STEPS = 30
-_FEW_POINTS = 16  # a numpy step of _foot costs about as much as sixteen points in floats
-
-
-@dataclass(frozen=True)
-class QuadricShape:
-    """Classification of a conic or quadric and its principal frame.
-
-    Attributes
-    ----------
-    kind : str
-        2-D: ``"ellipse"``, ``"hyperbola"``, ``"parabola"``, ``"parallel lines"``,
-        ``"line"``, ``"empty"``. 3-D: ``"ellipsoid"``, ``"hyperboloid"``, ``"paraboloid"``,
-        ``"cylinder"`` (elliptic), ``"hyperbolic cylinder"``, ``"parabolic cylinder"``,
-        ``"parallel planes"``, ``"plane"``, ``"empty"``.
-    center : numpy.ndarray
-        Centre (m) in the user's frame; along a flat direction, the point nearest the
-        internal frame's origin.
-    axes : numpy.ndarray
-        Principal directions as columns.
-    semi_axes : numpy.ndarray
-        Semi-axis (m) along each column of ``axes``: positive for a real axis, negative
-        (minus the modulus) for an imaginary one, inf along a flat direction.
-    """
-
-    kind: str
-    center: np.ndarray
-    axes: np.ndarray
-    semi_axes: np.ndarray
-
-
-_KINDS = {  # (dim, number of flat directions, parabolic) -> names by the number of real axes
-    (2, 0, False): {2: "ellipse", 1: "hyperbola", 0: "empty"},
-    (2, 1, False): {1: "parallel lines", 0: "empty"},
-    (2, 1, True): "parabola",
-    (2, 2, True): "line",
-    (3, 0, False): {3: "ellipsoid", 2: "hyperboloid", 1: "hyperboloid", 0: "empty"},
-    (3, 1, False): {2: "cylinder", 1: "hyperbolic cylinder", 0: "empty"},
-    (3, 1, True): "paraboloid",
-    (3, 2, False): {1: "parallel planes", 0: "empty"},
-    (3, 2, True): "parabolic cylinder",
-    (3, 3, True): "plane",
-}
 
 
 class QuadricEstimate:
@@ -128,8 +81,6 @@ class QuadricEstimate:
 
     def as_surface(self):
         """The estimate as an :class:`itsense_cosim.geometry.Quadric` (3-D only)."""
-        from ..geometry import Quadric
-
         if self.dim != 3:
             raise ParameterError("as_surface: only a 3-D estimate is a geometry surface")
         q, p, sign = self._user_form()
@@ -184,130 +135,13 @@ class QuadricEstimate:
         return float(np.abs(self.principal_radii(point)[0]))
 
     def shape(self) -> QuadricShape:
-        """Classify the estimate and give its centre, principal axes and semi-axes."""
-        lam, vec = np.linalg.eigh(self._q)
-        flat = np.abs(lam) <= _FLAT * max(np.abs(lam).max(), _FLAT)
-        along = vec.T @ self._p
-        centre = -vec[:, ~flat] @ (along[~flat] / lam[~flat])
-        level = 1.0 - self._p @ centre  # the centred form is sum lam y^2 + 2 p_flat.y = level
-        parabolic = bool(np.any(np.abs(along[flat]) > _FLAT))
-        semi = np.full(self.dim, np.inf)
-        ratio = level / np.where(flat, 1.0, lam)
-        semi[~flat] = np.sign(ratio[~flat]) * np.sqrt(np.abs(ratio[~flat])) * self._frame.scale
-        names = _KINDS.get((self.dim, int(flat.sum()), parabolic), "empty")
-        kind = names if isinstance(names, str) else names.get(int(np.sum(semi[~flat] > 0)),
-                                                              "empty")
-        return QuadricShape(kind, self._frame.center + self._frame.scale * centre, vec, semi)
+        """Classify the estimate and give its centre (m, in the user's frame), principal
+        axes and semi-axes (m) (:func:`~itsense_cosim.geometry.quadric.quadric_shape`)."""
+        shape = quadric_shape(self._q, self._p)
+        return QuadricShape(shape.kind, self._frame.center + self._frame.scale * shape.center,
+                            shape.axes, shape.semi_axes * self._frame.scale)
 
 
 _FAILURES = {1: "point: the gradient of the estimate vanishes there (a centre of the quadric), "
                 "no surface nearby",
              2: "point: too far from the estimated surface to project on it"}
-
-
-def curvature_radii(q, p, orientation, scale, u) -> tuple[np.ndarray, np.ndarray]:
-    """Principal radii (m) near internal points ``u`` of internal quadrics ``(q, p)``, as
-    :meth:`QuadricEstimate.principal_radii`; for stacks (leading axes) of both at once.
-
-    Parameters
-    ----------
-    q, p : numpy.ndarray
-        Shapes ``(..., dim, dim)`` and ``(..., dim)``.
-    orientation : float or numpy.ndarray
-        +1 or -1 (shape ``(...)``): the sign that makes the quadric positive outside.
-    scale : float
-        Unit length of the internal frame (m).
-    u : numpy.ndarray
-        Points near the surfaces, internal coordinates, shape ``(..., dim)``.
-
-    Returns
-    -------
-    radii : numpy.ndarray
-        Shape ``(..., dim - 1)``, NaN where ``failure`` is not 0.
-    failure : numpy.ndarray
-        0, or the key in :data:`_FAILURES` of why a point has no radii (-1: not finite).
-    """
-    u, failure = _foot(q, p, u)
-    g = np.einsum("...ij,...j->...i", q, u) + p
-    norm = np.sqrt(np.einsum("...i,...i->...", g, g))
-    # A NaN or inf in q or u makes g so; failed points get a harmless stand-in, since
-    # eigvalsh would raise on NaN for the whole stack.
-    failure = np.where((failure == 0) & ~(np.isfinite(norm) & (norm > 0)), -1, failure)
-    bad = failure != 0
-    dim = u.shape[-1]
-    if np.any(bad):
-        g = np.where(bad[..., None], np.eye(dim)[0], g)
-        norm = np.where(bad, 1.0, norm)
-        q = np.where(bad[..., None, None], np.eye(dim), q)
-    tangents = tangent_bases((g / norm[..., None]).reshape(-1, dim)).reshape(
-        g.shape + (dim - 1,))
-    # Shape operator: Hessian 2Q over |grad S| = 2|g|, projected on the tangent plane.
-    curv = np.linalg.eigvalsh(np.swapaxes(tangents, -1, -2) @ q @ tangents) * (
-        orientation / norm)[..., None]
-    curv = np.take_along_axis(curv, np.argsort(-np.abs(curv), axis=-1), -1)
-    flat = np.abs(curv) <= _FLAT
-    radii = np.where(flat, np.inf, scale / np.where(flat, 1.0, curv))
-    return np.where(bad[..., None], np.nan, radii), failure
-
-
-def _foot(q, p, u):
-    """Points of the surfaces near ``u``: Newton steps along the gradient (stacks as in
-    :func:`curvature_radii`); and the failure codes. Once some points have settled, the
-    steps go on with the others only: one that never converges would otherwise cost every
-    step for all.
-
-    In 2-D the last :data:`_FEW_POINTS` go on one by one in Python floats (:func:`_settle`):
-    a point that never converges (an estimate with no surface near it) would take its thirty
-    steps in numpy calls on arrays of one, which cost seventy times its arithmetic. The
-    floats' two-term sums round as einsum's do, in whatever order it adds; three terms it
-    pairs its own way, so that in 3-D the points stay in numpy to the end.
-    """
-    lead, dim = u.shape[:-1], u.shape[-1]
-    q = np.broadcast_to(q, lead + (dim, dim)).reshape(-1, dim, dim)
-    p = np.broadcast_to(p, lead + (dim,)).reshape(-1, dim)
-    u = np.array(u, dtype=float).reshape(-1, dim)
-    failure = np.zeros(len(u), dtype=int)
-    todo, qt, pt, ut = np.arange(len(u)), q, p, u
-    few, steps = _FEW_POINTS if dim == 2 else 0, 0
-    while len(todo) > few and steps < _PROJECTION_STEPS:
-        g = np.einsum("kij,kj->ki", qt, ut) + pt
-        gp = g + pt
-        s = np.einsum("ki,ki->k", ut, gp) - 1.0
-        gg = np.einsum("ki,ki->k", g, g)
-        vanish = gg == 0.0
-        ut = ut - (s / (2.0 * np.where(vanish, 1.0, gg)))[:, None] * g  # g = 0: stays
-        going = ~vanish & ~(np.abs(s) <= 1e-15 * (1.0 + np.abs(np.einsum("ki,ki->k", ut, gp))))
-        steps += 1
-        if going.all():
-            continue
-        u[todo] = ut
-        failure[todo[vanish]] = 1
-        todo, qt, pt, ut, s = todo[going], qt[going], pt[going], ut[going], s[going]
-    u[todo] = ut
-    if steps == _PROJECTION_STEPS:
-        failure[todo[np.abs(s) > 1e-9]] = 2
-    elif len(todo):
-        feet, codes = zip(*map(functools.partial(_settle, steps=_PROJECTION_STEPS - steps),
-                               qt.tolist(), pt.tolist(), ut.tolist()), strict=True)
-        u[todo], failure[todo] = feet, codes
-    return u.reshape(lead + (dim,)), failure.reshape(lead)
-
-
-def _settle(q, p, u, steps: int):
-    """The Newton steps of :func:`_foot` for one 2-D point in floats (``q`` as rows, ``p`` and
-    ``u`` as lists), at most ``steps`` of them (at least one): the point and its failure
-    code."""
-    (q00, q01), (q10, q11) = q
-    (p0, p1), (u0, u1) = p, u
-    for _ in range(steps):
-        g0, g1 = q00 * u0 + q01 * u1 + p0, q10 * u0 + q11 * u1 + p1
-        gp0, gp1 = g0 + p0, g1 + p1
-        s = u0 * gp0 + u1 * gp1 - 1.0
-        gg = g0 * g0 + g1 * g1
-        step = s / (2.0 * (gg or 1.0))  # g = 0: stays
-        u0, u1 = u0 - step * g0, u1 - step * g1
-        if gg == 0.0:
-            return [u0, u1], 1
-        if abs(s) <= 1e-15 * (1.0 + abs(u0 * gp0 + u1 * gp1)):
-            return [u0, u1], 0
-    return [u0, u1], 2 if abs(s) > 1e-9 else 0

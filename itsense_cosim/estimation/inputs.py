@@ -5,7 +5,7 @@ import enum
 import numpy as np
 
 from ..errors import ParameterError
-from ._layout import row_norms
+from ..geometry.quadric import row_norms
 from .contacts import Batch
 
 __all__ = ["UpdateStatus", "check_batch", "code", "statuses"]

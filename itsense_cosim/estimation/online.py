@@ -12,12 +12,13 @@ import numpy as np
 
 from .._checks import positive
 from ..errors import ITSenseError, ParameterError
+from ..geometry.quadric import curvature_radii
 from ._bias import NoiseTerms, compensated_solve
 from ._frame import Frame
 from ._layout import Layout, check_options
 from ._solve import guarded_solve
 from .contacts import contact_fold, contact_step, sum_plan
-from .estimate import QuadricEstimate, curvature_radii
+from .estimate import QuadricEstimate
 from .inputs import UpdateStatus, check_batch, code, statuses
 from .methods import METHOD_TABLE, METHODS
 from .steps import fold_states

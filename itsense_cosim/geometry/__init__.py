@@ -1,4 +1,5 @@
-"""Fingertip and object surfaces, written once for numpy and CasADi."""
+"""Fingertip and object surfaces, written once for numpy and CasADi; quadric geometry
+(projection, principal curvatures, kinds) for numpy stacks in :mod:`~.quadric`."""
 
 from .surfaces import Cylinder, Ellipsoid, Plane, Quadric, Sphere, Surface, rotation_matrix
 

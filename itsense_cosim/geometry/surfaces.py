@@ -20,6 +20,7 @@ import numpy as np
 from .._checks import finite_array, is_symbolic, positive
 from ..errors import ParameterError
 from ._ops import as_point, ops_for
+from .quadric import closest_point
 
 __all__ = ["Surface", "Plane", "Sphere", "Ellipsoid", "Cylinder", "Quadric", "rotation_matrix"]
 
@@ -395,33 +396,15 @@ class Quadric(Surface):
         ops = ops_for(r, *self._params())
         return self.sign * 2.0 * (ops.matvec(self.Q, r) + ops.asvec(self.p))
 
-    def _foot(self, r, ops):
-        """Closest point: Newton on the Lagrange multiplier t of (I + t Q) x = r - t p,
-        solving x^T Q x + 2 p^T x = 1."""
-        p = ops.asvec(self.p)
-
-        def raw(x):
-            return ops.dot(x, ops.matvec(self.Q, x)) + 2.0 * ops.dot(p, x) - 1.0
-
-        half_grad = ops.matvec(self.Q, r) + p
-        t = raw(r) / (2.0 * ops.dot(half_grad, half_grad))
-        for _ in range(_NEWTON_STEPS):
-            m = ops.shifted_identity(t, self.Q)
-            x = ops.solve(m, r - ops.scale(t, p))
-            h = ops.matvec(self.Q, x) + p
-            dx = -ops.solve(m, h)
-            t = t - raw(x) / (2.0 * ops.dot(h, dx))
-        return ops.solve(ops.shifted_identity(t, self.Q), r - ops.scale(t, p))
-
     def signed_distance(self, r):
         r = as_point(r)
         ops = ops_for(r, *self._params())
-        d = r - self._foot(r, ops)
+        d = r - closest_point(self.Q, self.p, r, ops)
         return ops.sign(self.implicit(r)) * ops.sqrt(ops.dot(d, d))
 
     def closest_point(self, r):
         r = as_point(r)
-        return self._foot(r, ops_for(r, *self._params()))
+        return closest_point(self.Q, self.p, r, ops_for(r, *self._params()))
 
     def as_quadric(self):
         return self

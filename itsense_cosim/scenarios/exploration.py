@@ -47,13 +47,13 @@ import numpy as np
 from ..errors import ITSenseError, ScenarioError
 from ..estimation import QuadricEstimator
 from ..geometry import Cylinder
+from ..geometry.quadric import classify_radii, principal_frame, project_on
 from ..plant.contact import DEFAULT_QUADRIC_SIGN, object_surface
+from .reconstruction import ContactMeans
 
 __all__ = ["STRATEGIES", "STEER_PERIODS", "CANDIDATES", "LOOK_AHEAD", "COMMIT_LENGTH",
-           "WELL_CONDITIONED", "FLAT_RADIUS",
-           "ROUND_TOLERANCE", "ExplorationStrategy", "RasterStrategy", "ActiveStrategy",
-           "exploration_strategy", "check_motion", "principal_frame", "project_on",
-           "classify_radii", "true_surface"]
+           "WELL_CONDITIONED", "ExplorationStrategy", "RasterStrategy", "ActiveStrategy",
+           "exploration_strategy", "check_motion", "true_surface"]
 
 STRATEGIES = ("fixed", "raster", "active")
 
@@ -86,121 +86,18 @@ second row, about 4 s into the 3-D scenarios, with the radii within 2.5 mm of th
 ones. 2e-6 reaches the goal on every run of sensor seeds 1-8 with RK4 and DOPRI5 on the
 three 3-D scenarios, as do 1e-6 and (seeds 1-4) 4e-6; 5e-7 misses two runs of seeds 1-4."""
 
-FLAT_RADIUS = 0.3
-"""A principal radius (m) beyond this counts as flat. The goal of 0.5 mm on a 19 mm radius is
-a curvature error of 0.5e-3 / 0.019^2 = 1.4 1/m, so an estimated flat direction is expected
-beyond about 0.7 m; 0.3 m (3.3 1/m) leaves twice that margin and is still far above the
-50 mm radii the finger explores."""
-
-ROUND_TOLERANCE = 0.1
-"""Two principal radii within this fraction of the larger count as equal (a sphere): twice the
-5 % that a 0.5 mm error on two 20 mm radii can make, well under the 30-50 % the ellipsoid
-scenario's radii differ by."""
-
 _CORRECTION_LENGTH = 2e-3  # m: the raster steers back to its row over about this distance
 _CONTACT_MEAN = 10  # latest valid contacts averaged into the point and normal that steer
-_NEWTON_STEPS = 30
-_FLAT = 1e-9
 
 
 def _unit(v):
     return v / np.linalg.norm(v)
 
 
-def _tangent_plane(normal):
-    """An orthonormal basis of the plane perpendicular to ``normal``, as 3 x 2 columns."""
+def _candidate_plane(normal):
+    """The tangent axes the active strategy's candidate directions are measured from, as 3 x 2
+    columns: fixed by ``normal`` alone, so that a run repeats."""
     return np.linalg.svd(normal[None, :])[2][1:].T
-
-
-def project_on(form, point, max_move=math.inf):
-    """``point`` moved onto ``r^T A r + 2 b^T r + c = 0`` by Newton steps along the gradient,
-    or None when that fails or would move it more than ``max_move`` (m).
-
-    Parameters
-    ----------
-    form : tuple
-        ``(A, b, c)`` in metres (1/m^2, 1/m, 1).
-    point : numpy.ndarray
-        Point (m), shape ``(3,)``.
-    max_move : float
-        Largest accepted distance (m) from ``point`` to its projection.
-    """
-    a, b, c = form
-    r = np.array(point, dtype=float)
-    for _ in range(_NEWTON_STEPS):
-        g = a @ r + b
-        f = r @ (g + b) + c
-        gg = g @ g
-        if gg == 0.0:
-            return None
-        r = r - f * g / (2.0 * gg)
-        if abs(f) <= 1e-14 * (1.0 + abs(c)):
-            break
-    else:
-        return None
-    return r if np.linalg.norm(r - point) <= max_move else None
-
-
-def principal_frame(form, point):
-    """Principal radii, directions and outward normal of a quadric at a point on it.
-
-    Parameters
-    ----------
-    form : tuple
-        ``(A, b, c)`` of ``r^T A r + 2 b^T r + c = 0`` in metres, positive outside.
-    point : numpy.ndarray
-        A point of the surface (m), shape ``(3,)``.
-
-    Returns
-    -------
-    radii : numpy.ndarray
-        The two principal radii (m), most curved first; positive where the surface bends away
-        from the outward normal (convex), inf along a flat direction.
-    directions : numpy.ndarray
-        The principal directions as the columns of a 3 x 2 matrix.
-    normal : numpy.ndarray
-        The outward unit normal.
-    """
-    a, b, _ = form
-    g = a @ point + b
-    normal = _unit(g)
-    tangents = _tangent_plane(normal)
-    # Shape operator: the Hessian 2A over |grad| = 2|g|, on the tangent plane.
-    curv, vec = np.linalg.eigh(tangents.T @ a @ tangents)
-    curv = curv / np.linalg.norm(g)
-    order = np.argsort(-np.abs(curv))
-    curv, directions = curv[order], tangents @ vec[:, order]
-    radii = np.full(2, np.inf)
-    # Round-off of the form leaves a flat direction a curvature of about 1e-16 |A| / |g|.
-    curved = np.abs(curv) > _FLAT * np.linalg.norm(a) / np.linalg.norm(g)
-    radii[curved] = 1.0 / curv[curved]
-    return radii, directions, normal
-
-
-def classify_radii(radii) -> str:
-    """The surface kind from its two principal radii (m) at a point: ``"plane"`` (both beyond
-    :data:`FLAT_RADIUS`), ``"cylinder"`` (one), ``"sphere"`` (equal within
-    :data:`ROUND_TOLERANCE`), ``"ellipsoid"`` (both bending the same way), else
-    ``"hyperboloid"`` (a saddle); ``"unknown"`` while a radius is NaN.
-
-    The test is local on purpose: from a patch a few millimetres wide the two tangent
-    curvatures are determined first, the extent along the normal (the third semi-axis of
-    :meth:`~itsense_cosim.estimation.QuadricEstimate.shape`) only through how the curvature
-    varies over the patch, much later.
-    """
-    r = np.asarray(radii, dtype=float)
-    if np.any(np.isnan(r)):
-        return "unknown"
-    flat = np.abs(r) > FLAT_RADIUS
-    if flat.all():
-        return "plane"
-    if flat.any():
-        return "cylinder"
-    if np.sign(r[0]) != np.sign(r[1]):
-        return "hyperboloid"
-    if abs(abs(r[0]) - abs(r[1])) <= ROUND_TOLERANCE * max(abs(r[0]), abs(r[1])):
-        return "sphere"
-    return "ellipsoid"
 
 
 def true_surface(loop):
@@ -387,11 +284,11 @@ class ExplorationStrategy:
         ``exploration_strategy``; at the last contact point (where the estimate's
         ``principal_radii_m`` of the tracker's summary are), the true object's
         ``true_principal_radii_m`` and the errors ``principal_radii_error_m`` (finite true
-        radii only, in the same order),
-        ``surface_kind`` (:func:`classify_radii`) and ``quadric_kind`` (the whole estimate's
-        classification); for a cylinder ``cylinder_axis`` and ``cylinder_axis_error_deg``
-        and the contacts to an axis error of 1 degree; ``contacts_to_1mm`` and
-        ``contacts_to_0.5mm`` (:meth:`contacts_to_reach`).
+        radii only, in the same order), ``surface_kind``
+        (:func:`~itsense_cosim.geometry.quadric.classify_radii`) and ``quadric_kind`` (the
+        whole estimate's classification); for a cylinder ``cylinder_axis`` and
+        ``cylinder_axis_error_deg`` and the contacts to an axis error of 1 degree;
+        ``contacts_to_1mm`` and ``contacts_to_0.5mm`` (:meth:`contacts_to_reach`).
         """
         if not self.spatial:
             return {}
@@ -458,8 +355,6 @@ class ActiveStrategy(RasterStrategy):
     name = "active"
 
     def __init__(self, loop, tracker):
-        from .reconstruction import ContactMeans  # it builds on the estimators, as runner does
-
         super().__init__(loop, tracker)
         self._chosen_at, self._chosen = None, None
         # The plan weighs the path ahead against the contacts so far on a least-squares fit
@@ -497,29 +392,34 @@ class ActiveStrategy(RasterStrategy):
 
     def _choose(self, point, normal):
         form = self._planner.estimate().homogeneous()
-        t1, t2 = _tangent_plane(normal).T
+        t1, t2 = _candidate_plane(normal).T
         angles = 2.0 * math.pi * np.arange(CANDIDATES) / CANDIDATES
         steps = LOOK_AHEAD * np.arange(1, _PREDICTED + 1) / _PREDICTED
+        candidates = [t for t in (math.cos(angle) * t1 + math.sin(angle) * t2
+                                  for angle in angles)
+                      if np.linalg.norm(point + LOOK_AHEAD * t - self.origin) <= 0.5 * self.span]
+        if not candidates:
+            return self._back_inside(point)
+        guesses = point + steps[None, :, None] * np.array(candidates)[:, None, :]
+        # On the estimate when it is near (a prediction), else on the tangent plane.
+        feet = project_on(form, guesses.reshape(-1, 3), max_move=LOOK_AHEAD).reshape(
+            guesses.shape)
         best, best_score = None, -math.inf
-        for angle in angles:
-            t = math.cos(angle) * t1 + math.sin(angle) * t2
-            if np.linalg.norm(point + LOOK_AHEAD * t - self.origin) > 0.5 * self.span:
-                continue
-            points, normals = [], []
-            for s in steps:
-                guess = point + s * t
-                # On the estimate when it is near (a prediction), else on the tangent plane.
-                foot = project_on(form, guess, max_move=LOOK_AHEAD)
-                points.append(guess if foot is None else foot)
-                normals.append(normal if foot is None else _unit(form[0] @ foot + form[1]))
+        for t, guess, foot in zip(candidates, guesses, feet, strict=True):
+            found = ~np.isnan(foot[:, 0])
+            points = np.where(found[:, None], foot, guess)
+            normals = [_unit(form[0] @ f + form[1]) if ok else normal
+                       for f, ok in zip(foot, found, strict=True)]
             trial = copy.deepcopy(self._planner)
             trial.update_many(points, normals)
             score = trial.excitation
             if score > best_score:
                 best, best_score = t, score
-        if best is None:  # at the edge of the disc in every direction: head back inside
-            return self.origin - point
-        return best
+        return self._back_inside(point) if best is None else best
+
+    def _back_inside(self, point):
+        """The direction at the edge of the disc in every direction: back inside."""
+        return self.origin - point
 
 
 def check_motion(scenario, chain) -> None:

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..cosim.block import output_rows
 from ..estimation.contacts import contact_step
+from ..estimation.methods import METHOD_TABLE
 
 __all__ = ["EstimatorStage", "estimator_stage", "with_estimators"]
 
@@ -42,7 +43,7 @@ def _head(dim: int, average: int) -> int:
 
 
 def _tangents(unit, dim):
-    """The tangent basis of :func:`~itsense_cosim.estimation._layout.tangent_bases`, row
+    """The tangent basis of :func:`~itsense_cosim.geometry.quadric.tangent_bases`, row
     after row as a block of :func:`~itsense_cosim.estimation.contacts.contact_step` holds it,
     in the same operations."""
     if dim == 2:
@@ -126,7 +127,7 @@ class EstimatorStage:
             est = tracker.estimators[method]
             start, ready = est.loop_start()
             state.append(start)
-            if method != "bias_compensated":  # the part the stage shares (estimator_stage)
+            if not METHOD_TABLE[method].compensated:  # the part the stage shares
                 common = start[:self.shared]
                 if shared is not None and not np.array_equal(common, shared):
                     raise RuntimeError(f"estimator {method!r}: its last point or sums differ "
@@ -180,6 +181,38 @@ def estimator_stage(block, dim: int, shape: str, methods: tuple, corrected: bool
     s = ca.SX.sym("s", head + sum(sizes.values()))
     c = ca.SX.sym("c", 1 + corrected + sum(frame_sizes)
                   + sum(1 + n for n in n_constants.values()))
+    point, unit, candidate, start, heads = _candidate(rows, s, c, dim, corrected, average)
+    at_c = 1 + corrected
+    frame = ca.vertsplit(c[at_c:at_c + sum(frame_sizes)], np.cumsum([0, *frame_sizes]).tolist())
+    nexts, at_s, at_c = [], head, at_c + sum(frame_sizes)
+    tangents = _tangents(unit, dim)
+    # "lsq"'s state is just that: the last point, whether it was kept, the run's sums.
+    shared, common = None, contact_step(dim, shape, "lsq").numel_in(0)
+    for method, step in steps.items():
+        block_in = ca.vertcat(point, unit, tangents, start, c[at_c], candidate)
+        cut = np.cumsum([at_c + 1]
+                        + [step.numel_in(i) for i in range(_FRAME.stop, step.n_in())])
+        own = s[at_s:at_s + sizes[method]]
+        if not METHOD_TABLE[method].compensated:
+            # The last point kept and the run's sums are the same for these methods (one
+            # spacing rule, one frame, the same contacts; seed checks it): taken from the
+            # first, they are computed once for all.
+            shared = own[:common] if shared is None else shared
+            own = ca.vertcat(shared, own[common:])
+        nexts.append(step(own, block_in, *frame,
+                          *(c[a:b] for a, b in zip(cut[:-1], cut[1:], strict=True))))
+        at_s, at_c = at_s + sizes[method], cut[-1]
+    fn = ca.Function("estimators_step", [s, y, c], [ca.cse(ca.vertcat(*heads, *nexts))],
+                     ["s", "y", "c"], ["s_next"])
+    return EstimatorStage(dim, shape, tuple(methods), corrected, average, fn, sizes,
+                          n_constants, sum(frame_sizes), common)
+
+
+def _candidate(rows, s, c, dim, corrected, average):
+    """The period's contact as the estimators take it, from the loop's outputs (``rows``),
+    the stage's state ``s`` and constants ``c``: ``(point, unit normal, candidate, start,
+    heads)``, with ``heads`` the next states before the methods' (:func:`_head`)."""
+    head = _head(dim, average)
     record_every = c[0]
     fed = ca.logic_and(rows("controller_contact_valid") > 0.5, rows("controller_phase") >= 1)
     point = rows("controller_sensed_contact_point", dim)
@@ -211,30 +244,7 @@ def estimator_stage(block, dim: int, shape: str, methods: tuple, corrected: bool
     wrapped = counted == record_every
     heads += [ca.if_else(wrapped, 0.0, counted),
               ca.if_else(wrapped, 1.0, ca.if_else(candidate, 0.0, starts))]
-    at_c = 1 + corrected
-    frame = ca.vertsplit(c[at_c:at_c + sum(frame_sizes)], np.cumsum([0, *frame_sizes]).tolist())
-    nexts, at_s, at_c = [], head, at_c + sum(frame_sizes)
-    tangents = _tangents(unit, dim)
-    # "lsq"'s state is just that: the last point, whether it was kept, the run's sums.
-    shared, common = None, contact_step(dim, shape, "lsq").numel_in(0)
-    for method, step in steps.items():
-        block_in = ca.vertcat(point, unit, tangents, start, c[at_c], candidate)
-        cut = np.cumsum([at_c + 1]
-                        + [step.numel_in(i) for i in range(_FRAME.stop, step.n_in())])
-        own = s[at_s:at_s + sizes[method]]
-        if method != "bias_compensated":
-            # The last point kept and the run's sums are the same for these methods (one
-            # spacing rule, one frame, the same contacts; seed checks it): taken from the
-            # first, they are computed once for all.
-            shared = own[:common] if shared is None else shared
-            own = ca.vertcat(shared, own[common:])
-        nexts.append(step(own, block_in, *frame,
-                          *(c[a:b] for a, b in zip(cut[:-1], cut[1:], strict=True))))
-        at_s, at_c = at_s + sizes[method], cut[-1]
-    fn = ca.Function("estimators_step", [s, y, c], [ca.cse(ca.vertcat(*heads, *nexts))],
-                     ["s", "y", "c"], ["s_next"])
-    return EstimatorStage(dim, shape, tuple(methods), corrected, average, fn, sizes,
-                          n_constants, sum(frame_sizes), common)
+    return point, unit, candidate, start, heads
 
 
 def with_estimators(step: ca.Function, stage: EstimatorStage) -> ca.Function:
