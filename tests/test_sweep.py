@@ -39,7 +39,8 @@ from itsense_cosim.sweep import executors as executors_module
 # diverges within 0.1 s: the failing point of the grid. The other three complete.
 GRID = {"plant.link2_mass": [0.025, 1e-9], "plant.link2_inertia_zz": [3.3e-6, 1e-14]}
 FAILING = {"plant.link2_mass": 1e-9, "plant.link2_inertia_zz": 1e-14}
-DURATION = 0.4  # s: exploration starts at about 0.31 s, so the slip metrics exist
+DURATION = 0.7  # s: exploration starts at about 0.31 s and the force window (0.5 s after the
+#                first contact) at about 0.56 s, so the slip and force metrics exist
 NOT_COMPARED = {"wall_time_s", "real_time_factor"}  # wall-clock dependent
 
 

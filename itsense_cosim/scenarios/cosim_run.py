@@ -253,4 +253,7 @@ def run_cosim(loop: Loop, progress: bool | None = None) -> SimulationResult:
                          fmi_version=fmi_version, algorithm=sim["algorithm"])
     if stop is not None:
         raise SimulationError(stop.reason, time=stop.time, partial=result) from stop
+    if result.failure:
+        raise SimulationError(result.failure, time=float(frame["time"].iloc[-1]),
+                              partial=result)
     return result

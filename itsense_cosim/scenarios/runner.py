@@ -39,7 +39,7 @@ from ..sensing.sensor_block import sensor_block, sensor_initial_state, sensor_pa
 from ..sensing.sensor_model import ForceTorqueSensor
 from .exploration import check_motion, exploration_strategy
 from .loop_estimators import estimator_stage, with_estimators
-from .metrics import summarise
+from .metrics import press_failure, summarise
 from .reconstruction import Reconstruction, estimated_methods
 from .results import SimulationResult
 from .scenario import Scenario, load_scenario
@@ -566,6 +566,9 @@ class _Run:
         if self.failure:
             raise SimulationError(self.failure.split(": ", 1)[1],
                                   time=self.done * self.loop.period, partial=result)
+        if result.failure:
+            raise SimulationError(result.failure, time=self.done * self.loop.period,
+                                  partial=result)
         return result
 
 
@@ -665,6 +668,10 @@ def _result(loop: Loop, frame: np.ndarray, wall: float, tracker: Reconstruction,
     # Where the object really is (object.placement may have moved it), for the plots.
     summary["object_position_m"] = [values.get(f"object_{a}") for a in "xyz"]
     summary["finger_joints"] = loop.model.n_joints
+    if not failure:
+        failure = press_failure(dict(zip(names, frame, strict=True)),
+                                sc.get("control.normal_force"), sc.get("control.torque_limit"),
+                                loop.model.n_joints)
     summary["completed"] = not failure
     if failure:
         summary["failure"] = failure
