@@ -46,7 +46,8 @@ It also runs the paper's experiment sequence (section 4): *approach* the object 
 along a given direction under position control, *press* once the sensor reports contact
 until the normal force has stayed near the desired value for a dwell time, then *explore*:
 move the target along the surface at the tangential speed (or turn the tip at the roll
-rate) while holding the normal force.
+rate) while holding the normal force, and *hold* once a slide has covered
+``explore_length``.
 """
 
 from dataclasses import dataclass, replace
@@ -74,7 +75,7 @@ __all__ = ["HybridController", "build_hybrid_controller", "controller_parameters
 MODEL_PREFIX = "model_"
 """Prefix of the controller parameters that hold its model of a plant parameter."""
 
-PHASES = ("approach", "press", "explore")
+PHASES = ("approach", "press", "explore", "hold")
 _XYZ = ("x", "y", "z")
 
 
@@ -109,6 +110,9 @@ def controller_parameters() -> tuple:
         P("torque_limit", "N m", 0.6, 0.0, 100.0, "actuator torque limit",
           lower_inclusive=False),
         P("tangential_speed", "m/s", 0.01, 0.0, 1.0, "exploration speed along the surface"),
+        P("explore_length", "m", 1.0, 0.0, 10.0, "length of surface a slide explores; then "
+          "the target holds and the force is kept (phase hold). The default is longer than "
+          "any finger reaches", lower_inclusive=False),
         P("approach_speed", "m/s", 0.005, 0.0, 1.0, "speed of the approach before contact",
           lower_inclusive=False),
         *(P(f"approach_direction_{c}", "1", d, -1.0, 1.0, "direction of approach in the base "
@@ -282,7 +286,7 @@ def build_hybrid_controller(finger, period: float,
               ("pos_int", n, "rad s"), ("pos_prev", n, "rad"), ("pos_der", n, "rad/s"),
               ("theta_prev", n, "rad"), ("theta_rate", n, "rad/s"), ("tau_prev", n, "N m"),
               ("last_normal", 3, "1"), ("last_point", 3, "m"),
-              ("tare_wrench", 6, "1"), ("tare_count", 1, "1"))
+              ("tare_wrench", 6, "1"), ("tare_count", 1, "1"), ("explored", 1, "m"))
     x = ca.SX.sym("x", sum(size for _, size, _ in layout))
     X, offset = {}, 0
     for name, size, _ in layout:
@@ -323,15 +327,18 @@ def build_hybrid_controller(finger, period: float,
     normal = normal / ca.norm_2(normal)
     position, jac = point_kinematics(theta, point_s)
 
-    # Phase transitions: approach -> press on contact; press -> explore after the dwell.
+    # Phase transitions: approach -> press on contact; press -> explore after the dwell;
+    # explore -> hold once a slide has covered explore_length.
     force_mean = (P["press_filter"] * X["force_mean"] + period * f_n) / (P["press_filter"]
                                                                          + period)
     near = ca.fabs(force_mean - P["normal_force"]) <= P["press_tolerance"] * P["normal_force"]
     dwell = ca.if_else((phase == 1) * near, X["dwell"] + period, 0.0)
     next_phase = ca.if_else(phase == 0, ca.if_else(valid, 1, 0),
                             ca.if_else(phase == 1, ca.if_else(dwell >= P["press_dwell"], 2, 1),
-                                       2))
+                                       ca.if_else(X["explored"] >= P["explore_length"], 3, 2)))
     in_contact_phase = next_phase >= 1
+    moving = next_phase == 2
+    explored = X["explored"] + moving * (1 - P["motion"]) * P["tangential_speed"] * period
 
     # Target: moves along the approach direction, then is held in the tangent plane and,
     # while exploring, advanced along axis x n. Its normal component is re-anchored to the
@@ -341,11 +348,11 @@ def build_hybrid_controller(finger, period: float,
     tangent = tangent / ca.fmax(ca.norm_2(tangent), 1e-12)
     # While rolling the target follows the contact (no translation is demanded: the
     # contact point legitimately moves as the tip rolls) and the rotation error drives.
-    rolling = P["motion"] * (next_phase == 2)
+    rolling = P["motion"] * moving
     target = ca.if_else(
         in_contact_phase,
         position + ca.mtimes(proj, X["target"] - position)
-        + ca.if_else(next_phase == 2, P["tangential_speed"] * period, 0.0) * tangent,
+        + ca.if_else(moving, P["tangential_speed"] * period, 0.0) * tangent,
         X["target"] + P["approach_speed"] * period * approach)
     target = ca.if_else(rolling, position, target)
     delta = ca.mtimes(proj, target - position)
@@ -383,12 +390,12 @@ def build_hybrid_controller(finger, period: float,
     friction_now = valid * (f_tip_world - ca.dot(f_tip_world, normal) * normal)
     friction_mean = ((P["compensation_filter"] * X["friction_mean"] + period * friction_now)
                      / (P["compensation_filter"] + period))
-    tau_f = (P["friction_compensation"] * P["compensation_gain"] * (next_phase == 2)
+    tau_f = (P["friction_compensation"] * P["compensation_gain"] * (next_phase >= 2)
              * friction_compensation_torque(jac, friction_mean, normal))
     spin_now = valid * contact["spin_torque"]
     spin_mean = ((P["compensation_filter"] * X["spin_mean"] + period * spin_now)
                  / (P["compensation_filter"] + period))
-    tau_s = (P["spin_compensation"] * P["compensation_gain"] * (next_phase == 2)
+    tau_s = (P["spin_compensation"] * P["compensation_gain"] * (next_phase >= 2)
              * spin_compensation_torque(jac_w, spin_mean, normal))
     limit = P["torque_limit"]
     tau = ca.fmin(ca.fmax(tau_q + tau_n + tau_f + tau_s + tau_v, -limit), limit)
@@ -398,7 +405,8 @@ def build_hybrid_controller(finger, period: float,
                    force_int=f_int, force_prev=f_prev,
                    force_der=f_der, pos_int=q_int, pos_prev=q_prev, pos_der=q_der,
                    theta_prev=theta, theta_rate=theta_rate, tau_prev=tau, last_normal=normal,
-                   last_point=point_s, tare_wrench=tare_wrench, tare_count=tare_count)
+                   last_point=point_s, tare_wrench=tare_wrench, tare_count=tare_count,
+                   explored=explored)
     # Reported contact: located with the link angles, the actuator angles less the springs'
     # deflection under the last command (the encoders are on the actuator side).
     links = theta - P["deflection_compensation"] * X["tau_prev"] / stiffness
@@ -431,7 +439,7 @@ def build_hybrid_controller(finger, period: float,
     joints = tuple(str(i + 1) for i in range(n))
     out_ports = (
         Port("tau", n, "N m", "commanded actuator torques", joints),
-        Port("phase", 1, "1", "0 approach, 1 press, 2 explore"),
+        Port("phase", 1, "1", "0 approach, 1 press, 2 explore, 3 hold"),
         Port("contact_valid", 1, "1", "1 when IT sensing reports a valid contact"),
         Port("sensed_normal_force", 1, "N", "normal force from IT sensing"),
         Port("sensed_contact_point", 3, "m", "IT contact centroid in the base frame (link "

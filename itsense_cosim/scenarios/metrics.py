@@ -63,7 +63,7 @@ def summarise(ts: pd.DataFrame | Mapping, normal_force: float,
         never reached exploration.
     """
     time = np.asarray(ts["time"])
-    exploring = np.asarray(ts["phase"]) >= 2
+    exploring = np.asarray(ts["phase"]) == 2
     sim_time = float(time[-1]) if len(time) else 0.0
     period = float(np.median(np.diff(time))) if len(time) > 1 else 0.0
     summary = {

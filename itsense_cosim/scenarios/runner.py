@@ -3,12 +3,12 @@
 The plant, the force/torque sensor and the hybrid controller are native blocks composed
 into one CasADi Function per control period, the online estimators' per-contact steps after
 them (:mod:`~itsense_cosim.scenarios.loop_estimators`). The runner advances it a chunk of
-periods per call (written as C by :mod:`~itsense_cosim.cosim.lanes`, one lane, compiled
+periods per call (written as C by :mod:`~itsense_cosim.compiled.lanes`, one lane, compiled
 once per model and cached), hands the estimators their states between chunks for their
 records and solves, and stops with the time and the reason at the first
 non-finite or physically impossible state, keeping what it had computed. :func:`run_lanes`
 steps many loops of one structure together, in the SIMD lanes of one compiled call
-(:mod:`~itsense_cosim.cosim.lanes`), as a sweep does. With ``simulation.plant = "fmu"`` the
+(:mod:`~itsense_cosim.compiled.lanes`), as a sweep does. With ``simulation.plant = "fmu"`` the
 plant runs as an FMU under the co-simulation master instead
 (:mod:`~itsense_cosim.scenarios.cosim_run`), recorded and summarised the same way.
 """
@@ -162,7 +162,7 @@ class Loop:
 
     def advance_to_end(self, x0, noise, p):
         """As :meth:`advance`, keeping of the states the last only and whether each period's
-        was finite (:meth:`Lanes.final <itsense_cosim.cosim.lanes.Lanes.final>`): what a run
+        was finite (:meth:`Lanes.final <itsense_cosim.compiled.lanes.Lanes.final>`): what a run
         needs of them.
 
         Returns
@@ -412,12 +412,12 @@ def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:
 
 
 def run_lanes(loops, progress: bool | None = None) -> list:
-    """Step built loops of one structure together, :data:`~itsense_cosim.cosim.lanes.LANES`
-    at a time in the lanes of one compiled call (:class:`~itsense_cosim.cosim.lanes.Lanes`).
+    """Step built loops of one structure together, :data:`~itsense_cosim.compiled.lanes.LANES`
+    at a time in the lanes of one compiled call (:class:`~itsense_cosim.compiled.lanes.Lanes`).
 
     Each loop is recorded, estimated and summarised as :func:`run_loop` does, from its
     ``lane_x0``; the lanes compute the same operations except the transcendental functions
-    (see :mod:`~itsense_cosim.cosim.lanes`), so a result equals :func:`run_loop` from that
+    (see :mod:`~itsense_cosim.compiled.lanes`), so a result equals :func:`run_loop` from that
     state to round-off on an ideal sensor and statistically on a quantising one. With DOPRI5
     ``lane_x0`` turns the integrator's memory off (see
     :func:`~itsense_cosim.plant.integrators.integrator_states`): the two differ by the

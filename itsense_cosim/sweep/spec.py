@@ -43,7 +43,9 @@ __all__ = ["SweepSpec", "SweepPlan", "Point", "load_sweep", "sweep_from_dict", "
 _TOP_KEYS = ("scenario", "description", "fixed", "grid", "random", "plot", "map")
 LINK = "+"
 """Joins scenario keys that a design varies together: ``"plant.joint1_stiffness+
-plant.joint2_stiffness" = [3, 10, 30]`` sets both to each value."""
+plant.joint2_stiffness" = [3, 10, 30]`` sets both to each value; a value that is a list with
+one entry per joined key sets each its own (``"plant.friction_mu_s+plant.friction_mu_c" =
+{ choices = [[0.9, 0.7], [1.0, 0.5]] }``)."""
 _PLOT_KEYS = ("x", "y", "hue", "logx")
 _MAP_KEYS = ("x", "y", "z", "rows", "columns")
 _DIST_KEYS = {"low", "high", "log", "choices"}
@@ -136,9 +138,8 @@ class SweepSpec:
                        for key, dist in self.random.items()}
             combos = [{key: column[i] for key, column in columns.items()}
                       for i in range(self.samples)]
-        # A linked key gives every scenario key it joins the same value.
-        return [{k: value for design_key, value in combo.items()
-                 for k in design_key.split(LINK)} for combo in combos]
+        return [{k: v for design_key, value in combo.items()
+                 for k, v in _linked(design_key, value)} for combo in combos]
 
     def plan(self) -> "SweepPlan":
         """Load the base scenario and validate every point's overrides against it.
@@ -331,6 +332,15 @@ def _grid(table, source, problems) -> dict:
     if not grid and not problems:
         problems.append(f"{source}: grid: expected at least one key with a list of values")
     return grid
+
+
+def _linked(design_key: str, value):
+    """The scenario keys a design key sets and their values: each key the same value, or,
+    for a list with one entry per linked key (``"a+b" = [x, y]``), each key its own."""
+    keys = design_key.split(LINK)
+    if len(keys) > 1 and isinstance(value, list) and len(value) == len(keys):
+        return zip(keys, value, strict=True)
+    return ((k, value) for k in keys)
 
 
 def _random(table, source, problems):

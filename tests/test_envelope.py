@@ -1,0 +1,69 @@
+"""The operating envelope, defined once (itsense_cosim.design.envelope): the sweep file
+that samples it, the linked friction pairs, and the hold after explore_length."""
+
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from itsense_cosim import simulate
+from itsense_cosim.design.envelope import ENVELOPE, FIXED, envelope_points
+from itsense_cosim.sweep import load_sweep, sweep_from_dict
+
+SWEEP = Path(__file__).parents[1] / "scenarios" / "sweeps" / "envelope.toml"
+
+
+def test_the_envelope_sweep_file_is_the_envelope():
+    """scenarios/sweeps/envelope.toml holds exactly the envelope's tables (200 points from
+    seed 1), so the two cannot drift apart."""
+    raw = tomllib.loads(SWEEP.read_text())
+    want = ENVELOPE.sweep(200, 1)
+    assert raw["scenario"] == want["scenario"]
+    assert raw["fixed"] == want["fixed"] == FIXED
+    assert raw["random"] == want["random"]
+    spec = load_sweep(SWEEP)
+    assert spec.variations() == [{k: v for k, v in p.items() if k not in FIXED}
+                                 for p in envelope_points(200, 1)]
+
+
+def test_points_cover_the_envelope():
+    points = envelope_points(200, 1)
+    radius = np.array([p["object.radius"] for p in points])
+    speed = np.array([p["control.tangential_speed"] for p in points])
+    assert ENVELOPE.radius[0] <= radius.min() and radius.max() <= ENVELOPE.radius[1]
+    assert ENVELOPE.tangential_speed[0] <= speed.min()
+    assert speed.max() <= ENVELOPE.tangential_speed[1]
+    assert {(p["plant.friction_mu_s"], p["plant.friction_mu_c"]) for p in points} \
+        == set(ENVELOPE.friction)
+    assert all(p["plant.joint1_stiffness"] == p["plant.joint2_stiffness"] for p in points)
+    assert {p["control.friction_compensation"] for p in points} == {False, True}
+
+
+def test_a_linked_key_takes_one_value_each_from_a_list():
+    spec = sweep_from_dict({"scenario": "cylinder_38mm", "grid": {
+        "plant.friction_mu_s+plant.friction_mu_c": [[0.9, 0.7], [1.0, 0.5]],
+        "plant.joint1_stiffness+plant.joint2_stiffness": [20.0]}})
+    assert spec.variations() == [
+        {"plant.friction_mu_s": 0.9, "plant.friction_mu_c": 0.7,
+         "plant.joint1_stiffness": 20.0, "plant.joint2_stiffness": 20.0},
+        {"plant.friction_mu_s": 1.0, "plant.friction_mu_c": 0.5,
+         "plant.joint1_stiffness": 20.0, "plant.joint2_stiffness": 20.0}]
+
+
+def test_a_slide_holds_after_explore_length():
+    """With explore_length 3 mm at 2 mm/s the target stops 1.5 s into the exploration: the
+    controller's phase turns to hold (3), the target no longer moves, the force is kept, and
+    the slip metrics count the sliding only."""
+    r = simulate("cylinder_38mm", duration=3.0, progress=False,
+                 **{"control.explore_length": 0.003, "sensor.noise": False})
+    ts = r.timeseries
+    phase = ts["phase"].to_numpy()
+    explore, hold = phase == 2, phase == 3
+    assert hold.any() and explore.any()
+    assert np.all(np.diff(phase) >= 0)
+    assert explore.sum() * 1e-3 == pytest.approx(0.003 / 0.002, abs=2e-3)
+    target = ts[["target_x", "target_y"]].to_numpy()[hold]
+    assert np.ptp(target, axis=0).max() < 2e-4
+    assert abs(ts["true_normal_force"].to_numpy()[hold][-200:].mean() - 1.0) < 0.02
+    assert r.summary["exploration_time_s"] == pytest.approx(explore.sum() * 1e-3)
