@@ -67,3 +67,18 @@ def test_a_slide_holds_after_explore_length():
     assert np.ptp(target, axis=0).max() < 2e-4
     assert abs(ts["true_normal_force"].to_numpy()[hold][-200:].mean() - 1.0) < 0.02
     assert r.summary["exploration_time_s"] == pytest.approx(explore.sum() * 1e-3)
+
+
+def test_the_controller_meets_the_acceptance_on_twelve_envelope_points():
+    """The first 12 points of scenarios/sweeps/envelope.toml, simulated as shipped (Nano17
+    noise, each point's seed): ringing within 2 % of f_d and the RMS force error within 5 %
+    (compensated) or 8 % (uncompensated) at every one, with the robust gains the controller
+    ships; the nominal design fails some of the same points."""
+    from itsense_cosim.design.robust import NOMINAL, acceptance
+
+    points = envelope_points(200, 1)[:12]
+    judged = [acceptance(point) for point in points]
+    bad = [(k, round(a.rms, 4), round(a.ringing, 4), a.failure) for k, a in enumerate(judged)
+           if not a.ok]
+    assert not bad
+    assert not all(acceptance(point, NOMINAL).ok for point in points)

@@ -7,9 +7,9 @@ import control
 import numpy as np
 import pytest
 
-from itsense_cosim.control.hybrid import controller_parameters
 from itsense_cosim.design import PIDGains, pidtune
 from itsense_cosim.design.loop_design import (
+    DESIGN_SCENARIO,
     FORCE_GAIN_MARGIN_DB,
     FORCE_PHASE_MARGIN,
     POSITION_GAIN_MARGIN_DB,
@@ -23,8 +23,8 @@ from itsense_cosim.design.loop_design import (
     position_step_response,
     pressed_equilibrium,
 )
+from itsense_cosim.design.robust import NOMINAL, NOMINAL_DESIGN_OVERRIDES
 from itsense_cosim.errors import ParameterError
-from itsense_cosim.scenarios import load_scenario
 
 STEP = 0.01  # N: 1 % of f_d, small enough to stay linear
 PERIODS = 300
@@ -32,13 +32,12 @@ PERIODS = 300
 # friction model's |v| is smooth (faster, presliding hysteresis adds a few per cent).
 U_STEP = 1e-5  # N m^2/rad: the PID's output, about 1.5 um (compensated) of tip motion
 TARGET_STEP = 1e-5  # m
-REFERENCE = ("cylinder_38mm", "stick_slip_uncompensated", "stick_slip_compensated")
 GAIN_TOL = 0.005  # relative: the last of 3 significant digits, the coupled loops' fixed point
 
 
 @pytest.fixture(scope="module")
 def design():
-    loop = design_loop()
+    loop = design_loop(DESIGN_SCENARIO, NOMINAL_DESIGN_OVERRIDES)
     eq = pressed_equilibrium(loop)
     plant = force_loop_plant(loop, eq)
     _, info = pidtune(plant, "PI", phase_margin=FORCE_PHASE_MARGIN,
@@ -51,8 +50,7 @@ def position(design):
     loop, eq, _, _ = design
     points = {c: position_operating_point(loop, eq, compensation=c) for c in (True, False)}
     plants = {c: position_loop_plant(loop, points[c]) for c in (True, False)}
-    tf = {p.name: p.default for p in controller_parameters()}["position_tf"]
-    _, info = pidtune_fixed_filter(plants[True], tf, POSITION_PHASE_MARGIN,
+    _, info = pidtune_fixed_filter(plants[True], NOMINAL["position_tf"], POSITION_PHASE_MARGIN,
                                    POSITION_GAIN_MARGIN_DB)
     return loop, points, plants, info
 
@@ -132,16 +130,14 @@ def test_the_siso_design_is_unstable_on_the_real_loop(design):
 
 def _assert_traceable(designed):
     """Each loop's plant holds the other loop's gains, so the designed pair is a fixed point
-    of designing both; written to 3 significant digits, the design on the loop with the
-    written gains reproduces them within GAIN_TOL. Every reference scenario uses them."""
-    defaults = {p.name: p.default for p in controller_parameters()}
+    of designing both; recorded to 3 significant digits (design.robust.NOMINAL), the design
+    on the loop with the recorded gains reproduces them within GAIN_TOL. The controller's
+    defaults are the robust retune of this nominal design (test_robust)."""
     for name, value in designed:
-        assert defaults[name] == pytest.approx(value, rel=GAIN_TOL), (name, value)
-        for scenario in REFERENCE:
-            assert load_scenario(scenario).values["control"][name] == defaults[name]
+        assert NOMINAL[name] == pytest.approx(value, rel=GAIN_TOL), (name, value)
 
 
-def test_designed_gains_are_the_controller_defaults(design):
+def test_designed_gains_are_the_nominal_design(design):
     """The traceability check of the force PI (see _assert_traceable)."""
     _, _, _, info = design
     _assert_traceable((("force_kp", info.kp), ("force_ki", info.ki)))
@@ -203,11 +199,10 @@ def test_position_design_meets_its_margins(position):
     """pidtune's report against margins read from the dense frequency response, on the
     compensated stuck plant it was designed on; on the uncompensated one (10x lower gain)
     the same gains are stable with a phase margin above the target and at most 3 dB less
-    gain margin. The filter is the controller's position_tf."""
+    gain margin. The filter is the nominal design's position_tf."""
     loop, _, plants, info = position
     assert info.meets_spec and info.stable
-    tf = {p.name: p.default for p in controller_parameters()}["position_tf"]
-    assert info.tf == pytest.approx(tf, rel=1e-9)
+    assert info.tf == pytest.approx(NOMINAL["position_tf"], rel=1e-9)
     c = info.gains.transfer_function(loop.period)
     pm, gm = _margins(c, plants[True], loop.period)
     assert pm >= POSITION_PHASE_MARGIN - 0.5 and gm >= POSITION_GAIN_MARGIN_DB - 0.1
@@ -218,7 +213,7 @@ def test_position_design_meets_its_margins(position):
         assert np.abs(np.linalg.eigvals(closed.A)).max() < 1
 
 
-def test_designed_position_gains_are_the_controller_defaults(position):
+def test_designed_position_gains_are_the_nominal_design(position):
     """The traceability check of the position PIDF (see _assert_traceable)."""
     _, _, _, info = position
     _assert_traceable((("position_kp", info.kp), ("position_ki", info.ki),

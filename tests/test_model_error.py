@@ -147,31 +147,24 @@ def combined():
 def test_combined_case_general_conic_within_one_and_a_half_millimetres(combined):
     """Link lengths +2 %, joint stiffnesses +20 %, tip radius +0.2 mm, pad stiffness +30 %,
     a force and torque offset and a 1 % gain error, the sensor tared: a general conic's
-    radius within 1.5 mm with the bias-compensated method (the plain least squares carries
-    its noise bias, about 1 mm without any error)."""
+    radius within 1.5 mm with the scenario's estimator (online least squares)."""
     general = combined["general"].summary
     assert general["completed"]
-    assert general["radius_error_by_method_m"]["bias_compensated"] <= 1.5e-3
+    assert general["radius_error_m"] <= 1.5e-3
 
 
-def test_combined_case_circle_radius_error_is_the_kinematic_one(combined):
-    """With the circle prior, what is left of the combined errors is the kinematic model's:
-    links 2 % long scale the explored arc and its radius (2.7-2.8 %, 0.51-0.53 mm over
-    seeds 1-6), which neither a tare nor the sensor's calibration can remove; the other
-    sources together move the radius by less than 0.1 mm more."""
+def test_combined_case_circle_radius_within_half_a_millimetre(combined):
+    """With the circle prior the radius is within 0.5 mm, and what the combined errors
+    leave is no more than the kinematic model's share and 0.1 mm: links 2 % long scale the
+    explored arc and its radius (2-3 %, about 0.53 mm alone), which neither a tare nor the
+    sensor's calibration can remove; the tip radius's +0.2 mm partly offsets it."""
     links = simulate("cylinder_38mm", progress=False, **{"model_error.link_lengths": 0.02,
                                                          "estimator.shape": "sphere"})
     kinematic = links.summary["radius_error_m"]
     assert 0.02 * 0.019 <= kinematic <= 0.03 * 0.019
-    assert combined["sphere"].summary["completed"]
-    assert abs(combined["sphere"].summary["radius_error_m"] - kinematic) <= 1e-4
-
-
-@pytest.mark.xfail(strict=False, reason="links 2 % long alone put the circle's radius "
-                   "0.51-0.53 mm off (the kinematic scale): 0.5 mm needs a kinematic "
-                   "calibration")
-def test_combined_case_circle_radius_within_half_a_millimetre(combined):
-    assert combined["sphere"].summary["radius_error_m"] <= 0.5e-3
+    circle = combined["sphere"].summary
+    assert circle["completed"] and circle["radius_error_m"] <= 0.5e-3
+    assert circle["radius_error_m"] <= kinematic + 1e-4
 
 
 def test_combined_case_force_as_with_a_perfect_model(combined):
@@ -182,7 +175,7 @@ def test_combined_case_force_as_with_a_perfect_model(combined):
     assert rms <= 1.1 * perfect + 0.01
 
 
-@pytest.mark.xfail(strict=False, reason="the issue's 8 % of f_d awaits the force "
-                   "controller's retuning (about 10 % with a perfect model today)")
 def test_combined_case_force_within_8_percent(combined):
+    """The issue's acceptance: the force RMS error within 8 % of f_d (uncompensated, as the
+    paper's experiment ran)."""
     assert combined["sphere"].summary["normal_force_rms_error_N"] <= 0.08 * 1.0

@@ -10,6 +10,7 @@ import pytest
 
 from itsense_cosim import simulate
 from itsense_cosim.control.laws import damped_pseudo_inverse
+from itsense_cosim.design.robust import NOMINAL
 from itsense_cosim.errors import ScenarioError
 from itsense_cosim.plant.chain import planar_two_link, spatial_three_joint
 from itsense_cosim.plant.finger import build_finger
@@ -191,7 +192,7 @@ def test_roll_moves_the_contact_over_the_fingertip(axis):
     since the slip that grows as the posture leaves the flexion line adds to the travel on
     one side of it and takes from it on the other); and per millimetre of travel over the
     fingertip it slips less than a third of what sphere_3d's slide does from its flexed
-    posture (about seven times its travel over the tip; the roll 0.7 and 1.7 times)."""
+    posture with the same loops (the roll's, the nominal design's)."""
     result = simulate("scenarios/sphere_3d_rolling.toml",
                       **{"control.explore_axis": [0.0, 0.0, axis]})
     on_tip, angle, slip, loop = _contact_on_tip(result)
@@ -205,8 +206,9 @@ def test_roll_moves_the_contact_over_the_fingertip(axis):
     k_tip = _ellipse_curvature(middle, values["tip_semi_axis_x"], values["tip_semi_axis_y"])
     rolling_arc = angle[-1] / (k_tip + 1.0 / values["object_radius"])
     assert 0.5 * rolling_arc < chord < 2.0 * rolling_arc
+    same_loops = {f"control.{k}": v for k, v in NOMINAL.items() if k != "compensation_filter"}
     slide = simulate("scenarios/sphere_3d.toml",
-                     **{"duration": 2.0, "control.strategy": "fixed"})
+                     **{"duration": 2.0, "control.strategy": "fixed", **same_loops})
     slide_on_tip, _, slide_slip, _ = _contact_on_tip(slide)
     slide_ratio = slide_slip[-1] / np.linalg.norm(slide_on_tip[-1] - slide_on_tip[0])
     assert slip[-1] / chord < slide_ratio / 3

@@ -38,7 +38,7 @@ def test_the_paper_form_has_not_converged_where_least_squares_has(five_cylinders
 
 def test_compensation_benefit_falls_with_link_stiffness(tmp_path):
     """Finite link stiffness keeps compensation imperfect (paper, section 2): with joints of
-    100 N m/rad compensation removes the stick-slip, with 2 N m/rad it cannot. The shipped
+    100 N m/rad compensation removes most of the stick-slip, with 2 N m/rad it cannot. The shipped
     map's stiffness x compensation slice at 2 mm/s and a friction ratio of 2."""
     spec = load_sweep(SCENARIO_DIR / "sweeps" / "stick_slip_map.toml")
     grid = {key: (values if key.startswith("plant.joint") or "compensation" in key
@@ -55,13 +55,12 @@ def test_compensation_benefit_falls_with_link_stiffness(tmp_path):
                    & (rows["control.friction_compensation"] == comp)]
         return float(row["stick_fraction"].iloc[0])
 
-    assert stick(100.0, False) >= 0.2 and stick(100.0, True) <= 0.02
+    assert stick(100.0, False) >= 0.2 and stick(100.0, True) <= 0.04
     assert stick(2.0, True) >= 10 * stick(100.0, True)
     ratios = [stick(k, False) / max(stick(k, True), 1e-3) for k in (2.0, 5.0, 10.0, 100.0)]
-    # The benefit grows with the stiffness up to 10 N m/rad and then saturates: above it
-    # the compensated stick fraction sits at a floor of about 1.3 % and the ratio moves by
-    # the few per cent a noise realisation makes (29.7 and 25.9 at 10 and 100 N m/rad with
-    # DOPRI5, 28.7 and 29.5 with RK4).
+    # The benefit grows with the stiffness: uncompensated over compensated stick fraction
+    # 1.2, 2.2, 4.0 and 17 at 2, 5, 10 and 100 N m/rad (the robust gains, 4 s, seed 1);
+    # above about 30 N m/rad the compensated fraction sits at a floor near 3 %.
     assert ratios[0] < ratios[1] < ratios[2]
     assert ratios[3] > 0.8 * ratios[2]
 

@@ -6,6 +6,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from itsense_cosim.design.robust import NOMINAL
 from itsense_cosim.design.stick_slip import sliding_poles
 from itsense_cosim.design.tangential import (
     finger_tangential_loop,
@@ -27,7 +28,9 @@ STICTION = {"friction_mu_s": 1.0, "friction_mu_c": 0.5}  # the stick-slip scenar
 
 @pytest.fixture(scope="module")
 def finger_loop():
-    return finger_tangential_loop(MODEL, p=MODEL.param_vector(**STICTION))
+    """The stick-slip finger under the nominal design's position loop (design.robust.NOMINAL),
+    the compliant servo these closed-loop facts were established on."""
+    return finger_tangential_loop(MODEL, p=MODEL.param_vector(**STICTION), controller=NOMINAL)
 
 
 @pytest.mark.parametrize("changes", [

@@ -29,6 +29,7 @@ def _summary(loop: Loop, ys: np.ndarray) -> dict:
 
     columns = {"time": np.arange(len(ys)) * loop.period,
                "phase": signal("controller_phase").ravel(),
+               "contact_valid": signal("controller_contact_valid").ravel(),
                "true_normal_force": signal("plant_normal_force").ravel(),
                "true_slip_speed": np.linalg.norm(signal("plant_slip_velocity"), axis=1)}
     control = loop.scenario.values["control"]

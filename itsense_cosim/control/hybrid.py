@@ -76,6 +76,8 @@ MODEL_PREFIX = "model_"
 """Prefix of the controller parameters that hold its model of a plant parameter."""
 
 PHASES = ("approach", "press", "explore", "hold")
+_ROBUST = ("robust design over the operating envelope (itsense_cosim.design.robust, "
+           "design/pid_design.ipynb)")
 _XYZ = ("x", "y", "z")
 
 
@@ -85,26 +87,24 @@ def controller_parameters() -> tuple:
     return (
         P("normal_force", "N", 1.0, 0.0, 50.0, "desired normal force f_d; 0.5-2 N is typical "
           "of exploration with a fingertip sensor", lower_inclusive=False),
-        P("force_kp", "1", 0.122, 0.0, 100.0, "proportional gain on e_tau = J^T e_n (eq. 2); "
-          "designed in design/pid_design.ipynb with pidtune on the linearised closed loop, "
-          "PM 87 deg, GM 11 dB"),
-        P("force_ki", "1/s", 30.5, 0.0, 1e5, "integral gain of the force loop; designed in "
-          "design/pid_design.ipynb with pidtune on the linearised closed loop, PM 87 deg, "
-          "GM 11 dB"),
+        P("force_kp", "1", 0.0725, 0.0, 100.0, "proportional gain on e_tau = J^T e_n (eq. 2); "
+          f"{_ROBUST}"),
+        P("force_ki", "1/s", 36.3, 0.0, 1e5, f"integral gain of the force loop; {_ROBUST}"),
         P("force_kd", "s", 0.0, 0.0, 10.0, "derivative gain of the force loop"),
         P("force_tf", "s", 0.005, 0.0, 1.0, "derivative filter time constant, force loop"),
-        P("position_kp", "N m/rad", 0.422, 0.0, 1e4, "proportional gain on delta_q (eq. 4); "
-          "designed in design/pid_design.ipynb with pidtune (PIDF, Tf = position_tf) on the "
-          "linearised closed loop along the tangent, tip stuck, PM 75 deg, GM 22 dB"),
-        P("position_ki", "N m/rad/s", 6.54, 0.0, 1e6, "integral gain of the position loop; "
-          "designed in design/pid_design.ipynb, PM 75 deg, GM 22 dB"),
-        P("position_kd", "N m s/rad", 0.00681, 0.0, 100.0, "derivative gain of the position "
-          "loop; designed in design/pid_design.ipynb, PM 75 deg, GM 22 dB"),
-        P("position_tf", "s", 0.003, 0.0, 1.0, "derivative filter time constant, position"),
-        P("joint_damping", "N m s/rad", 0.05, 0.0, 10.0, "damping injected from the measured "
-          "actuator rates: a damping ratio near 0.65 for the actuator-spring mode of the "
-          "default finger (0.05 / (2 sqrt(30 N m/rad * 5e-5 kg m^2))), without which the "
-          "force loop rings on it"),
+        P("position_kp", "N m/rad", 0.6, 0.0, 1e4, "proportional gain on delta_q (eq. 4); "
+          f"{_ROBUST}"),
+        P("position_ki", "N m/rad/s", 11.0, 0.0, 1e6, "integral gain of the position loop; "
+          f"{_ROBUST}"),
+        P("position_kd", "N m s/rad", 0.0017, 0.0, 100.0, "derivative gain of the position "
+          f"loop; {_ROBUST}"),
+        P("position_tf", "s", 0.0005, 0.0, 1.0, "time constant of the filters of the "
+          "position loop's derivative and of the actuator rates the joint damping reads: "
+          "slower, their lag turns the damping into negative damping of the elastic modes "
+          f"near 90 Hz; {_ROBUST}"),
+        P("joint_damping", "N m s/rad", 0.021, 0.0, 10.0, "damping injected from the measured "
+          "actuator rates, which damps the elastic modes the force loop would ring on; "
+          f"{_ROBUST}"),
         P("integral_limit", "N m", 0.3, 0.0, 100.0, "clamp of each integral action "
           "(anti-windup)", lower_inclusive=False),
         P("torque_limit", "N m", 0.6, 0.0, 100.0, "actuator torque limit",
@@ -146,10 +146,10 @@ def controller_parameters() -> tuple:
           "compensated: while the tip sticks the measured friction is the reaction to the "
           "applied force, so compensation is positive feedback of this gain, which must stay "
           "below 1 (and below the inverse resonance peak of the elastic finger)"),
-        P("compensation_filter", "s", 0.006, 0.0, 1.0, "time constant of the low-pass on the "
+        P("compensation_filter", "s", 0.014, 0.0, 1.0, "time constant of the low-pass on the "
           "measured friction before it is compensated: fed back unfiltered, the friction's own "
           "damping (bristle and viscous terms) is cancelled with it and the elastic modes "
-          "(about 120 Hz for the default finger) go unstable while sliding"),
+          f"go unstable while sliding; {_ROBUST}"),
         P("contact_threshold", "N", 0.05, 0.0, 10.0, "normal force that counts as contact; "
           "about 15 Nano17 resolution counts", lower_inclusive=False),
         P("press_tolerance", "1", 0.05, 0.0, 1.0, "relative force error that counts as "
@@ -158,8 +158,8 @@ def controller_parameters() -> tuple:
           "before exploring"),
         P("press_filter", "s", 0.01, 0.0, 1.0, "time constant of the force average that "
           "the press tolerance is checked on, so that sensor noise does not restart the dwell"),
-        P("frame_filter", "s", 0.01, 0.0, 1.0, "time constant of the average of the IT contact "
-          "point and normal that locate the constraint frame"),
+        P("frame_filter", "s", 0.03, 0.0, 1.0, "time constant of the average of the IT contact "
+          f"point and normal that locate the constraint frame; {_ROBUST}"),
         P("deflection_compensation", "1", 1.0, 0.0, 1.0, "1 to locate the reported contact "
           "with the link angles estimated as theta - tau / K (the joints' quasi-static "
           "deflection), 0 with the actuator angles"),

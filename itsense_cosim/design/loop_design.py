@@ -149,12 +149,13 @@ class PressedEquilibrium:
     explore_time: float
 
 
-def design_loop(scenario: str = DESIGN_SCENARIO):
-    """The composed loop of ``scenario`` with a noise-free sensor (same filter and latency),
-    ready for :func:`pressed_equilibrium` and :func:`force_loop_plant`."""
+def design_loop(scenario: str = DESIGN_SCENARIO, overrides: dict | None = None):
+    """The composed loop of ``scenario`` with a noise-free sensor (same filter and latency)
+    and the scenario ``overrides`` (``--set`` keys to values), ready for
+    :func:`pressed_equilibrium` and :func:`force_loop_plant`."""
     from ..scenarios import build_loop, load_scenario  # they build on control, not design
 
-    return build_loop(load_scenario(scenario, ["sensor.noise=false"]))
+    return build_loop(load_scenario(scenario, {**(overrides or {}), "sensor.noise": False}))
 
 
 def _offsets(ports):
