@@ -3,6 +3,7 @@
 import copy
 import tomllib
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 
 from ..errors import ScenarioError
@@ -12,7 +13,9 @@ from .spec import scenario_schema
 __all__ = ["Scenario", "load_scenario", "parse_override", "SCENARIO_DIR", "builtin_scenario",
            "builtin_names", "read_toml"]
 
-SCENARIO_DIR = Path(__file__).resolve().parents[2] / "scenarios"
+SCENARIO_DIR = Path(str(resources.files("itsense_cosim.scenarios") / "builtin"))
+"""The built-in scenarios and sweeps: package data (in the repository a link to the
+top-level ``scenarios/``, which users read and edit)."""
 
 
 @dataclass(frozen=True)
