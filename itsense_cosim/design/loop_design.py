@@ -79,7 +79,7 @@ __all__ = ["DESIGN_SCENARIO", "FORCE_PHASE_MARGIN", "FORCE_GAIN_MARGIN_DB", "FOR
            "FORCE_OUTPUT", "POSITION_PHASE_MARGIN", "POSITION_GAIN_MARGIN_DB",
            "PressedEquilibrium", "design_loop", "pressed_equilibrium", "force_loop_plant",
            "force_step_response", "PositionLoopPoint", "position_operating_point",
-           "position_loop_plant", "position_step_response", "pidtune_fixed_filter"]
+           "position_loop_plant", "position_step_response", "pidtune_fixed_filter", "noise_free"]
 
 DESIGN_SCENARIO = "stick_slip_compensated"
 """The scenario whose loop the force PI is designed on. With friction compensation the
@@ -174,6 +174,14 @@ def _parameter_index(loop, name):
     return names.index(name)
 
 
+def noise_free(loop) -> np.ndarray:
+    """``loop.p`` with the sensor's noise and quantisation 0 (filter and latency kept)."""
+    p = np.array(loop.p, dtype=float)
+    for name in _NOISE_FREE:
+        p[_parameter_index(loop, name)] = 0.0
+    return p
+
+
 def _step_residual(loop, x, p):
     x_next, y = loop.block.info["step"](x, np.zeros(loop.block.inputs[0].size), p)
     y = np.asarray(y, dtype=float).ravel()
@@ -212,9 +220,7 @@ def pressed_equilibrium(loop, settle: float = 4.0, max_time: float = 5.0,
     from ..scenarios.runner import CHUNK_PERIODS  # the runner builds loops, not this module
 
     block = loop.block
-    p = np.array(loop.p, dtype=float)
-    for name in _NOISE_FREE:
-        p[_parameter_index(loop, name)] = 0.0
+    p = noise_free(loop)
     noise = np.zeros((block.inputs[0].size, CHUNK_PERIODS))
     phase = _offsets(block.outputs)["controller_phase"].start
     x, periods = np.array(loop.x0, dtype=float), 0

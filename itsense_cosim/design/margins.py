@@ -29,14 +29,7 @@ from threadpoolctl import threadpool_limits
 from ..cosim import compose
 from ..cosim.block import Block, Port
 from ..errors import ParameterError
-from .loop_design import (
-    _INJECTED,
-    _NOISE_FREE,
-    _controller_frame,
-    _offsets,
-    _parameter_index,
-    _structural,
-)
+from .loop_design import _INJECTED, _controller_frame, _offsets, _structural, noise_free
 
 __all__ = ["BrokenLoop", "LoopMargins", "broken_loop", "margins_at", "run_states",
            "least_damped", "noise_free", "return_ratios", "channel_directions", "CHANNELS",
@@ -97,14 +90,6 @@ def broken_loop(loop) -> BrokenLoop:
     fn = ca.Function("broken_loop_at_rest", [x, p], jac(x, ca.DM.zeros(n), p),
                      ["x", "p"], ["A", "B", "C"])
     return BrokenLoop(fn)
-
-
-def noise_free(loop) -> np.ndarray:
-    """``loop.p`` with the sensor's noise and quantisation 0 (filter and latency kept)."""
-    p = np.array(loop.p, dtype=float)
-    for name in _NOISE_FREE:
-        p[_parameter_index(loop, name)] = 0.0
-    return p
 
 
 def run_states(loop, times, noisy: bool = False) -> np.ndarray:
