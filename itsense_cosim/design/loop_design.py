@@ -484,7 +484,7 @@ class PositionLoopPoint:
 
 
 def _controller_frame(loop, x, p):
-    """Tangent ``t`` and ``phi = J^+ t`` of the controller at state ``x``."""
+    """Tangent ``t``, ``phi = J^+ t`` and ``J^T n`` of the controller at state ``x``."""
     from ..control.laws import damped_pseudo_inverse
 
     states = _offsets(loop.block.states)
@@ -497,7 +497,7 @@ def _controller_frame(loop, x, p):
     _, jac = loop.model.point_jacobian(theta, x[states["controller_last_point"]], loop.p_plant)
     damping = p[_parameter_index(loop, "controller.jacobian_damping")]
     pinv = np.asarray(damped_pseudo_inverse(ca.DM(jac), damping), dtype=float)
-    return tangent, pinv @ tangent
+    return tangent, pinv @ tangent, np.asarray(jac, dtype=float).T @ normal
 
 
 def _measured_position(loop, tangent, y, x_next):
@@ -550,7 +550,7 @@ def position_operating_point(loop, equilibrium: PressedEquilibrium | None = None
     # torque, the compensation's if opened, the force PI's on its 1e-5 N residual error).
     tau = _offsets(loop.block.outputs)["controller_tau"]
     hold = _step_residual(loop, eq.x, eq.p)[1][tau] - _step_residual(loop, eq.x, p)[1][tau]
-    tangent, phi = _controller_frame(loop, eq.x, p)
+    tangent, phi, _ = _controller_frame(loop, eq.x, p)
     # The controller remembers its own command (for the reported contact's deflection), now
     # short of the held torque.
     x = eq.x.copy()

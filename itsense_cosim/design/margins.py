@@ -220,12 +220,7 @@ def _channel_margins(channel, ret, omega, period, radius, mode) -> LoopMargins:
 def channel_directions(loop, x, p) -> np.ndarray:
     """The unit joint-torque directions of :data:`CHANNELS` at the loop's state ``x``:
     ``J^T n`` and ``J^+ t`` of the controller's contact frame, as columns."""
-    states = _offsets(loop.block.states)
-    normal = x[states["controller_last_normal"]]
-    theta = x[states["plant_theta1"].start:states["plant_theta1"].start + loop.model.n_joints]
-    _, jac = loop.model.point_jacobian(theta, x[states["controller_last_point"]], loop.p_plant)
-    press = np.asarray(jac, dtype=float).T @ (normal / np.linalg.norm(normal))
-    _, phi = _controller_frame(loop, x, p)
+    _, phi, press = _controller_frame(loop, x, p)
     return np.column_stack([press / np.linalg.norm(press), phi / np.linalg.norm(phi)])
 
 

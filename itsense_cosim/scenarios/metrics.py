@@ -104,8 +104,9 @@ def _force_errors(ts, time, normal_force: float, period: float) -> dict:
         return out
     out.update(normal_force_rms_error_N=float(np.sqrt(np.mean(err**2))),
                normal_force_max_error_N=float(np.max(np.abs(err))))
-    # Zero-phase 4th-order Butterworth high-pass: -3 dB at the cutoff, and no phase lag
-    # to shift the ringing against the window.
+    # A 4th-order Butterworth high-pass run forward and back: no phase lag to shift the
+    # ringing against the window, and a gain of 1 / (1 + (cutoff / f)^8), -6 dB at the
+    # cutoff.
     sos = signal.butter(4, RINGING_CUTOFF, "highpass", fs=1.0 / period, output="sos")
     if err.size > 3 * (2 * len(sos) + 1) and RINGING_CUTOFF < 0.5 / period:
         out["normal_force_ringing_N"] = float(np.sqrt(np.mean(signal.sosfiltfilt(sos, err)
@@ -119,9 +120,9 @@ def press_failure(ts, normal_force: float, torque_limit: float, n_joints: int) -
     A run presses when its true normal force comes within :data:`PRESS_TOLERANCE` of the
     desired ``normal_force`` (N) at some time in contact (pressing or exploring). A run is
     too short to judge when it ended within :data:`SETTLE_AFTER_CONTACT` of its first
-    contact, or without contact before :data:`NO_CONTACT_AFTER`. The reason
-    names what stopped it: commanded torques at ``torque_limit`` (N m) on which of the
-    ``n_joints`` joints, no contact at all, or a press phase that never ended.
+    contact, or without contact before :data:`NO_CONTACT_AFTER`. The reason names what
+    stopped it: commanded torques at ``torque_limit`` (N m) on which of the ``n_joints``
+    joints, no contact at all, or a press phase that never ended.
     """
     time = np.asarray(ts["time"])
     phase = np.asarray(ts["phase"])

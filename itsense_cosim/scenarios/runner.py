@@ -659,7 +659,8 @@ def _result(loop: Loop, frame: np.ndarray, wall: float, tracker: Reconstruction,
     units = {"time": "s", "true_slip_speed": "m/s", **{c[0]: c[2] for c in loop.columns}}
     rolling = sc.get("control.motion") == "roll"
     # The frame's rows by name: a column of the DataFrame costs a hundred times as much.
-    summary = summarise(dict(zip(names, frame, strict=True)), sc.get("control.normal_force"),
+    columns = dict(zip(names, frame, strict=True))
+    summary = summarise(columns, sc.get("control.normal_force"),
                         None if rolling else sc.get("control.tangential_speed"),
                         wall)
     summary.update(tracker.summary())
@@ -669,9 +670,8 @@ def _result(loop: Loop, frame: np.ndarray, wall: float, tracker: Reconstruction,
     summary["object_position_m"] = [values.get(f"object_{a}") for a in "xyz"]
     summary["finger_joints"] = loop.model.n_joints
     if not failure:
-        failure = press_failure(dict(zip(names, frame, strict=True)),
-                                sc.get("control.normal_force"), sc.get("control.torque_limit"),
-                                loop.model.n_joints)
+        failure = press_failure(columns, sc.get("control.normal_force"),
+                                sc.get("control.torque_limit"), loop.model.n_joints)
     summary["completed"] = not failure
     if failure:
         summary["failure"] = failure
