@@ -39,11 +39,11 @@ MOTIONS = ("slide", "roll")
 parameter (0, 1)."""
 
 CONTROL_SWITCHES = ("friction_compensation", "spin_compensation", "tare")
+"""Controller parameters that are on/off switches (1 or 0), booleans in a scenario."""
 
 SENSOR_DERIVED = {"tare_force_step": "force_resolution", "tare_torque_step": "torque_resolution"}
 """Controller parameters the runner sets from the ``[sensor]`` table (no ``[control]`` key):
 the controller holds its tare in counts of the sensor's resolution (none without noise)."""
-"""Controller parameters that are on/off switches (1 or 0), booleans in a scenario."""
 
 # [object] key -> plant parameter names it sets.
 OBJECT_KEYS = {
@@ -197,102 +197,125 @@ def _schema_chain(finger: dict, folder):
 
 
 def scenario_schema(raw: dict | None = None, folder=None) -> Section:
-    """The schema for a scenario.
+    """The schema for a scenario: every table and key with its unit, range and default.
 
-    The finger (built-in or ``finger.urdf``, relative to ``folder``), object kind and
-    fingertip in ``raw`` decide which plant parameters exist."""
+    Parameters
+    ----------
+    raw : dict, optional
+        The scenario as read, before validation. Its finger (built-in ``finger.chain`` or
+        ``finger.urdf``), ``finger.tip``, ``object.kind`` and ``simulation.scheme`` decide
+        which plant parameters exist and their defaults; an absent or invalid value takes
+        the default (a planar two-link finger with a spherical tip on a cylinder, RK4).
+    folder : str or pathlib.Path, optional
+        Folder that ``finger.urdf`` is relative to (the scenario file's).
+
+    Returns
+    -------
+    Section
+        The top-level section, whose tables are listed in this module's docstring.
+    """
     raw = raw or {}
-    obj = raw.get("object", {}) if isinstance(raw.get("object"), dict) else {}
-    finger = raw.get("finger", {}) if isinstance(raw.get("finger"), dict) else {}
+    obj, finger, sim = (raw.get(t) if isinstance(raw.get(t), dict) else {}
+                        for t in ("object", "finger", "simulation"))
     obj_kind = obj.get("kind") if obj.get("kind") in OBJECT_KINDS else "cylinder"
     tip_kind = finger.get("tip") if finger.get("tip") in TIP_KINDS else "sphere"
-    sim = raw.get("simulation", {}) if isinstance(raw.get("simulation"), dict) else {}
     scheme = sim.get("scheme") if sim.get("scheme") in SCHEMES else "rk4"
     model = build_finger(_schema_chain(finger, folder), tip=tip_kind, obj=obj_kind)
-    plant_params = model.parameters
-    by_name = {p.name: p for p in plant_params}
+    by_name = {p.name: p for p in model.parameters}
     mapped = {n for names in OBJECT_KEYS.values() for n in names}
-    plant_fields = {p.name: _from_parameter(p) for p in plant_params if p.name not in mapped}
+    plant_fields = {name: _from_parameter(p) for name, p in by_name.items()
+                    if name not in mapped}
     return Section({
         "name": Field("str", "", description="scenario name (defaults to the file name)"),
         "description": Field("str", "", description="what the scenario shows"),
         "duration": Field("float", 10.0, "s", lower=0.0, upper=3600.0, lower_open=True,
                           description="simulated time"),
         "object": _object_section(obj_kind, by_name),
-        "finger": Section({
-            "chain": Field("str", "planar_two_link", choices=tuple(CHAINS),
-                           description="the finger: the paper's planar two-link finger, a "
-                           "spatial three-joint one (abduction and two flexions) or the "
-                           "shipped URDF four_joint (abduction and three flexions); unused "
-                           "with finger.urdf"),
-            "urdf": Field("str", "", description="a URDF file of a serial finger, relative "
-                          "to the scenario file (needs finger.tip_link; joint elasticity, "
-                          "damping and rotor inertia are the plant's joint<i>_* keys)"),
-            "tip_link": Field("str", "", description="finger.urdf: the fingertip link, whose "
-                              "collision sphere is the fingertip"),
-            "sensor_frame": Field("str", "", description="finger.urdf: the link or fixed "
-                                  "joint of the force/torque sensor (default: the tip link)"),
-            "base_link": Field("str", "", description="finger.urdf: the chain's base link "
-                               "(default: the URDF's root)"),
-            "tip": Field("str", "sphere", choices=TIP_KINDS, description="fingertip shape"),
-            "initial_joint_angles": Field("vector", tuple(model.nominal_q), "rad",
-                                          size=model.n_joints, description="link angles at "
-                                          "rest at the start, before the approach"),
-        }),
+        "finger": _finger_section(model),
         "plant": Section(plant_fields, "finger, contact and friction parameters by name"),
         "sensor": _sensor_section(),
         "control": _control_section(),
         "model_error": _model_error_section(),
-        "estimator": Section({
-            "method": Field("str", "lsq", choices=METHODS,
-                            description="online estimator whose estimate the summary reports"),
-            "shape": Field("str", "general", choices=("general", "sphere"),
-                           description="'sphere' constrains Q = q I (a circle in a planar "
-                           "exploration), for objects known to be round"),
-            "compare": Field("bool", False, description="also run every other online "
-                             "method, for the comparison plot"),
-            "record_every": Field("int", 100, lower=1, description="estimator updates "
-                                  "between two records of the estimate history"),
-            "average": Field("int", 1, lower=1, description="consecutive valid contacts "
-                             "averaged into one estimator update: the least-squares fits' "
-                             "bias grows with the noise variance, which this divides"),
-            "penetration_correction": Field("bool", True, description="move each IT contact "
-                                            "point out along the normal by the pad's static "
-                                            "penetration (f_n / k)^(2/3), k the plant's "
-                                            "contact_stiffness (a calibrated pad): IT sensing "
-                                            "locates the contact on the undeformed fingertip, "
-                                            "which lies inside the object (0.1 mm at 1 N with "
-                                            "the default pad, most of the radius error "
-                                            "without it)"),
-        }),
-        "simulation": Section({
-            # RK4 at 1e-4 s costs the same wherever the loop goes. DOPRI5 at 5e-4 s,
-            # bisected where its error estimate asks, is twice as fast and four times as
-            # accurate on the 10 s cylinder_38mm run without sensor noise (make bench),
-            # which ships with it, but bisects at every reversal where the Nano17 noise
-            # keeps a fast slide reversing: 3x RK4's time at 1 cm/s. ROS2 stays for stiff contacts
-            # and bristles.
-            "scheme": Field("str", "rk4", choices=SCHEMES, description="plant scheme: rk4 "
-                            "(explicit), dopri5 (explicit, bisected where its error estimate "
-                            "exceeds the tolerance: fastest for a given accuracy where the "
-                            "motion is smooth), or ros2 (linearly implicit, L-stable) for "
-                            "stiff contact or friction parameters"),
-            "plant_step": Field("float", RECOMMENDED_STEPS[scheme], "s", lower=0.0,
-                                upper=0.01, lower_open=True, description="plant integration "
-                                "step (the longest for dopri5); the control period must be "
-                                "a whole multiple of it. Default: the scheme's recommended "
-                                "step, 5e-4 s for dopri5, 1e-4 s for the others"),
-            "plant": Field("str", "native", choices=PLANT_RUNS, description="'native': the "
-                           "plant is compiled into the loop; 'fmu': it runs as a "
-                           "Co-Simulation FMU under the co-simulation master"),
-            "fmu": Field("str", "", description="plant FMU file (relative to the working "
-                         "folder) for plant = 'fmu'; empty: one exported from the plant "
-                         "model, scheme and plant_step, cached and reused"),
-            "fmi_version": Field("int", 2, lower=2, upper=3, description="FMI version of "
-                                 "the exported plant FMU (2 or 3)"),
-            "algorithm": Field("str", "jacobi", choices=ALGORITHMS, description="master "
-                               "algorithm; 'jacobi' reproduces the native loop sample by "
-                               "sample, 'gauss-seidel' lets each unit read the outputs its "
-                               "drivers have after their step"),
-        }),
+        "estimator": _estimator_section(),
+        "simulation": _simulation_section(scheme),
+    })
+
+
+def _finger_section(model) -> Section:
+    """``[finger]``: which finger, its fingertip and its posture at rest (from ``model``)."""
+    return Section({
+        "chain": Field("str", "planar_two_link", choices=tuple(CHAINS),
+                       description="the finger: the paper's planar two-link finger, a "
+                       "spatial three-joint one (abduction and two flexions) or the "
+                       "shipped URDF four_joint (abduction and three flexions); unused "
+                       "with finger.urdf"),
+        "urdf": Field("str", "", description="a URDF file of a serial finger, relative "
+                      "to the scenario file (needs finger.tip_link; joint elasticity, "
+                      "damping and rotor inertia are the plant's joint<i>_* keys)"),
+        "tip_link": Field("str", "", description="finger.urdf: the fingertip link, whose "
+                          "collision sphere is the fingertip"),
+        "sensor_frame": Field("str", "", description="finger.urdf: the link or fixed "
+                              "joint of the force/torque sensor (default: the tip link)"),
+        "base_link": Field("str", "", description="finger.urdf: the chain's base link "
+                           "(default: the URDF's root)"),
+        "tip": Field("str", "sphere", choices=TIP_KINDS, description="fingertip shape"),
+        "initial_joint_angles": Field("vector", tuple(model.nominal_q), "rad",
+                                      size=model.n_joints, description="link angles at "
+                                      "rest at the start, before the approach"),
+    })
+
+
+def _estimator_section() -> Section:
+    """``[estimator]``: the online method the summary reports and its contact preparation."""
+    return Section({
+        "method": Field("str", "lsq", choices=METHODS,
+                        description="online estimator whose estimate the summary reports"),
+        "shape": Field("str", "general", choices=("general", "sphere"),
+                       description="'sphere' constrains Q = q I (a circle in a planar "
+                       "exploration), for objects known to be round"),
+        "compare": Field("bool", False, description="also run every other online "
+                         "method, for the comparison plot"),
+        "record_every": Field("int", 100, lower=1, description="estimator updates "
+                              "between two records of the estimate history"),
+        "average": Field("int", 1, lower=1, description="consecutive valid contacts "
+                         "averaged into one estimator update: the least-squares fits' "
+                         "bias grows with the noise variance, which this divides"),
+        "penetration_correction": Field("bool", True, description="move each IT contact "
+                                        "point out along the normal by the pad's static "
+                                        "penetration (f_n / k)^(2/3), k the plant's "
+                                        "contact_stiffness (a calibrated pad): IT sensing "
+                                        "locates the contact on the undeformed fingertip, "
+                                        "which lies inside the object (0.1 mm at 1 N with "
+                                        "the default pad, most of the radius error "
+                                        "without it)"),
+    })
+
+
+def _simulation_section(scheme: str) -> Section:
+    """``[simulation]``, whose default plant step is the recommended one of ``scheme``."""
+    return Section({
+        # RK4 stays the default: DOPRI5 is faster on smooth runs but bisects at every
+        # reversal the sensor noise causes, and ROS2 is for stiff contacts and bristles.
+        "scheme": Field("str", "rk4", choices=SCHEMES, description="plant scheme: rk4 "
+                        "(explicit), dopri5 (explicit, bisected where its error estimate "
+                        "exceeds the tolerance: fastest for a given accuracy where the "
+                        "motion is smooth), or ros2 (linearly implicit, L-stable) for "
+                        "stiff contact or friction parameters"),
+        "plant_step": Field("float", RECOMMENDED_STEPS[scheme], "s", lower=0.0,
+                            upper=0.01, lower_open=True, description="plant integration "
+                            "step (the longest for dopri5); the control period must be "
+                            "a whole multiple of it. Default: the scheme's recommended "
+                            "step, 5e-4 s for dopri5, 1e-4 s for the others"),
+        "plant": Field("str", "native", choices=PLANT_RUNS, description="'native': the "
+                       "plant is compiled into the loop; 'fmu': it runs as a "
+                       "Co-Simulation FMU under the co-simulation master"),
+        "fmu": Field("str", "", description="plant FMU file (relative to the working "
+                     "folder) for plant = 'fmu'; empty: one exported from the plant "
+                     "model, scheme and plant_step, cached and reused"),
+        "fmi_version": Field("int", 2, lower=2, upper=3, description="FMI version of "
+                             "the exported plant FMU (2 or 3)"),
+        "algorithm": Field("str", "jacobi", choices=ALGORITHMS, description="master "
+                           "algorithm; 'jacobi' reproduces the native loop sample by "
+                           "sample, 'gauss-seidel' lets each unit read the outputs its "
+                           "drivers have after their step"),
     })
