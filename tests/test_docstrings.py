@@ -39,8 +39,6 @@ line length, which ruff holds indented summaries to as well)."""
 _OWNED = "owned by a concurrent change; to be documented"
 
 PENDING: dict[str, str] = {
-    "itsense_cosim.design.pidtune.PIDGains.from_standard": _OWNED,
-    "itsense_cosim.design.pidtune.PIDGains.frequency_response": _OWNED,
     "itsense_cosim.estimation._bias.NoiseTerms.expected": _OWNED,
     "itsense_cosim.estimation._bias.compensated_solve": _OWNED,
     "itsense_cosim.estimation._frame.Frame.from_contact": _OWNED,

@@ -32,10 +32,9 @@ zero (P, I, PI, PD) or one (PID, PIDF) free shape parameter, fixed by these rule
   ``Ki = K wc tan(phi_i)`` and ``Kd = K tan(phi_d) / wc``.
 * PIDF: the derivative filter pole sits at ``wc / tan(0.5 deg)``, about 115 times the
   crossover, where the filter costs the derivative 0.5 deg at ``wc``; ``filter_ratio``
-  puts it at ``filter_ratio`` times the crossover instead, ``Tf = 1 / (filter_ratio wc)``
-  (the rule of releases up to 0.2.0, which used the double zero: given without
-  ``design_focus``, ``filter_ratio`` keeps that zero, so designs made with it do not
-  change). The phase the filter costs is made up by solving for ``a`` numerically.
+  puts it at ``filter_ratio`` times the crossover instead, ``Tf = 1 / (filter_ratio wc)``,
+  and without ``design_focus`` takes the double zero ``Ti = 4 Td`` (``rho`` = 0.5). The
+  phase the filter costs is made up by solving for ``a`` numerically.
 * Every action of the requested kind is kept: integral lag and derivative lead each
   contribute at least 1 deg at crossover. When the target needs more (or less) phase than
   the kind can give at a requested crossover, the design keeps the crossover and takes the
@@ -120,7 +119,7 @@ _INTEGRAL_KINDS = ("I", "PI", "PID", "PIDF")
 _DERIVATIVE_KINDS = ("PD", "PID", "PIDF")
 # fraction rho of the integral zero's lag range, per design focus (module docstring)
 _INTEGRAL_SHARE = {"balanced": 0.4, "reference-tracking": 0.25, "disturbance-rejection": 0.5}
-_LEGACY_SHARE = 0.5  # the double zero Ti = 4 Td of the fixed filter ratio's releases
+_LEGACY_SHARE = 0.5  # the double zero Ti = 4 Td, with filter_ratio and no design_focus
 _TRACKING_PI_LAG_DEG = 22.5  # a quarter of the PI's lag range, as rho for PID
 _FILTER_PHASE_DEG = 0.5  # phase the default derivative filter costs at crossover
 _MS_REFINE = 0.8  # a grid Ms above this fraction of its bound is refined during the search
@@ -167,7 +166,21 @@ class PIDGains:
     def from_standard(cls, kp: float, ti: float = math.inf, td: float = 0.0, tf: float = 0.0):
         """Build from the standard form ``Kp (1 + 1/(Ti s) + Td s/(Tf s + 1))``.
 
-        ``ti`` (s) may be ``inf`` for no integral action; ``td`` (s) and ``tf`` (s) are >= 0.
+        Parameters
+        ----------
+        kp : float
+            Proportional gain (plant input units per error unit).
+        ti : float, optional
+            Integral time (s), > 0; ``inf`` (the default) for no integral action.
+        td : float, optional
+            Derivative time (s), >= 0.
+        tf : float, optional
+            Derivative filter time constant (s), >= 0.
+
+        Returns
+        -------
+        PIDGains
+            The parallel-form gains ``kp``, ``kp / ti``, ``kp td`` and ``tf``.
         """
         if not ti > 0:
             raise ParameterError(f"ti: expected an integral time > 0 s (or inf), got {ti!r}")
@@ -193,7 +206,21 @@ class PIDGains:
         return self.kd / self.kp
 
     def frequency_response(self, omega, dt: float | None = None) -> np.ndarray:
-        """Controller frequency response at ``omega`` (rad/s), continuous or discrete."""
+        """Controller frequency response ``C(j omega)``, continuous or discrete.
+
+        Parameters
+        ----------
+        omega : float or array_like
+            Angular frequencies (rad/s).
+        dt : float, optional
+            Sample time (s) of the backward-Euler discretisation of the module docstring,
+            evaluated at ``z = exp(j omega dt)``; ``None`` for the continuous controller.
+
+        Returns
+        -------
+        numpy.ndarray
+            The complex response, of the shape of ``omega``.
+        """
         w = np.asarray(omega, dtype=float)
         integral, derivative = _term_responses(w, dt, self.tf)
         return self.kp + self.ki * integral + self.kd * derivative
@@ -366,19 +393,10 @@ class _Assessment:
     reason: str
 
 
-def pidtune(
-    plant,
-    kind: str,
-    crossover: float | None = None,
-    phase_margin: float = 60.0,
-    *,
-    design_focus: str | None = None,
-    min_gain_margin_db: float = 6.0,
-    max_sensitivity: float = 2.0,
-    max_derivative_lead: float = 45.0,
-    max_noise_gain: float | None = None,
-    filter_ratio: float | None = None,
-):
+def pidtune(plant, kind: str, crossover: float | None = None, phase_margin: float = 60.0, *,
+            design_focus: str | None = None, min_gain_margin_db: float = 6.0,
+            max_sensitivity: float = 2.0, max_derivative_lead: float = 45.0,
+            max_noise_gain: float | None = None, filter_ratio: float | None = None):
     """Design a P, I, PI, PD, PID or PIDF controller for a SISO plant.
 
     Parameters
@@ -400,8 +418,8 @@ def pidtune(
         neither, the response to the reference (less overshoot) or the rejection of load
         disturbances (more integral gain). It sets the PID zeros (module docstring) and, for
         "reference-tracking" PI, bounds the integral lag of the automatic crossover; it has
-        no effect on P, I and PD. Default "balanced" ("disturbance-rejection", the earlier
-        releases' zeros, when ``filter_ratio`` is given).
+        no effect on P, I and PD. Default "balanced"; "disturbance-rejection" (the double
+        zero ``Ti = 4 Td``) when ``filter_ratio`` is given.
     min_gain_margin_db : float, optional
         Floor on the gain margins, upper and lower (dB), used to accept an automatically
         chosen crossover and to judge ``meets_spec``. Default 6.
@@ -437,34 +455,17 @@ def pidtune(
         names the best the kind reaches). With a given ``crossover`` an unmet specification
         is reported in ``info`` instead (``meets_spec`` False, possibly ``stable`` False).
     """
-    spec = _make_spec(
-        kind,
-        phase_margin,
-        design_focus,
-        min_gain_margin_db,
-        max_sensitivity,
-        max_derivative_lead,
-        filter_ratio,
-    )
+    spec = _make_spec(kind, phase_margin, design_focus, min_gain_margin_db, max_sensitivity,
+                      max_derivative_lead, filter_ratio)
     plant, dt, unstable = _checked_plant(plant)
-    spec = replace(spec, dt=dt, open_loop_unstable=unstable > 0)
-    if max_noise_gain is not None:
-        noise = _in_open_interval("max_noise_gain", max_noise_gain, 0.0, math.inf)
-        spec = replace(spec, max_noise=noise)
+    spec = _for_plant(spec, dt, unstable, max_noise_gain)
     wc = None if crossover is None else _checked_crossover(crossover, dt)
     sign, cand, result, note = _signed_design(plant, wc, spec, unstable)
     return _finish(cand, result, spec, note, sign, unstable)
 
 
-def _make_spec(
-    kind,
-    phase_margin,
-    design_focus,
-    min_gain_margin_db,
-    max_sensitivity,
-    max_derivative_lead,
-    filter_ratio,
-):
+def _make_spec(kind, phase_margin, design_focus, min_gain_margin_db, max_sensitivity,
+               max_derivative_lead, filter_ratio):
     """The checked options as a :class:`_Spec` (its ``dt`` is set from the plant)."""
     if kind not in KINDS:
         raise ParameterError(f"kind: expected one of {', '.join(KINDS)}, got {kind!r}")
@@ -495,6 +496,16 @@ def _make_spec(
     return _Spec(
         kind, target, gm_floor, ms_max, ratio, share, search_share, max_lead, lag_cap, focus, None
     )
+
+
+def _for_plant(spec, dt, unstable, max_noise_gain):
+    """``spec`` for a plant of sample time ``dt`` with ``unstable`` unstable poles, and the
+    checked noise-gain bound (the search's)."""
+    spec = replace(spec, dt=dt, open_loop_unstable=unstable > 0)
+    if max_noise_gain is None:
+        return spec
+    return replace(spec, max_noise=_in_open_interval("max_noise_gain", max_noise_gain, 0.0,
+                                                     math.inf))
 
 
 def _signed_design(plant, wc, spec, unstable):
