@@ -100,33 +100,9 @@ def ellipsoid_contact(force, torque, semi_axes, center, rotation, ops, hard_fing
     else:
         f_l, m_l = ops.matvec(rotation.T, force), ops.matvec(rotation.T, m_c)
 
-    g = f_l / a
-    g_norm = ops.norm(g)
-    g_safe = _safe(ops, g_norm, g_norm > 0)
-    gh = ops.scale(1.0 / g_safe, g)
-    mu = ops.scale(1.0 / (g_safe * a[0] * a[1] * a[2]), a * m_l)
-    e = ops.dot(gh, mu)
-    sigma = ops.dot(mu, mu) - 1.0
-    g_x_mu = ops.cross(gh, mu)
-
-    # Bicchi's closed form, each square root taken where it does not cancel.
-    s = ops.sqrt(sigma * sigma + 4.0 * e * e)
-    neg = sigma < 0
-    p2 = ops.where(neg, 0.5 * (s - sigma), 2.0 * e * e / _safe(ops, s + sigma, s + sigma > 0))
-    p = -ops.sqrt(p2)
-    kappa = ops.where(neg, e / _safe(ops, p, p < 0),
-                      -ops.sign(e) * ops.sqrt(ops.fmax(0.5 * (s + sigma), 0.0)))
-    y_closed = ops.scale(1.0 / (kappa * kappa + 1.0),
-                         ops.scale(kappa, mu) + g_x_mu + ops.scale(p, gh))
-
-    # Wrench axis in local coordinates: c_l(l) = f_l x m_l / |f_l|^2 + l f_l, i.e.
-    # y(l) = w + l' gh with w = A (f_l x m_l) / |f_l|^2 and l' = l |g|.
-    f2 = ops.dot(f_l, f_l)
-    w = ops.scale(1.0 / _safe(ops, f2, f2 > 0), ops.cross(f_l, m_l)) / a
-    b = ops.dot(w, gh)
-    disc = b * b - ops.dot(w, w) + 1.0
-    y_axis = w + ops.scale(-b - ops.sqrt(ops.fmax(disc, 0.0)), gh)
-
+    gh, mu, e, sigma = _unit_sphere_wrench(ops, f_l, m_l, a)
+    y_closed = _closed_form_point(ops, gh, mu, e, sigma)
+    y_axis, disc = _wrench_axis_point(ops, f_l, m_l, a, gh)
     hard = ops.abs(e) <= hard_finger_tol
     y = ops.where_vec(hard, y_axis, y_closed)
 
@@ -150,3 +126,48 @@ def ellipsoid_contact(force, torque, semi_axes, center, rotation, ops, hard_fing
         "axis_misses": ops.logic_and(hard, disc < 0),
     }
 
+
+def _unit_sphere_wrench(ops, f_l, m_l, a):
+    """The wrench of the equivalent unit-sphere problem, made dimensionless by ``|g|``.
+
+    ``f_l`` (N) and ``m_l`` (N m, about the centre) are in the ellipsoid axes, ``a`` its
+    semi-axes (m). Returns ``gh = g / |g|``, ``mu``, ``e = gh . mu`` and
+    ``sigma = |mu|^2 - 1`` of the module docstring.
+    """
+    g = f_l / a
+    g_norm = ops.norm(g)
+    g_safe = _safe(ops, g_norm, g_norm > 0)
+    gh = ops.scale(1.0 / g_safe, g)
+    mu = ops.scale(1.0 / (g_safe * a[0] * a[1] * a[2]), a * m_l)
+    return gh, mu, ops.dot(gh, mu), ops.dot(mu, mu) - 1.0
+
+
+def _closed_form_point(ops, gh, mu, e, sigma):
+    """Bicchi's pushing solution ``y`` on the unit sphere (module docstring).
+
+    Each square root is taken from whichever of ``s -+ sigma`` does not cancel.
+    """
+    g_x_mu = ops.cross(gh, mu)
+    s = ops.sqrt(sigma * sigma + 4.0 * e * e)
+    neg = sigma < 0
+    p2 = ops.where(neg, 0.5 * (s - sigma), 2.0 * e * e / _safe(ops, s + sigma, s + sigma > 0))
+    p = -ops.sqrt(p2)
+    kappa = ops.where(neg, e / _safe(ops, p, p < 0),
+                      -ops.sign(e) * ops.sqrt(ops.fmax(0.5 * (s + sigma), 0.0)))
+    return ops.scale(1.0 / (kappa * kappa + 1.0),
+                     ops.scale(kappa, mu) + g_x_mu + ops.scale(p, gh))
+
+
+def _wrench_axis_point(ops, f_l, m_l, a, gh):
+    """The hard-finger contact ``y`` on the unit sphere: where the wrench axis enters it.
+
+    In the ellipsoid axes the axis is ``c_l(l) = f_l x m_l / |f_l|^2 + l f_l``, that is
+    ``y(l) = w + l' gh`` with ``w = A (f_l x m_l) / |f_l|^2`` and ``l' = l |g|``; the
+    entering root is the one where the force pushes. Returns ``y`` and the discriminant,
+    negative where the axis misses the sphere.
+    """
+    f2 = ops.dot(f_l, f_l)
+    w = ops.scale(1.0 / _safe(ops, f2, f2 > 0), ops.cross(f_l, m_l)) / a
+    b = ops.dot(w, gh)
+    disc = b * b - ops.dot(w, w) + 1.0
+    return w + ops.scale(-b - ops.sqrt(ops.fmax(disc, 0.0)), gh), disc
