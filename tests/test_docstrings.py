@@ -71,7 +71,6 @@ PENDING: dict[str, str] = {
     "itsense_cosim.fmi.export": _OWNED,
     "itsense_cosim.fmi.model.Variable.check": _OWNED,
     "itsense_cosim.fmi.model_description.build_description": _OWNED,
-    "itsense_cosim.fmi.plant_fmu.plant_fmu_name": _OWNED,
     "itsense_cosim.plant.chain.chain_parameters": _OWNED,
     "itsense_cosim.plant.chain.chain_expressions": _OWNED,
     "itsense_cosim.replay.calibration_file.as_calibration": _OWNED,

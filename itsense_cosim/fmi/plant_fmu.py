@@ -37,16 +37,13 @@ __all__ = ["CS_SCHEME", "CS_STEP", "POSE_PARAMETERS", "export_plant_fmu", "plant
            "plant_fmu_name"]
 
 CS_SCHEME = "dopri5"
-"""Co-Simulation scheme of the FMU by default: DOPRI5, error-controlled. Pressing open loop,
-its normal force stays within 2 % of the range of converged Model Exchange, where ROS2 at
-the same step, whose damping smooths the contact chatter away, is off by half the range; it
-costs about as much as ROS2 and stays finite with a much stiffer contact, where ROS2
-diverges (``tests/test_fmi_cs_accuracy.py``; figures in ``fmus/README.md``)."""
+"""Co-Simulation scheme of the FMU by default: DOPRI5, error-controlled, which follows the
+contact chatter that ROS2's damping smooths away and stays finite on stiffer contacts
+(``tests/test_fmi_cs_accuracy.py``; figures in ``fmus/README.md``)."""
 
 CS_STEP = 1e-4
-"""Internal Co-Simulation step (s) of the FMU by default. Not DOPRI5's recommended 5e-4 s
-(less accurate, a little faster): 1e-4 s keeps every communication step valid that is a
-whole multiple of 1e-4 s, as with the former ROS2 default."""
+"""Internal Co-Simulation step (s) of the FMU by default, shorter than DOPRI5's recommended
+5e-4 s for accuracy; every communication step that is a whole multiple of it is valid."""
 
 POSE_PARAMETERS = ("object_x", "object_y", "object_z", "object_yaw", "object_pitch",
                    "object_roll")
@@ -60,7 +57,7 @@ _BRISTLE_NOMINAL = 1e-4
 
 
 def plant_fmu_name(model: FingerModel) -> str:
-    """The FMU's model name (and model identifier), unique to the finger's kind.
+    """The FMU's model name (and model identifier), unique to the kind of ``model``.
 
     ``finger_<tip>_<object>`` for the planar finger, ``finger_spatial_<tip>_<object>`` for
     the spatial three-joint one and ``finger_<n>joint_<tip>_<object>`` for other spatial
@@ -132,16 +129,32 @@ def plant_exportable(model: FingerModel, scheme: str = CS_SCHEME, step: float = 
     """
     if not isinstance(model, FingerModel):
         raise ParameterError(f"model: expected a FingerModel, got {type(model).__name__}")
-    p_default = model.p_default()
-    q_start = np.asarray(model.nominal_q if q0 is None else q0, dtype=float)
-    x0 = model.initial_state(q_start, p_default)
-    hold = model.holding_torque(q_start, p_default)
-
-    params = list(model.parameters)
-    pose = [par for par in params if pose_inputs and par.name in POSE_PARAMETERS]
-    kept = [par for par in params if par not in pose]
-    index = {par.name: i for i, par in enumerate(params)}
+    pose = [par for par in model.parameters if pose_inputs and par.name in POSE_PARAMETERS]
+    kept = [par for par in model.parameters if par not in pose]
     memory = integrator_states(scheme)
+    states, inputs = _state_and_input_variables(model, q0, pose, memory)
+    rhs, outputs, step_fn = _functions(model, scheme, step, pose, kept, memory)
+    return ExportableModel(
+        name=plant_fmu_name(model), rhs=rhs, outputs=outputs, step=step_fn,
+        step_size=float(step), states=states, inputs=inputs,
+        parameters=[_ranged_variable(par) for par in kept],
+        output_variables=[Variable(name, unit, description=f"plant output {name}")
+                          for name, unit in zip(model.output_names, model.output_units,
+                                                strict=True)],
+        description=(f"{model.n_joints}-joint finger with a {model.tip} fingertip on a "
+                     f"{model.obj}, {model.friction} friction; CS scheme {scheme}, "
+                     f"step {step:g} s"),
+    )
+
+
+def _functions(model, scheme, step, pose, kept, memory):
+    """The FMU's ``rhs``, ``outputs`` and Co-Simulation ``step`` Functions of ``(x, u, p)``.
+
+    ``x`` is the model's state followed by the scheme's ``memory`` states (constant in
+    Model Exchange), ``u`` the torques followed by the ``pose`` inputs, ``p`` the ``kept``
+    parameters; ``step`` advances one internal step of ``step`` seconds with ``scheme``.
+    """
+    index = {par.name: i for i, par in enumerate(model.parameters)}
     nx = model.nx + len(memory)
     x, u, p, tau, p_plant = _signals(ca.SX, nx, model, pose, kept, index)
     io = ["x", "u", "p"]
@@ -156,7 +169,20 @@ def plant_exportable(model: FingerModel, scheme: str = CS_SCHEME, step: float = 
     xs, us, ps, tau_s, p_plant_s = _signals(kind, nx, model, pose, kept, index)
     step_fn = ca.Function("step", [xs, us, ps], [plant_step(xs, tau_s, p_plant_s)], io,
                           ["x_next"])
+    return rhs, outputs, step_fn
 
+
+def _state_and_input_variables(model, q0, pose, memory):
+    """The FMU's state and input variables, starting at rest at ``q0`` (rad) held there.
+
+    ``q0`` None is the chain's nominal posture; the start values are at the default
+    parameters. The states are the model's, then the scheme's ``memory``; the inputs the
+    torques, then the ``pose`` parameters.
+    """
+    p_default = model.p_default()
+    q_start = np.asarray(model.nominal_q if q0 is None else q0, dtype=float)
+    x0 = model.initial_state(q_start, p_default)
+    hold = model.holding_torque(q_start, p_default)
     bristles = {f"z{i}" for i in range(1, 4)}
     states = [Variable(name, unit, float(x0[i]), f"state {name}",
                        nominal=_BRISTLE_NOMINAL if name in bristles else None)
@@ -169,21 +195,13 @@ def plant_exportable(model: FingerModel, scheme: str = CS_SCHEME, step: float = 
     inputs = [Variable(f"{base}[{i + 1}]", unit, float(hold[i]),
                        f"actuator torque of joint {i + 1}")
               for i, unit in enumerate(model.input_units)]
-    inputs += [Variable(par.name, par.unit, par.default, par.description,
-                        min=_lower(par), max=_upper(par)) for par in pose]
-    parameters = [Variable(par.name, par.unit, par.default, par.description,
-                           min=_lower(par), max=_upper(par)) for par in kept]
-    output_variables = [Variable(name, unit, description=f"plant output {name}")
-                        for name, unit in zip(model.output_names, model.output_units,
-                                              strict=True)]
-    return ExportableModel(
-        name=plant_fmu_name(model), rhs=rhs, outputs=outputs, step=step_fn,
-        step_size=float(step), states=states, inputs=inputs, parameters=parameters,
-        output_variables=output_variables,
-        description=(f"{model.n_joints}-joint finger with a {model.tip} fingertip on a "
-                     f"{model.obj}, {model.friction} friction; CS scheme {scheme}, "
-                     f"step {step:g} s"),
-    )
+    return states, inputs + [_ranged_variable(par) for par in pose]
+
+
+def _ranged_variable(par) -> Variable:
+    """The FMU variable of plant parameter ``par``, with its unit, default and range."""
+    return Variable(par.name, par.unit, par.default, par.description, min=_lower(par),
+                    max=_upper(par))
 
 
 def export_plant_fmu(path, fmi_version: int = 2, tip: str = "sphere", obj: str = "cylinder",
