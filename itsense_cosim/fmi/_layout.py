@@ -52,7 +52,7 @@ class FlatModel:
     functions: dict
 
     def of_kind(self, kind: str) -> list[ScalarVariable]:
-        """The variables of one kind, in value-reference order."""
+        """The variables of ``kind`` (``"state"``, ``"input"`` ...), in value-reference order."""
         return [v for v in self.variables if v.kind == kind]
 
     def first_vr(self, kind: str) -> int:

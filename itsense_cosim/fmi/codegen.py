@@ -118,6 +118,23 @@ def write_sources(flat: FlatModel, token: str, fmi_version: int, folder: Path) -
 
     Only the FMI functions are visible from a shared library built from them, with any
     flags; they compile with ``-Wall -Wextra -Werror`` (gcc).
+
+    Parameters
+    ----------
+    flat : FlatModel
+        The model's scalar variables and CasADi Functions, in value-reference order.
+    token : str
+        The FMU's instantiation token (FMI 3) or GUID (FMI 2), written into
+        ``model_config.h``; it must equal the model description's.
+    fmi_version : {2, 3}
+        FMI version of the wrapper sources and headers.
+    folder : pathlib.Path
+        Existing folder the files are written into (the FMU's ``sources/``).
+
+    Returns
+    -------
+    list of str
+        The names of the written files, relative to ``folder``.
     """
     generator = ca.CodeGenerator("model_functions.c", {"with_header": True, "with_export": False})
     for f in flat.functions.values():

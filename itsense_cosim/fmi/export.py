@@ -1,5 +1,8 @@
-"""Export an :class:`ExportableModel` as an FMI 2.0 or 3.0 FMU (Model Exchange and
-Co-Simulation in one archive) compiled for this platform, with its C sources."""
+"""Export an :class:`ExportableModel` as an FMI 2.0 or 3.0 FMU, compiled, with its C sources.
+
+One archive holds Model Exchange and Co-Simulation, the binary for this platform and the
+sources to rebuild it elsewhere.
+"""
 
 import hashlib
 import os

@@ -50,7 +50,18 @@ class Variable:
     nominal: float | None = None
 
     def check(self, role: str, *, ranged: bool, nominal: bool) -> None:
-        """Raise ParameterError unless this is a valid ``role`` (e.g. ``"parameters[2]"``)."""
+        """Raise ParameterError unless this variable is valid in its role.
+
+        Parameters
+        ----------
+        role : str
+            Where the variable sits, e.g. ``"parameters[2]"``, named in the error.
+        ranged : bool
+            Whether ``min`` and ``max`` are allowed (parameters and inputs); the start
+            value must then lie within them.
+        nominal : bool
+            Whether a ``nominal`` value is allowed (states).
+        """
         if not isinstance(self.name, str) or not _STRUCTURED_NAME.match(self.name):
             raise ParameterError(
                 f"{role}.name: expected an FMI structured name such as 'q' or 'arm.q[1]', "

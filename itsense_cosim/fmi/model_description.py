@@ -175,7 +175,10 @@ def model_description(flat: FlatModel, fmi_version: int, token: str, sources: li
 
 
 def build_description(model_identifier: str, sources: list[str]) -> str:
-    """The FMI 3 sources/buildDescription.xml text: every ``.c`` file, C99, library ``m``."""
+    """The FMI 3 ``sources/buildDescription.xml`` text of ``model_identifier``.
+
+    It lists every ``.c`` file of ``sources`` (file names), as C99, linked with ``m``.
+    """
     root = ET.Element("fmiBuildDescription", fmiVersion="3.0")
     config = ET.SubElement(root, "BuildConfiguration", modelIdentifier=model_identifier)
     files = ET.SubElement(config, "SourceFileSet", language="C99")
