@@ -66,8 +66,6 @@ PENDING: dict[str, str] = {
     "itsense_cosim.estimation.online.QuadricEstimator.recorded_radii": _OWNED,
     "itsense_cosim.estimation.online.update_together": _OWNED,
     "itsense_cosim.estimation.steps": _OWNED,
-    "itsense_cosim.plant.chain.chain_parameters": _OWNED,
-    "itsense_cosim.plant.chain.chain_expressions": _OWNED,
     "itsense_cosim.replay.calibration_file.as_calibration": _OWNED,
     "itsense_cosim.replay.commands.add_commands": _OWNED,
     "itsense_cosim.replay.csv_log.write_wrench_csv": _OWNED,

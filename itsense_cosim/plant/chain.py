@@ -267,8 +267,12 @@ def spatial_three_joint() -> Chain:
 
 
 def chain_parameters(chain: Chain) -> list[Parameter]:
-    """Named parameters of ``chain`` (link geometry, masses, inertias, series elasticity),
-    with the description's values as defaults."""
+    """Named parameters of ``chain``, with the chain description's values as defaults.
+
+    Per link ``i``: ``link<i>_length`` (m), ``link<i>_mass`` (kg), ``link<i>_com`` (m) and
+    the six ``link<i>_inertia_*`` entries (kg m^2); per joint: ``joint<i>_stiffness``
+    (N m/rad), ``joint<i>_damping`` (N m s/rad) and ``actuator<i>_inertia`` (kg m^2).
+    """
     pars = []
     for i, (joint, link) in enumerate(zip(chain.joints, chain.links, strict=True), start=1):
         pars += [
@@ -338,9 +342,26 @@ class ChainExpressions:
 
 def chain_expressions(chain: Chain, params: ParameterSet, q: ca.SX, dq: ca.SX,
                       gravity: ca.SX) -> ChainExpressions:
-    """Forward kinematics and Lagrangian dynamics of ``chain``.
+    """Forward kinematics and Lagrangian dynamics of ``chain``, as SX expressions.
 
-    ``params`` must hold :func:`chain_parameters`; ``gravity`` is a (3, 1) expression (m/s^2).
+    The mass matrix and bias come from recursive Newton-Euler: the bias at zero
+    acceleration, column ``j`` of the mass matrix at unit acceleration of joint ``j`` with
+    no rate and no gravity.
+
+    Parameters
+    ----------
+    chain : Chain
+        The serial chain: joint axes and links.
+    params : ParameterSet
+        Holds the symbols of :func:`chain_parameters` (lengths, masses, inertias).
+    q, dq : casadi.SX (n, 1)
+        Link angles (rad) and rates (rad/s).
+    gravity : casadi.SX (3, 1)
+        Gravitational acceleration in the world frame (m/s^2).
+
+    Returns
+    -------
+    ChainExpressions
     """
     sym = params.symbol
     n = chain.n_joints
