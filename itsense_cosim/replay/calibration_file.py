@@ -82,7 +82,12 @@ def read_calibration(path) -> Calibration:
 
 
 def as_calibration(value) -> Calibration:
-    """A Calibration from itself, a calibration file, or a fit's result."""
+    """The Calibration that ``value`` is or holds.
+
+    ``value`` is a :class:`Calibration` (returned as is), a calibration file's path (read
+    with :func:`read_calibration`), or a fit's result: a ``GravityCalibration`` (its biases
+    and fingertip load) or a ``TipCalibration`` (its tip, no bias).
+    """
     if isinstance(value, Calibration):
         return value
     if isinstance(value, GravityCalibration):

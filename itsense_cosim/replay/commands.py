@@ -18,9 +18,11 @@ __all__ = ["add_commands"]
 
 
 def add_commands(subparsers) -> None:
-    """Register ``sense`` and ``calibrate`` on an ``argparse`` subparsers object.
+    """Register the ``sense`` and ``calibrate`` commands on the CLI's ``subparsers``.
 
-    Each sets ``handler`` to a function of the parsed arguments returning the exit code."""
+    ``subparsers`` is the object ``argparse.ArgumentParser.add_subparsers`` returns. Each
+    command sets ``handler`` to a function of the parsed arguments returning the exit code.
+    """
     sense = subparsers.add_parser(
         "sense", help="replay a wrench log: IT contacts, reconstruction, summary and plots",
         description="Replay a wrench log through IT sensing and the estimators: a CSV file "

@@ -98,12 +98,13 @@ def read_wrench_csv(path, time_unit: str | None = None, force_unit: str | None =
 
 
 def write_wrench_csv(log: WrenchLog, path) -> None:
-    """Write ``log`` as a CSV wrench log in SI units.
+    """Write ``log`` to the CSV file ``path`` as a wrench log in SI units.
 
-    The pose, if it has one, goes in ``px py pz qw qx qy qz``; each value is written as
-    the shortest decimal that reads back as the same double (``0.05``, not
-    ``0.050000000000000003``), so the file reads back exactly; it is written to a temporary
-    file renamed once complete."""
+    The columns are ``time [s]``, the force (N) and torque (N m) and, if the log has a
+    pose, ``px py pz`` (m) and ``qw qx qy qz``. Each value is written as the shortest
+    decimal that reads back as the same double (``0.05``, not ``0.050000000000000003``), so
+    the file reads back exactly; it is written to a temporary file renamed once complete.
+    """
     cols = {"time [s]": log.time}
     for short, values, unit in (("f", log.force, "N"), ("t", log.torque, "N m")):
         cols.update({f"{short}{a} [{unit}]": values[:, i] for i, a in enumerate("xyz")})

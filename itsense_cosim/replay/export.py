@@ -44,15 +44,35 @@ def run_log(result, pose: str = "controller") -> WrenchLog:
 def export_wrench_csv(result, path, pose: str = "controller") -> None:
     """Write a run's measured wrench and sensor pose as a CSV wrench log.
 
-    :func:`~.csv_log.write_wrench_csv` writes numbers that read back exactly, so a replay
-    reads the very readings; ``pose`` is as in :func:`run_log`."""
+    The numbers read back exactly (:func:`~.csv_log.write_wrench_csv`), so a replay reads
+    the very readings of the run.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        A run (:func:`~itsense_cosim.simulate`).
+    path : str or pathlib.Path
+        The CSV file to write.
+    pose : {"controller", "true", "none"}
+        The pose columns, as in :func:`run_log`.
+    """
     write_wrench_csv(run_log(result, pose), path)
 
 
 def export_wrench_bag(result, path, pose: str = "controller", storage: str = "mcap") -> None:
     """Write a run's measured wrench and sensor pose as a ROS 2 bag folder.
 
-    See :func:`~.ros_bag.write_wrench_bag`; ``pose`` is as in :func:`run_log`."""
+    Parameters
+    ----------
+    result : SimulationResult
+        A run (:func:`~itsense_cosim.simulate`).
+    path : str or pathlib.Path
+        The bag folder to write (replaced if it exists).
+    pose : {"controller", "true", "none"}
+        The pose stream, as in :func:`run_log`.
+    storage : {"mcap", "sqlite3"}
+        The bag's storage format (:func:`~.ros_bag.write_wrench_bag`).
+    """
     from .ros_bag import write_wrench_bag
 
     write_wrench_bag(path, run_log(result, pose), storage=storage)
@@ -61,7 +81,10 @@ def export_wrench_bag(result, path, pose: str = "controller", storage: str = "mc
 def sensor_pose(result, pose: str = "controller") -> tuple[np.ndarray, np.ndarray]:
     """The sensor's origin (N, 3; m) and world-from-sensor rotation (N, 3, 3) in a run.
 
-    As the controller estimated them in every period, or (``"true"``) as they were."""
+    Every control period of ``result``; with ``pose`` ``"controller"`` as the controller
+    estimated them (its model of the finger at the angles it located contacts with), with
+    ``"true"`` as they were.
+    """
     loop = build_loop(result.scenario)
     model, ts = loop.model, result.timeseries
     if pose == "true":

@@ -74,7 +74,9 @@ class GravityCalibration:
 
         A ``[sensor]`` table (``bias_force``, ``bias_torque``, the scenario keys of that
         name) and a ``[fingertip_load]`` table (mass, centre of mass, gravity) that
-        :func:`~.log_replay.sense` reads."""
+        :func:`~.log_replay.sense` reads. ``source``, the calibrated log's name, goes in the
+        header comment.
+        """
         def vector(v):
             """A TOML list of the numbers ``v``."""
             return "[" + ", ".join(f"{float(x):.9g}" for x in v) + "]"

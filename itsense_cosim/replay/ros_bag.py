@@ -159,11 +159,28 @@ def _check_stamps(path: Path, topic: str, stamps: np.ndarray) -> None:
 def write_wrench_bag(path, log: WrenchLog, topic: str = "/ft_sensor/wrench",
                      pose_topic: str = "/ft_sensor/pose", frame: str = "ft_sensor",
                      world: str = "base", storage: str = "mcap") -> None:
-    """Write ``log`` as a ROS 2 bag folder, ``storage`` ``"mcap"`` or ``"sqlite3"``.
+    """Write ``log`` as a ROS 2 bag folder.
 
-    The wrenches go as WrenchStamped on ``topic`` in ``frame``, the pose, if the log has
-    one, as PoseStamped on ``pose_topic`` in ``world``. The folder is written beside
-    ``path`` and renamed once complete; an existing one is replaced."""
+    The folder is written beside ``path`` and renamed once complete; an existing one is
+    replaced.
+
+    Parameters
+    ----------
+    path : str or pathlib.Path
+        The bag folder.
+    log : WrenchLog
+        The wrenches (N, N m, sensor frame) and, optionally, the sensor pose.
+    topic : str
+        Topic of the wrenches, as ``geometry_msgs/WrenchStamped``.
+    pose_topic : str
+        Topic of the pose, if the log has one, as ``geometry_msgs/PoseStamped``.
+    frame : str
+        ``frame_id`` of the wrenches: the sensor's frame.
+    world : str
+        ``frame_id`` of the poses: the frame the sensor moves in.
+    storage : {"mcap", "sqlite3"}
+        The bag's storage plugin.
+    """
     _, _, plugins, writer, stores, get_typestore = _rosbags()
     if storage not in ("mcap", "sqlite3"):
         raise ParameterError(f"storage: expected 'mcap' or 'sqlite3', got {storage!r}")

@@ -60,7 +60,9 @@ class TipCalibration:
 
         ``[fingertip] tip = "<spec>"`` for :func:`~.log_replay.sense`, and the plant's
         ``tip_radius`` and ``tip_offset`` (the centre's x; a scenario's tip sits on the
-        sensor's x axis) for a scenario's ``[plant]`` table."""
+        sensor's x axis) for a scenario's ``[plant]`` table. ``source``, the calibrated
+        log's name, goes in the header comment.
+        """
         return "\n".join([
             f"# itsense-cosim calibrate --kind tip{': ' + source if source else ''}",
             f"# {self.samples} samples in contact ({self.skipped} not, left out); distance "

@@ -56,9 +56,11 @@ def parse_tip(spec: str, where: str = "--tip") -> Sphere | Ellipsoid:
 
 
 def describe_tip(tip) -> str:
-    """A spec :func:`parse_tip` reads back, or the surface's class name.
+    """The spec of fingertip surface ``tip`` that :func:`parse_tip` reads back.
 
-    Spheres and ellipsoids without a rotation have a spec."""
+    Spheres and ellipsoids without a rotation have a spec, to the last bit; other surfaces
+    are described by their class name.
+    """
     def numbers(values):
         """The numbers ``values``, comma-separated, to the last bit."""
         return ",".join(repr(float(v)) for v in np.ravel(values))
