@@ -1,8 +1,9 @@
 """Unit strings: the one parser of every unit the project reads or writes, and SI conversion.
 
 A unit is a product of symbols with optional exponents, separated by ``.``, ``*`` or
-spaces, with at most one ``/`` whose right side is the denominator: ``"N.m"``, ``"N m"``,
-``"N*m"``, ``"kg.m2"``, ``"kg m^2"``, ``"m/s^2"``, ``"N m/rad"``, ``"1/m^2"``, ``"s/m"``.
+spaces; every part after a ``/`` is in the denominator, so ``"N m/rad/s"`` is
+``N m rad^-1 s^-1``: ``"N.m"``, ``"N m"``, ``"N*m"``, ``"kg.m2"``, ``"kg m^2"``, ``"m/s^2"``,
+``"N m/rad"``, ``"1/m^2"``, ``"s/m"``.
 An exponent may be written with a caret and may be a decimal fraction (``"N/m^1.5"``, the
 Hunt-Crossley stiffness). ``""`` and ``"1"`` are dimensionless. :func:`parse_unit` reduces
 a unit to a factor and exponents over :data:`BASE_UNITS`, so two spellings of one unit
@@ -88,10 +89,11 @@ def parse_unit(unit: str, argument: str = "unit") -> tuple[float, tuple[Fraction
     if text in ("", "1"):
         return 1.0, (Fraction(0),) * len(BASE_UNITS)
     parts = text.split("/")
-    if len(parts) > 2 or not all(p.strip() for p in parts):
-        raise ParameterError(f"{argument}: expected at most one '/' between units, got {unit!r}")
+    if not all(p.strip() for p in parts):
+        raise ParameterError(f"{argument}: expected units on both sides of each '/', got "
+                             f"{unit!r}")
     factor, exponents = 1.0, [Fraction(0)] * len(BASE_UNITS)
-    for sign, part in zip((1, -1), parts, strict=False):
+    for sign, part in zip((1, *[-1] * (len(parts) - 1)), parts, strict=True):
         for token in _SEPARATOR.split(part.strip()):
             match = _TOKEN.match(token)
             if not match or match.group(1) not in _SYMBOLS:

@@ -221,6 +221,23 @@ def test_jacobi_and_gauss_seidel_sequences(algorithm):
     assert np.array_equal(result["a_y"], k) and np.array_equal(result["b_y"], want)
 
 
+@pytest.mark.parametrize("algorithm", ["jacobi", "jacobi-lagged"])
+def test_lagged_jacobi_reads_feedthrough_outputs_with_their_previous_inputs(algorithm):
+    """Counters a -> f -> c, f feeding through (y_f = x_f + u_f). Worked by hand: u_f(k) =
+    k and x_f(k) = k(k+1)/2 either way; c reads y_f(k) = x_f(k) + k under Jacobi, but under
+    the lagged algorithm, after the start, the output f had right after its step, with its
+    previous input: u_c(k) = x_f(k) + k - 1 (libcosim's fixed-step algorithm)."""
+    a, f, c = _counter("a", False), _counter("f", True), _counter("c", False)
+    master = Master([BlockUnit(b, 0.1) for b in (a, f, c)],
+                    [Connection("a.y", "f.u"), Connection("f.y", "c.u")], 0.1,
+                    external={"a.u": [0.0]}, algorithm=algorithm)
+    result = master.run(6)
+    k = np.arange(6)
+    u_c = k * (k + 1) / 2 + k - (algorithm == "jacobi-lagged") * (k > 0)
+    x_c = np.concatenate([[0], np.cumsum(1 + u_c[:-1])])
+    assert np.array_equal(result["a_y"], k) and np.array_equal(result["c_y"], x_c)
+
+
 def test_multi_rate_substeps_and_feedthrough_order():
     """A 0.1 s block under a 0.3 s master takes three steps per macro step (y = 3k), and a
     feedthrough unit placed first still reads its driver's output at the same instant."""

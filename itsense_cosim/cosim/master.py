@@ -19,6 +19,12 @@ Each macro step ``H`` of :class:`Master` does, at ``t_k = k H``:
    units one after the other in the given order, each reading the outputs its drivers
    have after their own step (a driver later in the order is still at ``t_k``).
 
+``"jacobi-lagged"`` is what masters without feedthrough resolution compute (libcosim's and
+ecos' fixed-step algorithms): the outputs are resolved at the start time only; after each
+step every connection carries the output its source has right after stepping, a
+feedthrough unit's evaluated with its previous inputs, so each feedthrough unit on a path
+delays it by one macro step.
+
 Multi-rate: a unit whose ``step_size`` is ``H / n`` takes ``n`` steps of it per macro step
 with its inputs held (e.g. plant substeps within the controller period).
 
@@ -50,7 +56,7 @@ if TYPE_CHECKING:  # imported where a run builds its frame (_frame)
 
 __all__ = ["ALGORITHMS", "BlockUnit", "Master", "Unit", "check_connections"]
 
-ALGORITHMS = ("jacobi", "gauss-seidel")
+ALGORITHMS = ("jacobi", "gauss-seidel", "jacobi-lagged")
 
 
 class Unit(ABC):
@@ -240,7 +246,7 @@ class Master:
     external : dict, optional
         ``{"unit.port": value}`` for inputs no unit drives: an array held constant, or a
         callable ``f(t) -> array`` evaluated at each macro step.
-    algorithm : {"jacobi", "gauss-seidel"}
+    algorithm : {"jacobi", "gauss-seidel", "jacobi-lagged"}
         See the module docstring.
     """
 
@@ -338,13 +344,16 @@ class Master:
                 if u.terminated_at is not None:
                     raise SimulationError(f"unit {u.name!r} asked to terminate during its "
                                           "initialization", time=start_time)
+            lagged = self.algorithm == "jacobi-lagged"
             for k in range(n):
                 t = start_time + k * self.step
-                rows.append(self._record(t, ports, columns))
+                rows.append(self._record(t, ports, columns, resolve=not (lagged and k)))
                 for u in self.units:
                     if self.algorithm == "gauss-seidel":
                         self._feed(u, t)
                     self._advance(u, t)
+                if lagged:
+                    self._transfer(t + self.step)
                 stopped = {u.name: u.terminated_at for u in self.units
                            if u.terminated_at is not None}
                 if stopped:
@@ -362,14 +371,28 @@ class Master:
             frame.attrs["terminated"] = stopped
         return frame
 
-    def _record(self, t: float, ports, columns):
-        """Resolve the outputs at ``t`` (see the module docstring) and return the row.
+    def _transfer(self, t: float) -> None:
+        """Set every input at once to its source's present output (``"jacobi-lagged"``):
+        all outputs are read before any input changes."""
+        values = [(unit, port, self._by_name[src].get_output(src_port))
+                  for unit in self.units
+                  for port, src, src_port in self._drivers.get(unit.name, [])]
+        for unit, port, value in values:
+            unit.set_input(port, value)
+        for ref, value in self.external.items():
+            name, port = split_ref(ref, "external")
+            self._by_name[name].set_input(port, value(t) if callable(value) else value)
+
+    def _record(self, t: float, ports, columns, resolve: bool = True):
+        """Resolve the outputs at ``t`` (see the module docstring; unless ``resolve`` is
+        False) and return the row.
 
         An array when every port is float (the common case, kept fast), else a list of
         Python values of the ports' types.
         """
-        for u in self._resolution:
-            self._feed(u, t)
+        if resolve:
+            for u in self._resolution:
+                self._feed(u, t)
         values = [np.asarray(u.get_output(p.name)) for u, p in ports]
         if all(v.dtype.kind == "f" for v in values):
             row = np.concatenate([[t], *values])
