@@ -1,5 +1,7 @@
-"""Parameter sweeps: grid or random designs over scenario keys, run locally or on Dask,
-with one row of summary metrics per point in a resumable Parquet table."""
+"""Parameter sweeps: grid or random designs over scenario keys, run locally or on Dask.
+
+Each point's summary metrics are one row of a resumable Parquet table.
+"""
 
 from .executors import EXECUTORS, execute, run_points
 from .run import FLUSH_SECONDS, run_sweep

@@ -122,8 +122,10 @@ class SweepSpec:
 
     @property
     def varied_keys(self) -> tuple:
-        """The scenario keys the design varies; a linked design key ``"a+b"`` counts as
-        both ``a`` and ``b``."""
+        """The scenario keys the design varies, in design order.
+
+        A linked design key ``"a+b"`` counts as both ``a`` and ``b``.
+        """
         return tuple(k for design_key in (self.grid or self.random)
                      for k in design_key.split(LINK))
 
@@ -201,7 +203,7 @@ class SweepPlan:
 
 
 def point_id(base: Scenario, overrides: dict) -> str:
-    """16 hex digits of SHA-256 over the base scenario's content and ``overrides``.
+    """16 hex digits of SHA-256 over the ``base`` scenario's content and ``overrides``.
 
     The base scenario's content is part of the hash, so editing the scenario file makes every
     point new instead of silently reusing results computed with the old file.
@@ -212,7 +214,7 @@ def point_id(base: Scenario, overrides: dict) -> str:
 
 
 def load_sweep(path) -> SweepSpec:
-    """Read and check a sweep file (see the module docstring for its format).
+    """Read and check the sweep file ``path`` (the module docstring gives its format).
 
     Raises
     ------
