@@ -86,14 +86,25 @@ def exported_plant_fmu(loop: Loop, fmi_version: int = 2) -> Path:
 
 
 def plant_start_values(loop: Loop, p_plant, x_plant) -> dict:
-    """The plant FMU's start values, by variable name, for the loop's plant block with
-    parameters ``p_plant`` and state ``x_plant`` (its integrator's states included)."""
+    """The plant FMU's start values, by variable name: its parameters and states.
+
+    Parameters
+    ----------
+    loop : Loop
+        The built loop whose plant the FMU is.
+    p_plant : array_like
+        The plant's parameter vector, in the order of ``loop.model.parameter_names``
+        (SI units).
+    x_plant : array_like
+        The plant block's state, its integrator's states included, in the order of the
+        block's state names (SI units).
+    """
     return {**dict(zip(loop.model.parameter_names, p_plant, strict=True)),
             **dict(zip(loop.blocks[0].state_names(), x_plant, strict=True))}
 
 
 def plant_fmu_path(loop: Loop) -> Path:
-    """The FMU a scenario runs its plant with: ``simulation.fmu`` or the exported one.
+    """The FMU ``loop`` runs its plant with: ``simulation.fmu`` or the exported one.
 
     Raises
     ------

@@ -102,11 +102,13 @@ def _candidate_plane(normal):
 
 
 def true_surface(loop):
-    """The scenario's object as an ``(A, b, c)`` form in metres, positive outside, and, for a
-    cylinder, its axis direction (else None).
+    """The true object of ``loop``'s scenario as a quadric form, and a cylinder's axis.
 
-    The form comes from the plant model's own object surface: its implicit function, a
-    polynomial of degree two in every object kind, expanded about the origin."""
+    The form ``(A, b, c)`` of ``r^T A r + 2 b^T r + c`` (``r`` in m), positive outside, comes
+    from the plant model's own object surface at the loop's plant parameters: its implicit
+    function, a polynomial of degree two in every object kind, expanded about the origin.
+    The axis is a cylinder's axis direction, None for other kinds.
+    """
     values = loop.model.parameter_set.as_dict(loop.p_plant)
     syms = {name: ca.SX.sym(name) for name in values}
     surface = object_surface(loop.scenario.values["object"]["kind"], syms.__getitem__,
@@ -273,9 +275,12 @@ class ExplorationStrategy:
         return out
 
     def contacts_to_reach(self, radius_error: float) -> float:
-        """Valid contacts after which the largest principal radius error stays within
-        ``radius_error`` (m) to the end of the run (counted at chunk ends; NaN if never).
-        Only finite true radii count: a cylinder's curved one."""
+        """Valid contacts after which the radius error stays within ``radius_error`` (m).
+
+        The error is the largest over the finite true principal radii (a cylinder's curved
+        one), counted at chunk ends; it must stay within the bound to the end of the run.
+        NaN if it never does.
+        """
         return _reached(self.history, 1, radius_error)
 
     def summary(self) -> dict:
@@ -349,8 +354,12 @@ class RasterStrategy(ExplorationStrategy):
 
 
 class ActiveStrategy(RasterStrategy):
-    """``"active"``: the raster until the estimate is well conditioned, then the direction
-    whose predicted contacts most raise the excitation (see the module docstring)."""
+    """``"active"``: the raster, then the direction that most raises the excitation.
+
+    The raster runs until the estimate is well conditioned; then every
+    :data:`COMMIT_LENGTH` the strategy takes the direction whose predicted contacts most
+    raise the excitation (see the module docstring).
+    """
 
     name = "active"
 
@@ -423,10 +432,12 @@ class ActiveStrategy(RasterStrategy):
 
 
 def check_motion(scenario, chain) -> None:
-    """Refuse ``control.motion = "roll"`` for a planar ``chain`` with ScenarioError: its two
-    joints, held on the object, have one motion left, which the roll and the slide both
-    follow (the tip turns and slips in a ratio its kinematics fixes), so a roll is no other
-    path."""
+    """Raise ScenarioError if ``scenario`` asks ``control.motion = "roll"`` of a planar ``chain``.
+
+    The planar finger's two joints, held on the object, have one motion left, which the
+    roll and the slide both follow (the tip turns and slips in a ratio its kinematics
+    fixes), so a roll is no other path.
+    """
     if scenario.values["control"]["motion"] == "roll" and chain.is_planar:
         raise ScenarioError(f"{scenario.source}: control.motion: 'roll' needs the spatial "
                             "finger (finger.chain = 'spatial_three_joint'); a planar finger "
@@ -438,7 +449,10 @@ _CLASSES = {"fixed": ExplorationStrategy, "raster": RasterStrategy, "active": Ac
 
 
 def exploration_strategy(loop, tracker) -> ExplorationStrategy:
-    """The strategy ``control.strategy`` of the loop's scenario selects.
+    """The strategy that ``control.strategy`` of ``loop``'s scenario selects.
+
+    ``tracker`` is the run's :class:`~.reconstruction.Reconstruction`, which the strategy
+    reads its contacts and estimate from.
 
     Raises
     ------
