@@ -3,8 +3,8 @@
 from collections.abc import Mapping
 
 import numpy as np
-import pandas as pd
-from scipy import signal
+
+from .butterworth import filtfilt, highpass_sections, padding
 
 __all__ = ["summarise", "press_failure", "STICK_SPEED_RATIO", "SETTLE_AFTER_CONTACT",
            "RINGING_CUTOFF", "PRESS_TOLERANCE", "NO_CONTACT_AFTER"]
@@ -31,7 +31,7 @@ NO_CONTACT_AFTER = 1.0
 ``approach_speed`` times this from the object (5 mm by default), which is misplaced."""
 
 
-def summarise(ts: pd.DataFrame | Mapping, normal_force: float,
+def summarise(ts: Mapping, normal_force: float,
               tangential_speed: float | None, wall_time: float) -> dict:
     """Scalar metrics of a run.
 
@@ -107,10 +107,11 @@ def _force_errors(ts, time, normal_force: float, period: float) -> dict:
     # A 4th-order Butterworth high-pass run forward and back: no phase lag to shift the
     # ringing against the window, and a gain of 1 / (1 + (cutoff / f)^8), -6 dB at the
     # cutoff.
-    sos = signal.butter(4, RINGING_CUTOFF, "highpass", fs=1.0 / period, output="sos")
-    if err.size > 3 * (2 * len(sos) + 1) and RINGING_CUTOFF < 0.5 / period:
-        out["normal_force_ringing_N"] = float(np.sqrt(np.mean(signal.sosfiltfilt(sos, err)
-                                                              ** 2)))
+    if RINGING_CUTOFF < 0.5 / period:
+        sections = highpass_sections(4, RINGING_CUTOFF, 1.0 / period)
+        if err.size > padding(sections):
+            out["normal_force_ringing_N"] = float(np.sqrt(np.mean(filtfilt(sections, err)
+                                                                  ** 2)))
     return out
 
 
