@@ -1,12 +1,13 @@
 """Command-line interface: a thin layer over the library.
 
 ``run`` a scenario, ``show`` it resolved as TOML, list its ``keys``, ``sweep`` a design,
-``export-fmu`` the finger, or ``demo`` the built-in scenarios. Exit codes: 0 on success, 1
-when a simulation failed (the reason and the time it stopped are printed, and what it had
-computed is written), 2 for a user mistake (bad scenario, override or argument), printed as
-one line per problem without a traceback. A sweep exits 1 when a point failed (0 with
-``--allow-failures``) or could not run, 130 on Ctrl-C and 143 on SIGTERM, which stop it alike:
-finished points kept, workers ended, one line saying so.
+``export-fmu`` the finger, ``export-ssp`` a scenario's closed loop, or ``demo`` the built-in
+scenarios. Exit codes: 0 on success, 1 when a simulation failed (the reason and the time it
+stopped are printed, and what it had computed is written), 2 for a user mistake (bad
+scenario, override or argument), printed as one line per problem without a traceback. A
+sweep exits 1 when a point failed (0 with ``--allow-failures``) or could not run, 130 on
+Ctrl-C and 143 on SIGTERM, which stop it alike: finished points kept, workers ended, one
+line saying so.
 """
 
 import argparse
@@ -157,6 +158,19 @@ def _add_export_parser(sub) -> None:
                         "are FMU parameters (object_radius, object_x, ...; default: cylinder)")
     export.set_defaults(handler=_cmd_export_fmu)
 
+    ssp = sub.add_parser("export-ssp", help="write a scenario's closed loop (plant, sensor and "
+                         "controller FMUs, connections, parameter values) as an SSP archive",
+                         epilog=_builtin_epilog(),
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    ssp.add_argument("scenario", help=_SCENARIO_HELP)
+    ssp.add_argument("--out", type=Path, default=Path("fmus"),
+                     help="target .ssp file, or a folder (created if missing) to write "
+                     "<scenario name>.ssp into (default: fmus/)")
+    ssp.add_argument("--fmi", type=int, choices=(2, 3), default=2,
+                     help="FMI version of its FMUs (default 2; libcosim reads FMI 2 only)")
+    _add_overrides(ssp)
+    ssp.set_defaults(handler=_cmd_export_ssp)
+
 
 def _run_one(scenario, out: Path | None, overrides, plots: bool = True, quiet: bool = False):
     from .scenarios import load_scenario, simulate
@@ -304,6 +318,17 @@ def _cmd_export_fmu(args) -> int:
     folder.mkdir(parents=True, exist_ok=True)
     print(export_plant_fmu(args.out, fmi_version=args.fmi, chain=CHAINS[args.chain](),
                            tip=args.tip, obj=args.obj))
+    return 0
+
+
+def _cmd_export_ssp(args) -> int:
+    from .fmi.ssp import export_ssp
+    from .scenarios import load_scenario
+
+    sc = load_scenario(args.scenario, args.overrides)
+    folder = args.out.parent if args.out.suffix == ".ssp" else args.out
+    folder.mkdir(parents=True, exist_ok=True)
+    print(export_ssp(sc, args.out, fmi_version=args.fmi))
     return 0
 
 
