@@ -1,5 +1,6 @@
-"""What a real robot's view costs: the model errors and sensor imperfections one at a time
-and together, on a scenario's accuracy figures.
+"""The cost of model errors and sensor imperfections on a scenario's accuracy figures.
+
+Each source is applied alone, then all of them together, as a real robot sees them.
 
 ``python -m itsense_cosim.scenarios.imperfections [scenario]`` prints, for each error
 source alone (:data:`SOURCES`) and for all of them together (:data:`COMBINED`, the
@@ -33,8 +34,10 @@ COMBINED = {**SOURCES, "control.tare": True}
 
 
 def contact_point_error(result) -> float:
-    """RMS distance (m) of the sensed contact point from the true one over the valid
-    contacts while exploring."""
+    """RMS distance (m) of the sensed contact point from the true one in run ``result``.
+
+    Over the valid contacts while exploring (phase 2 and later); NaN without any.
+    """
     ts = result.timeseries
     use = ((ts["contact_valid"] > 0.5) & (ts["phase"] >= 2)).to_numpy()
     axes = [a for a in "xyz" if f"sensed_contact_point_{a}" in ts]
@@ -44,10 +47,14 @@ def contact_point_error(result) -> float:
 
 
 def figures(scenario: str = "cylinder_38mm", **changes) -> dict:
-    """The figures of one run of ``scenario`` with ``changes`` (dotted scenario keys), with
-    the circle prior and with a general conic: force RMS / f_d, radius errors (m) of the
-    scenario's method with each prior and of the bias-compensated method with the general
-    one, and the contact point error (m)."""
+    """The accuracy figures of ``scenario`` with ``changes``, with each estimator prior.
+
+    ``changes`` are dotted scenario keys. The scenario runs twice, with the circle prior
+    and with a general conic; the figures are the normal-force RMS error over f_d
+    (``force_rms_rel``), the radius errors (m) of the scenario's method with each prior and
+    of the bias-compensated method with the general one, the contact point error (m,
+    :func:`contact_point_error`) and the failure of either run, if any.
+    """
     sphere = simulate(scenario, progress=False, **{**changes, "estimator.shape": "sphere"})
     general = simulate(scenario, progress=False, **{**changes, "estimator.shape": "general"})
     s, g = sphere.summary, general.summary
@@ -64,7 +71,11 @@ def figures(scenario: str = "cylinder_38mm", **changes) -> dict:
 
 
 def table(scenario: str = "cylinder_38mm") -> list:
-    """``(label, figures)`` for the perfect model, each source alone and all together."""
+    """``(label, figures)`` of ``scenario`` for the perfect model, each source, and all.
+
+    The combined sources run with the controller's tare off and on; ``figures`` is as
+    :func:`figures` returns.
+    """
     rows = [("none (tare on)", figures(scenario))]
     rows += [(f"{key} = {value}", figures(scenario, **{key: value}))
              for key, value in SOURCES.items()]

@@ -59,15 +59,20 @@ class ProgressLines:
             print(self.line(now), file=self.file or sys.stderr, flush=True)
 
     def set_postfix(self, refresh: bool = False, **values) -> None:
-        """Show ``values`` after the count, e.g. ``failed=2`` (``refresh``, tqdm's, is unused:
-        the next line shows them)."""
+        """Show ``values`` after the count, e.g. ``failed=2``, from the next line on.
+
+        ``refresh``, tqdm's, is accepted and unused: lines are written only by :meth:`update`.
+        """
         self.postfix.update(values)
 
     def close(self) -> None:
         """Nothing to clear: the lines stay in the log."""
 
     def line(self, now: float) -> str:
-        """``desc: done of total unit (percent; postfix), elapsed, about remaining left``."""
+        """The progress line at time ``now`` (s, of :attr:`clock`).
+
+        ``desc: done of total unit (percent; postfix), elapsed, about remaining left``.
+        """
         elapsed = now - self._start
         done = self.n - self._initial
         share = f"{100 * self.n / self.total:.0f} %" if self.total else "-"
@@ -92,9 +97,15 @@ def _duration(seconds: float) -> str:
 def progress_display(progress, lines: dict, bar: dict):
     """What shows a job's progress: a tqdm bar, :class:`ProgressLines` or nothing (None).
 
-    A bar of arguments ``bar`` with ``progress`` True, or None and standard error a terminal;
-    lines of arguments ``lines`` with ``progress`` None otherwise; None with ``progress``
-    False.
+    Parameters
+    ----------
+    progress : bool or None
+        True for a bar; None for a bar if standard error is a terminal, else lines; False
+        for nothing.
+    lines : dict
+        Keyword arguments of :class:`ProgressLines`.
+    bar : dict
+        Keyword arguments of ``tqdm.tqdm``.
     """
     if progress is False:
         return None

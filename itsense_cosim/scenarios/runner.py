@@ -35,7 +35,12 @@ def _one_blas_thread():
 
 
 def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:
-    """Step a built loop through its scenario's duration."""
+    """Step the built ``loop`` through its scenario's duration and record the run.
+
+    ``progress`` shows a progress display as :func:`~.progress.progress_display` chooses
+    (True: a bar; None: a bar on a terminal, else a line every few seconds; False: none).
+    Returns the run's :class:`~.results.SimulationResult`.
+    """
     with _one_blas_thread():
         run = _Run(loop, progress, loop.x0)
         run.through()
@@ -43,16 +48,23 @@ def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:
 
 
 def run_lanes(loops, progress: bool | None = None) -> list:
-    """Step built loops of one structure together, :data:`~itsense_cosim.compiled.lanes.LANES`
-    at a time in the lanes of one compiled call (:class:`~itsense_cosim.compiled.lanes.Lanes`).
+    """Step built loops of one structure together, in the lanes of one compiled call.
 
-    Each loop is recorded, estimated and summarised as :func:`run_loop` does, from its
-    ``lane_x0``; the lanes compute the same operations except the transcendental functions
-    (see :mod:`~itsense_cosim.compiled.lanes`), so a result equals :func:`run_loop` from that
-    state to round-off on an ideal sensor and statistically on a quantising one. With DOPRI5
-    ``lane_x0`` turns the integrator's memory off (see
-    :func:`~itsense_cosim.plant.integrators.integrator_states`): the two differ by the
-    integration error, 1e-5 of the normal force on ``cylinder_38mm``.
+    :data:`~itsense_cosim.compiled.lanes.LANES` loops at a time share a call
+    (:class:`~itsense_cosim.compiled.lanes.Lanes`). Each loop is recorded, estimated and
+    summarised as :func:`run_loop` does, from its ``lane_x0``; the lanes compute the same
+    operations except the transcendental functions (see :mod:`~itsense_cosim.compiled.lanes`),
+    so a result equals :func:`run_loop` from that state to round-off on an ideal sensor and
+    statistically on a quantising one. With DOPRI5 ``lane_x0`` turns the integrator's memory
+    off (see :func:`~itsense_cosim.plant.integrators.integrator_states`): the two then differ
+    by the integration error.
+
+    Parameters
+    ----------
+    loops : iterable of Loop
+        Built loops of one structure (finger, object kind, rate, scheme).
+    progress : bool or None
+        Each loop's progress display, as in :func:`run_loop`.
 
     Returns
     -------
