@@ -12,6 +12,7 @@ import pandas as pd
 import pytest
 
 from itsense_cosim import __version__
+from itsense_cosim.scenarios.results import read_timeseries
 
 
 def _run(*args, cwd=None):
@@ -36,9 +37,9 @@ def test_run_writes_timeseries_summary_and_plots(tmp_path):
     out = _run("run", "cylinder_38mm", "--out", str(tmp_path), "--set", "duration=0.4",
                "--set", "control.normal_force=1.2")
     assert out.returncode == 0, out.stderr
-    frame = pd.read_csv(tmp_path / "timeseries.csv")
-    assert frame.columns[0] == "time [s]" and len(frame) == 400
-    assert "true_normal_force [N]" in frame.columns and "tau_1 [N m]" in frame.columns
+    frame, units = read_timeseries(tmp_path / "timeseries.parquet")
+    assert frame.columns[0] == "time" and units["time"] == "s" and len(frame) == 400
+    assert units["true_normal_force"] == "N" and units["tau_1"] == "N m"
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["completed"] is True and summary["scenario"] == "cylinder_38mm"
     for name in ("contacts", "normal_force", "slip_speed"):
@@ -62,7 +63,7 @@ def test_failed_simulation_exits_1_and_keeps_what_it_computed(tmp_path):
     assert "simulation failed: stopped at t = " in out.stderr and "penetrated" in out.stderr
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["completed"] is False and "penetrated" in summary["failure"]
-    assert 0 < len(pd.read_csv(tmp_path / "timeseries.csv")) < 1000
+    assert 0 < len(read_timeseries(tmp_path)[0]) < 1000
 
 
 def test_python_m_and_dir_show_the_entry_points():
@@ -272,11 +273,11 @@ def test_run_exports_the_wrench_that_sense_replays(tmp_path):
     for log, extra in (("wrench.csv", []), ("wrench_bag", ["--pose-topic", "/ft_sensor/pose"])):
         done = _run("sense", str(run / log), "--out", str(tmp_path / log), *tip, *extra)
         assert done.returncode == 0, done.stderr
-    ts = pd.read_csv(run / "timeseries.csv")
+    ts = read_timeseries(run)[0]
     from_csv = pd.read_csv(tmp_path / "wrench.csv" / "contacts.csv")
     from_bag = pd.read_csv(tmp_path / "wrench_bag" / "contacts.csv")
     summary = json.loads((tmp_path / "wrench.csv" / "summary.json").read_text())
-    assert summary["valid_contacts"] == int((ts["contact_valid [1]"] > 0.5).sum()) > 500
+    assert summary["valid_contacts"] == int((ts["contact_valid"] > 0.5).sum()) > 500
     assert summary["frame"] == "world"
     assert abs(summary["estimated_radius_m"] - 0.019) < 1e-3
     assert (from_csv["time [s]"] - from_bag["time [s]"]).abs().max() <= 1e-9

@@ -15,6 +15,7 @@ import pytest
 from itsense_cosim import simulate
 from itsense_cosim.errors import ScenarioError, SimulationError
 from itsense_cosim.scenarios import builtin_names, load_scenario
+from itsense_cosim.scenarios.results import read_timeseries
 
 BUILTIN = ["cylinder_38mm", "stick_slip_uncompensated", "stick_slip_compensated"]
 
@@ -192,8 +193,10 @@ def test_failure_stops_with_time_reason_and_partial_result():
 def test_save_writes_units_in_header_and_json(tmp_path):
     result = simulate("cylinder_38mm", duration=0.3)
     written = result.save(tmp_path)
-    header = (tmp_path / "timeseries.csv").read_text().splitlines()[0].split(",")
-    assert header[0] == "time [s]" and "true_normal_force [N]" in header
+    assert written["timeseries"] == tmp_path / "timeseries.parquet"
+    frame, units = read_timeseries(tmp_path)
+    assert frame.columns[0] == "time" and units["time"] == "s"
+    assert units["true_normal_force"] == "N"
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["sim_time_s"] == pytest.approx(0.299)
     assert {"contacts", "normal_force", "slip_speed"} <= set(written)

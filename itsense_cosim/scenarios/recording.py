@@ -7,7 +7,6 @@ failures.
 """
 
 import numpy as np
-import pandas as pd
 
 from .loop import Loop
 from .metrics import press_failure, summarise
@@ -73,20 +72,17 @@ def result_from_frame(loop: Loop, frame: np.ndarray, wall: float, tracker: Recon
                       failure: str, **extra) -> SimulationResult:
     """:func:`make_result` of a run recorded column by column: ``frame`` has shape
     ``(len(loop.columns) + 2, periods)``, the recorded columns in rows 1 to -2; this fills
-    row 0 with the time (s) and row -1 with the true slip speed (m/s), and the time series
-    holds its rows as its columns, without a copy (pandas keeps a frame's columns as rows of
-    one array)."""
+    row 0 with the time (s) and row -1 with the true slip speed (m/s), and the result holds
+    its rows as its columns, without a copy."""
     sc = loop.scenario
     names = [c[0] for c in loop.columns]
     frame[0] = np.arange(frame.shape[1]) * loop.period
     slip = frame[[1 + names.index(f"true_slip_velocity_{a}") for a in "xyz"]]
     np.sqrt(slip[0] ** 2 + slip[1] ** 2 + slip[2] ** 2, out=frame[-1])
     names = ["time", *names, "true_slip_speed"]
-    ts = pd.DataFrame(frame.T, columns=names, copy=False)
+    columns = dict(zip(names, frame, strict=True))
     units = {"time": "s", "true_slip_speed": "m/s", **{c[0]: c[2] for c in loop.columns}}
     rolling = sc.get("control.motion") == "roll"
-    # The frame's rows by name: a column of the DataFrame costs a hundred times as much.
-    columns = dict(zip(names, frame, strict=True))
     summary = summarise(columns, sc.get("control.normal_force"),
                         None if rolling else sc.get("control.tangential_speed"),
                         wall)
@@ -103,5 +99,6 @@ def result_from_frame(loop: Loop, frame: np.ndarray, wall: float, tracker: Recon
     if failure:
         summary["failure"] = failure
     summary.update(extra)
-    return SimulationResult(ts, units, summary, sc, estimates=tracker.history(),
+    # The estimates' table is made when asked for: its DataFrame is pandas' only use here.
+    return SimulationResult(columns, units, summary, sc, estimates=tracker.history,
                             failure=failure, estimated_form=tracker.estimated_form())

@@ -1,20 +1,28 @@
 """The result of a scenario run: time series, summary, plots, and how they are saved.
 
 Files are written to a temporary name in the output folder and renamed, so an interrupted
-run never leaves a half-written file behind.
+run never leaves a half-written file behind. The time series is written with pyarrow
+straight from its numpy columns, and pandas and matplotlib are imported only when a
+DataFrame or a plot is asked for: a run that saves its time series and summary needs
+neither.
 """
 
 import json
 import math
 import os
 import tempfile
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import pandas as pd
 
-__all__ = ["SimulationResult", "atomic_write", "scenario_overrides", "write_summary"]
+from ..errors import ParameterError
+
+__all__ = ["SimulationResult", "atomic_write", "read_timeseries", "scenario_overrides",
+           "write_summary", "TIMESERIES_FILES"]
+
+TIMESERIES_FILES = {"parquet": "timeseries.parquet", "csv": "timeseries.csv"}
+"""The time series' file name in a run's folder by format: Parquet by default, CSV with
+``run --csv``."""
 
 
 def atomic_write(path: Path, write) -> None:
@@ -36,36 +44,81 @@ _REPR_METRICS = ("normal_force_rms_error_N", "stick_fraction", "slip_speed_cv",
                  "radius_error_m")
 
 
-@dataclass
 class SimulationResult:
     """What a run computed.
 
-    Attributes
+    Parameters
     ----------
-    timeseries : pandas.DataFrame
-        One row per control period; column ``time`` (s) and every recorded signal.
+    timeseries : mapping or pandas.DataFrame
+        One row per control period: column ``time`` (s) and every recorded signal, as a
+        DataFrame or as its columns by name (1-D numpy arrays of one length).
     units : dict
         Column name -> SI unit.
     summary : dict
         Scalar metrics (see :func:`itsense_cosim.scenarios.metrics.summarise`).
     scenario : Scenario
         The scenario that was run, overrides applied.
-    estimates : pandas.DataFrame
-        Estimated radius against exploration step per estimator method (may be empty).
+    estimates : pandas.DataFrame or callable, optional
+        Estimated radius against exploration step per estimator method, or a function
+        returning it when first asked for; None for none.
     failure : str
         Empty for a completed run, else why and when it stopped.
     estimated_form : tuple or None
         The scenario's online estimate at the end, ``(A, b, c)`` with
         ``r^T A r + 2 b^T r + c = 0`` (r in m, base frame); None while undetermined.
+
+    Attributes
+    ----------
+    columns : dict
+        The time series' columns by name, numpy arrays (SI units): what the metrics, the
+        plots and the saved files read, without pandas.
+    units, summary, scenario, failure, estimated_form
+        As given.
     """
 
-    timeseries: pd.DataFrame
-    units: dict
-    summary: dict
-    scenario: object
-    estimates: pd.DataFrame = field(default_factory=pd.DataFrame)
-    failure: str = ""
-    estimated_form: tuple | None = None
+    def __init__(self, timeseries, units: dict, summary: dict, scenario, estimates=None,
+                 failure: str = "", estimated_form: tuple | None = None):
+        if hasattr(timeseries, "columns") and hasattr(timeseries, "to_numpy"):
+            self._frame = timeseries
+            self.columns = {name: timeseries[name].to_numpy() for name in timeseries.columns}
+        else:
+            self._frame = None
+            self.columns = {name: np.asarray(values) for name, values in timeseries.items()}
+        self.units, self.summary, self.scenario = units, summary, scenario
+        self._estimates = estimates
+        self.failure, self.estimated_form = failure, estimated_form
+
+    @property
+    def timeseries(self):
+        """The time series as a pandas DataFrame (built on first use from :attr:`columns`).
+
+        Returns
+        -------
+        pandas.DataFrame
+        """
+        if self._frame is None:
+            import pandas as pd
+
+            self._frame = pd.DataFrame(self.columns)
+        return self._frame
+
+    @property
+    def estimates(self):
+        """Estimated radius (m) against exploration step per estimator method.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``step``, ``time`` (s), ``method`` and ``radius`` (m); empty without
+            estimates.
+        """
+        if callable(self._estimates):
+            self._estimates = self._estimates()
+        if self._estimates is None:
+            import pandas as pd
+
+            self._estimates = pd.DataFrame()
+        return self._estimates
 
     def __repr__(self) -> str:
         """The scenario, simulated time, outcome and a few metrics, on one line."""
@@ -77,13 +130,24 @@ class SimulationResult:
         return (f"<SimulationResult {name}: {s.get('sim_time_s', float('nan')):.4g} s, "
                 f"{outcome}{''.join(', ' + m for m in metrics)}>")
 
-    def to_pandas(self) -> pd.DataFrame:
-        """The time series (:attr:`timeseries`)."""
+    def to_pandas(self):
+        """The time series (:attr:`timeseries`), a pandas DataFrame."""
         return self.timeseries
 
-    def save(self, out_dir, plots: bool = True) -> dict:
-        """Write ``timeseries.csv``, ``summary.json`` and, with ``plots``, the PNG plots to
-        ``out_dir``.
+    def save(self, out_dir, plots: bool = True, csv: bool = False) -> dict:
+        """Write the time series, ``summary.json``, ``estimates.csv`` (when there are
+        estimates) and, with ``plots``, the PNG plots to ``out_dir``.
+
+        Parameters
+        ----------
+        out_dir : path-like
+            The run's folder, made when missing.
+        plots : bool
+            Whether to draw the plots.
+        csv : bool
+            The time series as ``timeseries.csv`` (a ``name [unit]`` header) instead of
+            ``timeseries.parquet`` (each column's unit in its field's ``unit`` metadata);
+            :func:`read_timeseries` reads either.
 
         Returns
         -------
@@ -91,13 +155,10 @@ class SimulationResult:
             File kind -> path written.
         """
         out = Path(out_dir)
-        written = {}
-        header = [f"{c} [{self.units.get(c, '1')}]" for c in self.timeseries.columns]
-        frame = self.timeseries.set_axis(header, axis=1)
-        path = out / "timeseries.csv"
-        atomic_write(path, lambda p: frame.to_csv(p, index=False, float_format="%.9g"))
-        written["timeseries"] = path
-        written["summary"] = write_summary(out / "summary.json", self.summary)
+        path = out / TIMESERIES_FILES["csv" if csv else "parquet"]
+        atomic_write(path, lambda p: _write_timeseries(p, self.columns, self.units, csv))
+        written = {"timeseries": path,
+                   "summary": write_summary(out / "summary.json", self.summary)}
         if not self.estimates.empty:
             path = out / "estimates.csv"
             atomic_write(path, lambda p: self.estimates.to_csv(p, index=False,
@@ -122,13 +183,12 @@ class SimulationResult:
         cross-section, the online estimate and a batch fit of the circle or conic (paper
         Fig. 5); a 3-D
         view with the object's and the fitted quadric's surfaces for a spatial finger."""
-        ts = self.timeseries
-        valid = ts["contact_valid"].to_numpy() > 0.5
+        valid = self.columns["contact_valid"] > 0.5
         if self.summary.get("finger_joints", 2) > 2:
-            return self._plot_contacts_3d(ts[valid], ax)
+            return self._plot_contacts_3d(valid, ax)
         fig, ax = _axes(ax)
-        sensed = ts.loc[valid, ["sensed_contact_point_x", "sensed_contact_point_y"]].to_numpy()
-        true = ts.loc[valid, ["true_contact_point_x", "true_contact_point_y"]].to_numpy()
+        sensed = self._stacked("sensed_contact_point_", "xy", valid)
+        true = self._stacked("true_contact_point_", "xy", valid)
         ax.plot(*(sensed.T * 1e3), ".", ms=2, zorder=3, label="IT contact centroids")
         ax.plot(*(true.T * 1e3), "-", color="0.3", lw=0.8, zorder=2,
                 label="true contact points")
@@ -141,7 +201,7 @@ class SimulationResult:
             _draw_conic(ax, self.estimated_form, limits, "C1", "-",
                         f"{self.summary.get('estimator_method')} online estimate "
                         f"(R = {radius:.2f} mm)")
-        fit = _batch_fit(ts[valid], self.summary, dim=2)
+        fit = _batch_fit(sensed, -self._stacked("sensed_normal_", "xy", valid), self.summary)
         if fit is not None:
             _draw_conic(ax, fit.homogeneous(), limits, "C3", "--",
                         f"batch lsq fit of the centroids (R = {_fit_radius_mm(fit)})")
@@ -171,26 +231,30 @@ class SimulationResult:
         note = f"{self.summary.get('estimator_method')} R = {est * 1e3:.2f} mm"
         return note + (f" (true {true * 1e3:.2f} mm)" if true else "")
 
-    def _plot_contacts_3d(self, rows, ax):
+    def _stacked(self, prefix: str, axes: str, rows) -> np.ndarray:
+        """The columns ``prefix + a`` for each of ``axes`` side by side, at ``rows``."""
+        return np.column_stack([self.columns[prefix + a][rows] for a in axes])
+
+    def _plot_contacts_3d(self, valid, ax):
         from matplotlib.figure import Figure
 
         if ax is None:
             fig = Figure(figsize=(6.4, 5.2), layout="constrained")
             ax = fig.add_subplot(projection="3d")
         fig = ax.figure
-        sensed = rows[[f"sensed_contact_point_{a}" for a in "xyz"]].to_numpy()
-        true = rows[[f"true_contact_point_{a}" for a in "xyz"]].to_numpy()
+        sensed = self._stacked("sensed_contact_point_", "xyz", valid)
+        true = self._stacked("true_contact_point_", "xyz", valid)
         ax.plot(*(sensed.T * 1e3), ".", ms=1.5, zorder=3, label="IT contact centroids")
         ax.plot(*(true.T * 1e3), "-", color="0.3", lw=0.6, alpha=0.7,
                 label="true contact points")
-        normal = -rows[[f"sensed_normal_{a}" for a in "xyz"]].to_numpy()
+        normal = -self._stacked("sensed_normal_", "xyz", valid)
         surface = _true_form(self.scenario, self.summary, dim=3)
         if surface is not None and len(true):
             _draw_patch(ax, surface, true, normal, "0.4", "true surface")
         if self.estimated_form is not None and len(sensed):
             _draw_patch(ax, self.estimated_form, sensed, normal, "C1",
                         f"{self.summary.get('estimator_method')} online estimate")
-        fit = _batch_fit(rows, self.summary, dim=3)
+        fit = _batch_fit(sensed, normal, self.summary)
         if fit is not None:
             _draw_patch(ax, fit.homogeneous(), sensed, normal, "C3",
                         "batch lsq fit of the centroids")
@@ -208,12 +272,12 @@ class SimulationResult:
         """Normal force against time, the IT-sensed value drawn over the true one and the
         desired value dashed (paper Fig. 6)."""
         fig, ax = _axes(ax)
-        ts = self.timeseries
+        cols = self.columns
         # The true force in a wide grey band under the thin sensed line, so both stay visible
         # where they agree to within the sensor's noise.
-        ax.plot(ts["time"], ts["true_normal_force"], color="0.6", lw=2.2, zorder=2,
+        ax.plot(cols["time"], cols["true_normal_force"], color="0.6", lw=2.2, zorder=2,
                 label="true")
-        ax.plot(ts["time"], ts["sensed_normal_force"], color="C0", lw=0.7, zorder=3,
+        ax.plot(cols["time"], cols["sensed_normal_force"], color="C0", lw=0.7, zorder=3,
                 label="IT sensed")
         ax.axhline(self.scenario.get("control.normal_force"), ls="--", color="k", zorder=4,
                    label="desired")
@@ -225,9 +289,8 @@ class SimulationResult:
         surface) against time, with the commanded speed of the contact point along the
         surface: stick-slip shows as intervals at zero."""
         fig, ax = _axes(ax)
-        ts = self.timeseries
-        time, speed = ts["time"].to_numpy(), ts["true_slip_speed"].to_numpy() * 1e3
-        exploring = ts["phase"].to_numpy() == 2
+        time, speed = self.columns["time"], self.columns["true_slip_speed"] * 1e3
+        exploring = self.columns["phase"] == 2
         ax.plot(time, speed, lw=0.7, label="material slip speed (true)")
         if self.scenario.get("control.motion") != "roll":
             ax.axhline(self.scenario.get("control.tangential_speed") * 1e3, ls="--",
@@ -369,15 +432,13 @@ def _true_form(scenario, summary: dict, dim: int):
     return a, b, c
 
 
-def _batch_fit(rows, summary: dict, dim: int):
-    """One lsq fit of the valid contacts in ``rows`` with the scenario's estimator shape
-    (None with too few contacts or when the fit fails)."""
+def _batch_fit(points: np.ndarray, normals: np.ndarray, summary: dict):
+    """One lsq fit of the contacts ``points`` (m) with outward ``normals``, shape
+    ``(n, dim)``, with the scenario's estimator shape (None with too few contacts or when
+    the fit fails)."""
     from ..estimation import fit_quadric
 
-    axes = "xyz"[:dim]
-    points = rows[[f"sensed_contact_point_{a}" for a in axes]].to_numpy()
-    normals = -rows[[f"sensed_normal_{a}" for a in axes]].to_numpy()
-    if len(points) < 3 * dim:
+    if len(points) < 3 * points.shape[1]:
         return None
     try:
         fit = fit_quadric(points, normals, "lsq", shape=summary.get("estimator_shape")
@@ -464,6 +525,75 @@ def _axes(ax):
 
 def _close(fig):
     fig.clear()
+
+
+def _write_timeseries(path: Path, columns: dict, units: dict, csv: bool) -> None:
+    """The columns as Parquet, or as CSV with ``name [unit]`` headers, at ``path``."""
+    import pyarrow as pa
+
+    arrays, fields = [], []
+    for name, values in columns.items():
+        data = np.ascontiguousarray(values, dtype=float)
+        # From the numpy buffer itself: pa.array() would import pandas to inspect it.
+        arrays.append(pa.Array.from_buffers(pa.float64(), len(data),
+                                            [None, pa.py_buffer(data)]))
+        unit = units.get(name, "1")
+        fields.append(pa.field(f"{name} [{unit}]" if csv else name, pa.float64(),
+                               metadata={"unit": unit}))
+    table = pa.Table.from_arrays(arrays, schema=pa.schema(fields))
+    if csv:
+        from pyarrow import csv as pa_csv
+
+        # Arrow writes each double's shortest representation that reads back exactly.
+        pa_csv.write_csv(table, path, pa_csv.WriteOptions(quoting_style="needed"))
+    else:
+        from pyarrow import parquet
+
+        # Snappy: twice as fast as zstd on a run's columns, for files 10 % larger.
+        parquet.write_table(table, path, compression="snappy", use_dictionary=False)
+
+
+def read_timeseries(path):
+    """A run's time series and units, from its folder or its Parquet or CSV file.
+
+    Parameters
+    ----------
+    path : path-like
+        A run's output folder (holding one of :data:`TIMESERIES_FILES`), or the file.
+
+    Returns
+    -------
+    frame : pandas.DataFrame
+        One row per control period, columns by signal name (SI units).
+    units : dict
+        Column name -> unit.
+
+    Raises
+    ------
+    ParameterError
+        When the folder holds no time series or the file is neither Parquet nor CSV.
+    """
+    path = Path(path)
+    if path.is_dir():
+        found = [path / name for name in TIMESERIES_FILES.values() if (path / name).is_file()]
+        if not found:
+            raise ParameterError(f"{path}: no time series in this folder; expected "
+                                 f"{' or '.join(TIMESERIES_FILES.values())}")
+        path = found[0]
+    if path.suffix == ".parquet":
+        from pyarrow import parquet
+
+        table = parquet.read_table(path)
+        units = {f.name: (f.metadata or {}).get(b"unit", b"1").decode() for f in table.schema}
+        return table.to_pandas(), units
+    if path.suffix == ".csv":
+        import pandas as pd
+
+        frame = pd.read_csv(path)
+        names = [str(c).rsplit(" [", 1) for c in frame.columns]
+        units = {n[0]: n[1].rstrip("]") if len(n) == 2 else "1" for n in names}
+        return frame.set_axis([n[0] for n in names], axis=1), units
+    raise ParameterError(f"{path}: expected a time series as .parquet or .csv")
 
 
 def write_summary(path: Path, summary: dict) -> Path:

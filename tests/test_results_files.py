@@ -1,0 +1,71 @@
+"""A run's time series on disk: Parquet by default, CSV on request, both read back exactly
+by read_timeseries; and a run that saves without plots imports neither scipy nor
+matplotlib.
+
+The reference is the result in memory: both writers store each double so that it reads
+back bit for bit (Parquet as raw IEEE doubles, Arrow's CSV as the shortest decimal that
+round-trips), so the comparisons are exact.
+"""
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from itsense_cosim import simulate
+from itsense_cosim.errors import ParameterError
+from itsense_cosim.scenarios.results import TIMESERIES_FILES, SimulationResult, read_timeseries
+
+
+@pytest.fixture(scope="module")
+def run():
+    return simulate("cylinder_38mm", duration=0.3, progress=False)
+
+
+@pytest.mark.parametrize("csv", [False, True])
+def test_the_time_series_reads_back_exactly(run, tmp_path, csv):
+    written = run.save(tmp_path, plots=False, csv=csv)
+    assert written["timeseries"] == tmp_path / TIMESERIES_FILES["csv" if csv else "parquet"]
+    assert [p.name for p in tmp_path.glob("timeseries.*")] == [written["timeseries"].name]
+    frame, units = read_timeseries(tmp_path)
+    assert list(frame.columns) == list(run.columns) and len(frame) == 300
+    for name, values in run.columns.items():
+        np.testing.assert_array_equal(frame[name].to_numpy(), values, err_msg=name)
+    assert units == {name: run.units.get(name, "1") for name in run.columns}
+    assert not list(tmp_path.glob(".*"))  # no temporary file left behind
+
+
+def test_the_csv_header_names_the_units(run, tmp_path):
+    run.save(tmp_path, plots=False, csv=True)
+    header = (tmp_path / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert header[0] == '"time [s]"' and '"true_normal_force [N]"' in header
+
+
+def test_the_dataframe_is_the_columns(run):
+    """The DataFrame, made on first use, holds the columns the metrics and files read."""
+    frame = run.timeseries
+    assert frame is run.to_pandas() and list(frame.columns) == list(run.columns)
+    np.testing.assert_array_equal(frame.to_numpy(), np.column_stack(list(run.columns.values())))
+    again = SimulationResult(frame, run.units, run.summary, run.scenario)
+    assert again.timeseries is frame and again.estimates.empty
+
+
+def test_missing_or_unknown_time_series_are_named(tmp_path):
+    with pytest.raises(ParameterError, match="no time series in this folder; expected "
+                                             "timeseries.parquet or timeseries.csv"):
+        read_timeseries(tmp_path)
+    (tmp_path / "t.txt").write_text("time\n0\n")
+    with pytest.raises(ParameterError, match=r"t.txt: expected a time series as \.parquet"):
+        read_timeseries(tmp_path / "t.txt")
+
+
+def test_a_run_saved_without_plots_imports_neither_scipy_nor_matplotlib(tmp_path):
+    code = ("import json, sys; from itsense_cosim import simulate; "
+            f"simulate('cylinder_38mm', duration=0.2, progress=False).save({str(tmp_path)!r}, "
+            "plots=False); print(json.dumps(sorted({m.split('.')[0] for m in sys.modules} & "
+            "{'matplotlib', 'scipy'})))")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
+                         text=True).stdout
+    assert json.loads(out) == []
