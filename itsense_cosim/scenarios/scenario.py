@@ -51,7 +51,10 @@ class Scenario:
         return f"Scenario({self.name!r}, source={self.source!r})"
 
     def get(self, dotted: str):
-        """The value of a dotted key such as ``"object.radius"``."""
+        """The validated value (SI) of the ``dotted`` key, such as ``"object.radius"``.
+
+        Raises ScenarioError naming the key when the scenario has no such key.
+        """
         node = self.values
         for part in dotted.split("."):
             if not isinstance(node, dict) or part not in node:
@@ -72,8 +75,12 @@ class Scenario:
 
 
 def parse_override(text: str):
-    """Split ``KEY=VALUE``; VALUE is read as TOML (numbers, booleans, lists, quoted strings)
-    and taken as a plain string when it is not valid TOML (``--set estimator.method=rls``)."""
+    """The ``(key, value)`` of an override ``text`` of the form ``KEY=VALUE``.
+
+    VALUE is read as TOML (numbers, booleans, lists, quoted strings) and taken as a plain
+    string when it is not valid TOML (``--set estimator.method=rls``). Raises ScenarioError
+    when ``text`` has no ``=`` or no key.
+    """
     key, sep, value = text.partition("=")
     key = key.strip()
     if not sep or not key:
@@ -213,8 +220,11 @@ def load_scenario(path, overrides=()) -> Scenario:
 
 
 def read_toml(path: Path, what: str) -> dict:
-    """The parsed TOML of ``path``; ScenarioError naming the file when it cannot be read or
-    parsed (``what`` names the kind of file in the message)."""
+    """The parsed TOML of the file ``path``, as a dict.
+
+    Raises ScenarioError naming the file when it cannot be read or parsed; ``what`` names
+    the kind of file in the message (``"scenario"``, ``"sweep"``).
+    """
     try:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:

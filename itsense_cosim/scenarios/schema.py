@@ -48,6 +48,7 @@ class Field:
     description: str = ""
 
     def expectation(self) -> str:
+        """What a valid value is, in words, e.g. ``"a number in m >= 0"``: for error messages."""
         if self.kind == "bool":
             return "true or false"
         if self.kind == "str":
@@ -67,7 +68,12 @@ class Field:
         return what + (" " + " and ".join(bounds) if bounds else "")
 
     def convert(self, value, where: str):
-        """The value in SI, or ScenarioError naming ``where`` and the expectation."""
+        """The scenario ``value`` checked and converted to SI (``unit``).
+
+        A number is taken as already in ``unit``, a quantity string ``"<number> <unit>"``
+        converted (:func:`~itsense_cosim.units.to_si`). Raises ScenarioError naming
+        ``where`` (``file: key``) and :meth:`expectation` when the value does not fit.
+        """
         def fail(got):
             return ScenarioError(f"{where}: expected {self.expectation()}, got {got!r}")
 

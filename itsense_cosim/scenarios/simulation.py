@@ -1,5 +1,7 @@
-"""Running a scenario by name, file or value: load it, build its loop, run it natively or
-with its plant as an FMU (``simulation.plant``)."""
+"""Running a scenario by name, file or value: load it, build its loop, run it.
+
+The loop runs natively or with its plant as an FMU (``simulation.plant``).
+"""
 
 from .loop import build_loop
 from .results import SimulationResult

@@ -1,5 +1,4 @@
-"""How runs step a scenario's compiled loop: chunks of control periods, and the sensor noise
-drawn for them.
+"""How runs step a scenario's compiled loop: chunks of control periods, and their sensor noise.
 
 A leaf of the package: the runners, the exploration strategies and the design tools read it
 without importing one another.
@@ -14,9 +13,11 @@ CHUNK_PERIODS = 1000
 
 
 def sensor_noise(loop, n_periods: int) -> np.ndarray:
-    """The sensor's standardised noise, one row of 6 per control period from the scenario's
-    seed (zeros for an ideal sensor), padded to whole chunks: every run of a scenario, native
-    or co-simulated, draws the same sequence.
+    """The sensor's standard-normal noise samples, one row of 6 per control period.
+
+    Drawn from the scenario's seed (zeros for an ideal sensor) and padded to whole chunks,
+    so every run of a scenario, native or co-simulated, draws the same sequence; the sensor
+    block scales them by each axis's standard deviation.
 
     Parameters
     ----------
@@ -32,6 +33,6 @@ def sensor_noise(loop, n_periods: int) -> np.ndarray:
     """
     shape = (n_periods + CHUNK_PERIODS, 6)
     if not loop.noise_std:
-        return np.zeros(shape)  # drawn and scaled by 0, 2 % of a 10 s run's loop
+        return np.zeros(shape)  # drawing samples only to scale them by 0 costs run time
     rng = np.random.default_rng(loop.scenario.values["sensor"]["seed"])
     return loop.noise_std * rng.standard_normal(shape)
