@@ -130,13 +130,13 @@ def test_parameter_sets_hold_the_scenario_values(unpacked, loop):
                                strict=True))
 
 
-def _libcosim_force(folder: Path, n: int) -> np.ndarray:
+def _libcosim_force(archive: Path, folder: Path, n: int) -> np.ndarray:
     pytest.importorskip("libcosimpy")
     from fmpy import read_model_description
     from libcosimpy.CosimExecution import CosimExecution
     from libcosimpy.CosimObserver import CosimObserver
 
-    execution = CosimExecution.from_ssp_file(str(folder), step_size=round(1e-3 * 1e9))  # ns
+    execution = CosimExecution.from_ssp_file(str(archive), step_size=round(1e-3 * 1e9))  # ns
     observer = CosimObserver.create_last_value()
     execution.add_observer(observer=observer)
     index = execution.slave_index_from_instance_name("plant")
@@ -149,11 +149,11 @@ def _libcosim_force(folder: Path, n: int) -> np.ndarray:
     return np.array(force)
 
 
-def test_libcosim_runs_the_archive_as_the_lagged_master(unpacked, lagged):
+def test_libcosim_runs_the_archive_as_the_lagged_master(archive, unpacked, lagged):
     """libcosim's fixed-step algorithm is ``"jacobi-lagged"``: the same CasADi Functions,
     in C here and in CasADi's virtual machine there, agree to rounding (measured: bit for
     bit); the tolerance, 1e-6 of the force's range, is the issue's."""
-    got = _libcosim_force(unpacked, lagged.size)
+    got = _libcosim_force(archive, unpacked, lagged.size)
     assert np.ptp(lagged) > 1.0
     assert np.max(np.abs(got - lagged)) < 1e-6 * np.ptp(lagged)
 
