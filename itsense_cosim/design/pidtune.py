@@ -499,8 +499,10 @@ def _make_spec(kind, phase_margin, design_focus, min_gain_margin_db, max_sensiti
 
 
 def _for_plant(spec, dt, unstable, max_noise_gain):
-    """``spec`` for a plant of sample time ``dt`` with ``unstable`` unstable poles, and the
-    checked noise-gain bound (the search's)."""
+    """``spec`` for a plant of sample time ``dt`` with ``unstable`` unstable poles.
+
+    It also takes the search's noise-gain bound ``max_noise_gain``, checked.
+    """
     spec = replace(spec, dt=dt, open_loop_unstable=unstable > 0)
     if max_noise_gain is None:
         return spec
@@ -524,9 +526,12 @@ def _signed_design(plant, wc, spec, unstable):
 
 
 def _signs(plant, dt, unstable):
-    """Signs of the gains to try: the low-frequency gain's; for an unstable plant, whose
-    low-frequency sign says nothing about stabilising it, the high-frequency gain's first
-    (the sign of its first Markov parameter), then the other."""
+    """Signs of the gains to try, in order.
+
+    The low-frequency gain's; for an unstable plant, whose low-frequency sign says nothing
+    about stabilising it, the high-frequency gain's first (the sign of its first Markov
+    parameter), then the other.
+    """
     if not unstable:
         return (_low_frequency_sign(plant, dt),)
     first = float(np.sign(_trim(plant.num[0][0])[0] * _trim(plant.den[0][0])[0]))
@@ -623,8 +628,11 @@ def _checked_plant(plant):
 
 
 def _low_frequency_sign(plant, dt):
-    """Sign of the plant's gain near s = 0 (z = 1): of the ratio of the lowest-order
-    non-zero coefficients of numerator and denominator in s (in z - 1)."""
+    """Sign of the plant's gain near s = 0 (z = 1).
+
+    That of the ratio of the lowest-order non-zero coefficients of numerator and
+    denominator in s (in z - 1).
+    """
 
     def lowest(coeffs):
         poly = np.poly1d(coeffs)
@@ -679,8 +687,10 @@ def _zero_phases(angle_deg, share):
 
 
 def _gain_arrays(kind, angle_deg, k, wc, spec):
-    """Gains (kp, ki, kd, tf) of ``kind`` for design angles (deg, scalar or array) and
-    magnitude ``k`` at ``wc`` (rad/s); see the module docstring."""
+    """Gains (kp, ki, kd, tf) of ``kind`` for design angles and magnitude ``k`` at ``wc``.
+
+    Angles in deg (scalar or array), ``wc`` in rad/s; see the module docstring.
+    """
     a = np.radians(angle_deg)
     zero = np.zeros_like(a)
     if kind == "P":
@@ -704,8 +714,10 @@ def _wrap(deg):
 
 
 def _design_angle(kind, phase_needed, wc, spec):
-    """Design angle whose controller has phase ``phase_needed`` (deg) at ``wc``, or the
-    angle in the kind's range whose phase comes nearest."""
+    """Design angle whose controller has phase ``phase_needed`` (deg) at ``wc``.
+
+    Where none has, the angle in the kind's range whose phase comes nearest.
+    """
     lo, hi = _ANGLE_RANGE[kind]
     if lo == hi:
         return lo
@@ -757,8 +769,10 @@ def _loop_response(plant, gains, dt):
 
 
 def _loop_grid(loop_tf, dt, wc):
-    """Dense logarithmic grid spanning three decades beyond the loop's poles, zeros and
-    ``wc`` (to Nyquist in discrete time)."""
+    """Dense logarithmic grid three decades beyond the loop's poles, zeros and ``wc``.
+
+    In discrete time it stops at the Nyquist frequency.
+    """
     mags = np.append(_characteristic_frequencies(loop_tf, dt), wc)
     lo, hi = mags.min() / 1000, mags.max() * 1000
     if dt is not None:
@@ -768,8 +782,11 @@ def _loop_grid(loop_tf, dt, wc):
 
 
 def _end_crossings(loop_tf, dt):
-    """Gain factors ``1/|L|`` where ``L`` is real and negative at ``w = 0`` (no integrator
-    in the loop) or, in continuous time, as ``w -> inf`` (a biproper loop)."""
+    """Gain factors ``1/|L|`` where ``L`` is real and negative at the ends of the axis.
+
+    At ``w = 0`` (no integrator in the loop) or, in continuous time, as ``w -> inf`` (a
+    biproper loop).
+    """
     num, den = _trim(loop_tf.num[0][0]), _trim(loop_tf.den[0][0])
     x0 = 0.0 if dt is None else 1.0
     d0, n0 = np.polyval(den, x0), np.polyval(num, x0)
@@ -782,9 +799,10 @@ def _end_crossings(loop_tf, dt):
 
 
 def _loop_margins(plant, gains, dt, wc, refine_above=(0.0, 0.0, 0.0)):
-    """Phase margins (deg), Nyquist gain factors, and the peaks Ms, Mt and ``max |S - T|``
-    of ``L = C G`` from its frequency response; a peak is refined only where its grid
-    value exceeds its entry of ``refine_above`` (the search needs Ms only near its bound).
+    """Phase margins (deg), Nyquist gain factors and peaks of ``L = C G``, from its response.
+
+    The peaks are Ms, Mt and ``max |S - T|``; a peak is refined only where its grid value
+    exceeds its entry of ``refine_above`` (the search needs Ms only near its bound).
 
     Crossings of the unit circle and of the negative real axis, and the peaks, are
     bracketed on a dense logarithmic grid (:func:`_loop_grid`) and refined by Brent's
@@ -829,8 +847,10 @@ def _roots_between(f, w, values):
 
 
 def _peak(f, w, values, above=0.0):
-    """Largest ``|values|`` on the grid ``w``, refined between the neighbouring points when
-    it exceeds ``above``."""
+    """Largest ``|values|`` on the grid ``w``.
+
+    Refined between the neighbouring points when it exceeds ``above``.
+    """
     mags = np.abs(values)
     mags[~np.isfinite(mags)] = 0.0
     i = int(np.argmax(mags))
@@ -860,9 +880,11 @@ def _closed_loop_stable(plant, gains, dt):
 
 
 def _assess(plant, cand, spec, full=False):
-    """Closed-loop poles, all margins and the peaks of the loop ``C G``, judged by ``spec``;
+    """Closed-loop poles, all margins and the peaks of the loop ``C G``, judged by ``spec``.
+
     ``full`` refines every peak (for the report), else Ms only near its bound (the
-    search's checks, where Mt and ``max |S - T|`` are read off the grid)."""
+    search's checks, where Mt and ``max |S - T|`` are read off the grid).
+    """
     stable = _closed_loop_stable(plant, cand.gains, spec.dt)
     refine = (0.0, 0.0, 0.0) if full else (_MS_REFINE * spec.ms_max, math.inf, math.inf)
     pms, gms, (ms, mt, s_minus_t) = _loop_margins(plant, cand.gains, spec.dt, cand.wc, refine)
@@ -970,10 +992,12 @@ def _best_feasible(plant, freqs, spec):
 
 
 def _search(plant, grid, spec):
-    """Best crossover of ``grid``, refined, under the strictest set of the search's own
-    bounds that some crossover meets: unconditional stability (pointless for an unstable
-    plant, which always has a lower gain margin) and the derivative lead, then the lead
-    alone, then unconditional stability alone, then neither."""
+    """Best crossover of ``grid``, refined, under the strictest bounds some crossover meets.
+
+    The search's own bounds are tried in turn: unconditional stability (pointless for an
+    unstable plant, which always has a lower gain margin) and the derivative lead, then the
+    lead alone, then unconditional stability alone, then neither.
+    """
     levels = [
         replace(spec, unconditional=unconditional, lead_bound=lead)
         for lead in (True, False)
@@ -1003,8 +1027,10 @@ def _refine(plant, grid, cand, result, spec):
 
 
 def _bound_note(plant, grid, cand, spec):
-    """Which rule stopped the automatic crossover: the reason the grid's design with the
-    next larger objective was refused."""
+    """Which rule stopped the automatic crossover.
+
+    The reason the grid's design with the next larger objective was refused.
+    """
     name = "Ki" if spec.kind in _INTEGRAL_KINDS else "Kp"
     if cand.wc >= grid[-1] * (1 - 1e-9):
         return (

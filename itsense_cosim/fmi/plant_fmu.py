@@ -80,9 +80,11 @@ def _upper(par) -> float | None:
 
 
 def _signals(kind, nx, model, pose, kept, index):
-    """The FMU's ``nx`` states, inputs and parameters as symbols of ``kind`` (SX or MX),
-    with the plant's torques and parameter vector rebuilt from them (the pose inputs in
-    place)."""
+    """The FMU's ``nx`` states, inputs and parameters as symbols of ``kind`` (SX or MX).
+
+    With them, the plant's torques and parameter vector rebuilt from those symbols (the
+    pose inputs in place).
+    """
     x = kind.sym("x", nx)
     u = kind.sym("u", model.nu + len(pose))
     p = kind.sym("p", len(kept))

@@ -123,8 +123,10 @@ def plant_fmu_path(loop: Loop) -> Path:
 
 
 class _Guard(Unit):
-    """Checks the plant's penetration of each period before the master records it, and
-    ticks the progress bar; without outputs it changes nothing in the loop.
+    """A unit that checks the plant's penetration in each period and ticks the progress bar.
+
+    It checks before the master records the period; without outputs it changes nothing in
+    the loop.
 
     Parameters
     ----------

@@ -96,8 +96,10 @@ def _unit(v):
 
 
 def _candidate_plane(normal):
-    """The tangent axes the active strategy's candidate directions are measured from, as 3 x 2
-    columns: fixed by ``normal`` alone, so that a run repeats."""
+    """The tangent axes (3 x 2 columns) the active strategy's candidates are measured from.
+
+    They are fixed by ``normal`` alone, so that a run repeats.
+    """
     return np.linalg.svd(normal[None, :])[2][1:].T
 
 
@@ -246,8 +248,10 @@ class ExplorationStrategy:
         return (*principal_frame(form, foot), foot)
 
     def _errors(self):
-        """Largest principal radius error (m) and cylinder axis error (deg) now, NaN while
-        the estimate gives none."""
+        """Largest principal radius error (m) and cylinder axis error (deg) now.
+
+        NaN while the estimate gives none.
+        """
         report = self._report()
         err = report.get("principal_radii_error_m", [math.nan])
         largest = max(err) if err and not any(math.isnan(e) for e in err) else math.nan

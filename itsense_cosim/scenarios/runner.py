@@ -128,8 +128,9 @@ def _lanes_outcomes(loops, lanes: Lanes, progress) -> list:
 
 
 class _Run:
-    """One loop's run in progress from state ``x0``: what :func:`run_loop` and
-    :func:`run_lanes` share.
+    """One loop's run in progress from state ``x0``.
+
+    What :func:`run_loop` and :func:`run_lanes` share.
 
     ``take(ys, x_end, finite)`` consumes a chunk: outputs at the start of each period
     ``(periods, ny)``, the state after the chunk and whether each period's was finite;
@@ -162,9 +163,12 @@ class _Run:
         return self.noise[self.done:self.done + self.periods]
 
     def inputs(self) -> tuple[np.ndarray, np.ndarray]:
-        """The state and parameters the next chunk starts from, the estimators' stage's
-        (:meth:`~itsense_cosim.scenarios.loop_estimators.EstimatorStage.seed`) after the
-        loop's."""
+        """The state and parameters the next chunk starts from.
+
+        The estimators' stage's
+        (:meth:`~itsense_cosim.scenarios.loop_estimators.EstimatorStage.seed`) follow the
+        loop's.
+        """
         s, c = self.loop.stage.seed(self.tracker)
         return np.concatenate([self.x, s]), np.concatenate([self.p, c])
 
@@ -216,9 +220,11 @@ class _Run:
 
 
 def _first_bad(block, finite_states, penetration: int):
-    """(index, reason) of the first period whose outputs ``block`` (one row per period) or
-    next state (finite or not, per period in ``finite_states``) are unusable; the
-    penetration is column ``penetration`` of ``block``."""
+    """``(index, reason)`` of the first period whose outputs or next state are unusable.
+
+    ``block`` holds the outputs, one row per period, the penetration in column
+    ``penetration``; ``finite_states`` tells per period whether the next state is finite.
+    """
     finite = np.isfinite(block).all(axis=1) & finite_states
     deep = block[:, penetration] > MAX_PENETRATION
     bad = ~finite | deep

@@ -105,8 +105,11 @@ def _set_dotted(tree: dict, dotted: str, value, origin: str):
 
 
 def _build(raw: dict, source: str, overrides) -> Scenario:
-    """The scenario of ``raw`` with ``overrides``; problems with an override name it as
-    ``--set`` when it was written ``KEY=VALUE``, else by its key alone (the Python API)."""
+    """The scenario of ``raw`` with ``overrides``.
+
+    Problems with an override name it as ``--set`` when it was written ``KEY=VALUE``, else
+    by its key alone (the Python API).
+    """
     if isinstance(overrides, dict):
         items, origin = list(overrides.items()), ""
     else:
@@ -148,9 +151,10 @@ def scenario_folder(source: str) -> Path | None:
 
 
 def _kept_under_fingertip(raw: dict, source: str, items, origin: str, values: dict):
-    """The position (m) to which an override of ``object.radius`` moves an object at
-    ``object.position`` so that the surface point the fingertip approaches stays put, or
-    None when nothing moves; warns with a :class:`ScenarioNote` when it does.
+    """Where an override of ``object.radius`` moves an object at ``object.position`` (m).
+
+    It moves so that the surface point the fingertip approaches stays put, and warns with a
+    :class:`ScenarioNote` when it does; None when nothing moves.
 
     Nothing moves when the overrides also set ``object.position`` or ``object.placement``,
     the object is placed ``below_fingertip`` (placed at run time) or has no radius.

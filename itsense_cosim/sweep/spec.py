@@ -297,8 +297,11 @@ def _map(table, varied, source, problems) -> dict:
 
 
 def _figure_table(table, name, known, required, optional, varied, source, problems) -> dict:
-    """The ``[name]`` table of a figure with its keys checked: only ``known`` ones, the
-    ``required`` and any ``optional`` given ones naming varied keys; empty when absent."""
+    """The ``[name]`` table of a figure with its keys checked; empty when absent.
+
+    Only ``known`` keys are allowed; the ``required`` ones, and any ``optional`` ones
+    given, must name varied keys.
+    """
     if not isinstance(table, dict):
         problems.append(f"{source}: {name}: expected a table")
         return {}
@@ -354,8 +357,11 @@ def _grid(table, source, problems) -> dict:
 
 
 def _linked(design_key: str, value):
-    """The scenario keys a design key sets and their values: each key the same value, or,
-    for a list with one entry per linked key (``"a+b" = [x, y]``), each key its own."""
+    """The scenario keys a design key sets, and their values.
+
+    Each key gets the same value or, for a list with one entry per linked key
+    (``"a+b" = [x, y]``), its own.
+    """
     keys = design_key.split(LINK)
     if len(keys) > 1 and isinstance(value, list) and len(value) == len(keys):
         return zip(keys, value, strict=True)
@@ -421,8 +427,11 @@ def _sample(rng, dist, n) -> list:
 
 
 def _relabel(exc: ScenarioError, source: str, scenario_source: str, table_of: dict) -> str:
-    """Scenario problems with an override (named by its key alone) -> against the sweep file
-    and table; those of the scenario file (named after ``scenario_source``) stay."""
+    """Scenario problems with an override, renamed to point at the sweep file and table.
+
+    An override's problem is named by its key alone; those of the scenario file (named
+    after ``scenario_source``) stay as they are.
+    """
     lines = []
     for line in str(exc).splitlines():
         if not line.startswith(f"{scenario_source}: "):
