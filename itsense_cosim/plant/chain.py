@@ -15,9 +15,9 @@ columns of the mass matrix come from the recursive Newton-Euler algorithm (Luh, 
 Paul, ASME J. Dyn. Syst. Meas. Control 102, 1980; Featherstone, Rigid Body Dynamics
 Algorithms, 2008, ch. 5) with every quantity in its link's frame: the expressions then hold
 only the relative joint angles, where world-frame Jacobians carry ``sin^2 + cos^2`` terms
-that CasADi cannot cancel. For the planar finger that is 80 operations instead of 324 for
-Lagrange's equations differentiated by CasADi, 332 instead of 2131 for the spatial one; a
-planar two-link and a spatial three-joint finger come from the same code.
+that CasADi cannot cancel, so the expressions are several times smaller than Lagrange's
+equations differentiated by CasADi. A planar two-link and a spatial three-joint finger come
+from the same code.
 Joint parameters (series elasticity) are described here too and used by the finger model.
 """
 
