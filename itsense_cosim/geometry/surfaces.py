@@ -167,7 +167,53 @@ class Plane(Surface):
         return Quadric(np.zeros((3, 3)), n / (2 * offset), sign=float(np.sign(offset)))
 
 
-class Sphere(Surface):
+class _RoundSurface(Surface):
+    """The points at distance ``radius`` (m) from a core: a point (sphere) or a line (cylinder).
+
+    A subclass gives the offset ``d`` of ``r`` from its nearest core point and that point;
+    ``S = |d|^2 / radius^2 - 1`` and the exact distance, projection and normal follow from
+    ``d`` alone.
+    """
+
+    @abstractmethod
+    def _offset(self, r, ops):
+        """``r`` minus its nearest core point."""
+
+    @abstractmethod
+    def _core_point(self, r, d, ops):
+        """The core point nearest ``r``, whose offset is ``d``."""
+
+    def implicit(self, r):
+        r = as_point(r)
+        ops = ops_for(r, *self._params())
+        d = self._offset(r, ops)
+        return ops.dot(d, d) / self.radius**2 - 1.0
+
+    def gradient(self, r):
+        r = as_point(r)
+        ops = ops_for(r, *self._params())
+        return ops.scale(2.0 / self.radius**2, self._offset(r, ops))
+
+    def signed_distance(self, r):
+        r = as_point(r)
+        ops = ops_for(r, *self._params())
+        d = self._offset(r, ops)
+        return ops.sqrt(ops.dot(d, d)) - self.radius
+
+    def closest_point(self, r):
+        r = as_point(r)
+        ops = ops_for(r, *self._params())
+        d = self._offset(r, ops)
+        return self._core_point(r, d, ops) + ops.scale(self.radius / ops.sqrt(ops.dot(d, d)), d)
+
+    def closest_normal(self, r):
+        r = as_point(r)
+        ops = ops_for(r, *self._params())
+        d = self._offset(r, ops)
+        return ops.scale(1.0 / ops.sqrt(ops.dot(d, d)), d)
+
+
+class Sphere(_RoundSurface):
     """Sphere of ``radius`` (m) about ``center`` (m)."""
 
     def __init__(self, radius, center=(0.0, 0.0, 0.0)):
@@ -177,37 +223,11 @@ class Sphere(Surface):
     def _params(self):
         return (self.radius, self.center)
 
-    def _local(self, r, ops):
+    def _offset(self, r, ops):
         return r - ops.asvec(self.center)
 
-    def implicit(self, r):
-        r = as_point(r)
-        ops = ops_for(r, *self._params())
-        d = self._local(r, ops)
-        return ops.dot(d, d) / self.radius**2 - 1.0
-
-    def gradient(self, r):
-        r = as_point(r)
-        ops = ops_for(r, *self._params())
-        return ops.scale(2.0 / self.radius**2, self._local(r, ops))
-
-    def signed_distance(self, r):
-        r = as_point(r)
-        ops = ops_for(r, *self._params())
-        d = self._local(r, ops)
-        return ops.sqrt(ops.dot(d, d)) - self.radius
-
-    def closest_point(self, r):
-        r = as_point(r)
-        ops = ops_for(r, *self._params())
-        d = self._local(r, ops)
-        return ops.asvec(self.center) + ops.scale(self.radius / ops.sqrt(ops.dot(d, d)), d)
-
-    def closest_normal(self, r):
-        r = as_point(r)
-        ops = ops_for(r, *self._params())
-        d = self._local(r, ops)
-        return ops.scale(1.0 / ops.sqrt(ops.dot(d, d)), d)
+    def _core_point(self, r, d, ops):
+        return ops.asvec(self.center)
 
     def support_point(self, direction):
         """The surface point farthest along ``direction`` (where the outward normal is it)."""
@@ -313,7 +333,7 @@ class Ellipsoid(Surface):
         return Quadric(m / s, -(m @ c) / s, sign=float(np.sign(s)))
 
 
-class Cylinder(Surface):
+class Cylinder(_RoundSurface):
     """Infinite circular cylinder of ``radius`` (m) about a line.
 
     The line runs through ``point`` (m) along the unit vector ``axis``.
@@ -327,39 +347,13 @@ class Cylinder(Surface):
     def _params(self):
         return (self.radius, self.axis, self.point)
 
-    def _radial(self, r, ops):
+    def _offset(self, r, ops):
         d = r - ops.asvec(self.point)
         u = ops.asvec(self.axis)
         return d - ops.scale(ops.dot(d, u), u)
 
-    def implicit(self, r):
-        r = as_point(r)
-        ops = ops_for(r, *self._params())
-        d = self._radial(r, ops)
-        return ops.dot(d, d) / self.radius**2 - 1.0
-
-    def gradient(self, r):
-        r = as_point(r)
-        ops = ops_for(r, *self._params())
-        return 2.0 / self.radius**2 * self._radial(r, ops)
-
-    def signed_distance(self, r):
-        r = as_point(r)
-        ops = ops_for(r, *self._params())
-        d = self._radial(r, ops)
-        return ops.sqrt(ops.dot(d, d)) - self.radius
-
-    def closest_point(self, r):
-        r = as_point(r)
-        ops = ops_for(r, *self._params())
-        d = self._radial(r, ops)
-        return r - d + ops.scale(self.radius / ops.sqrt(ops.dot(d, d)), d)
-
-    def closest_normal(self, r):
-        r = as_point(r)
-        ops = ops_for(r, *self._params())
-        d = self._radial(r, ops)
-        return ops.scale(1.0 / ops.sqrt(ops.dot(d, d)), d)
+    def _core_point(self, r, d, ops):
+        return r - d
 
     def as_quadric(self):
         u = np.asarray(self.axis, dtype=float)
