@@ -295,12 +295,12 @@ def test_without_a_vector_math_library_lanes_compile_scalar(monkeypatch):
 
     real, calls = lanes_module.build_library, []
 
-    def no_libmvec(name, source, flags, libraries=("-lm",)):
+    def no_libmvec(name, source, flags, libraries=("-lm",), key=None):
         calls.append(libraries)
         if "-lmvec" in libraries:
             raise RuntimeError("cannot find -lmvec")
-        assert "declare simd" not in source
-        return real(name, source, flags, libraries)
+        assert "declare simd" not in source()
+        return real(name, source, flags, libraries, key=key)
 
     monkeypatch.setattr(lanes_module, "build_library", no_libmvec)
     fn = _every_operation()

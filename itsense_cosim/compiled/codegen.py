@@ -1,11 +1,10 @@
-"""CasADi Functions as compiled C, cached by source hash, called on numpy arrays directly.
+"""CasADi Functions as compiled C, cached by the model, called on numpy arrays directly.
 
-The libraries are cached by a hash of the generated source, and called on numpy arrays
-without conversions.
-
-The generated source is the key, so a changed model, option or CasADi version gives a new
-library and a second run with the same model compiles nothing. Without a C compiler the
-Function is returned as it is (CasADi's virtual machine) with a warning.
+A library is cached under a digest of the Function it is generated from (its CasADi
+serialisation, :func:`function_key`), CasADi's version, the compiler and its flags: a
+changed model, option or CasADi version gives a new library, and a second run with the same
+model neither compiles nor generates C, since the digest needs no source. Without a C
+compiler the Function is returned as it is (CasADi's virtual machine) with a warning.
 
 :class:`BufferedCall` evaluates a Function straight into preallocated numpy arrays, since
 for the estimators' folds over hundreds of contacts converting the DM results to numpy
@@ -26,7 +25,8 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["compiled", "build_library", "has_compiler", "cache_dir", "BufferedCall"]
+__all__ = ["compiled", "build_library", "function_key", "has_compiler", "cache_dir",
+           "BufferedCall"]
 
 # Hidden visibility lets GCC inline CasADi's small helpers (casadi_copy, casadi_sq), which
 # a shared library otherwise calls through the PLT: with -O3, 14 % off the closed loop when
@@ -71,28 +71,61 @@ def compiled(fn: ca.Function, flags=_FLAGS) -> ca.Function:
         warnings.warn("no C compiler found: running CasADi's virtual machine, which is slower",
                       RuntimeWarning, stacklevel=2)
         return fn
-    with _BUILDING, tempfile.TemporaryDirectory(prefix="itsense-cg-") as tmp:
+    with _BUILDING:
+        lib = _library(fn.name(), function_key(fn, "casadi codegen"),
+                       lambda: _casadi_source(fn), tuple(flags), ("-lm",))
+        return ca.external(fn.name(), str(lib))
+
+
+def _casadi_source(fn: ca.Function) -> str:
+    """The C of CasADi's own code generation for ``fn``."""
+    with tempfile.TemporaryDirectory(prefix="itsense-cg-") as tmp:
         src_name = f"{fn.name()}.c"
         cg = ca.CodeGenerator(src_name, {"with_header": False})
         cg.add(fn)
         cg.generate(tmp + os.sep)
-        lib = _library(fn.name(), Path(tmp, src_name).read_bytes(), flags)
-        return ca.external(fn.name(), str(lib))
+        return Path(tmp, src_name).read_text()
 
 
-def build_library(name: str, source: str, flags, libraries=("-lm",)) -> Path:
+def function_key(fn: ca.Function, *parts) -> str:
+    """A digest of what C generated from ``fn`` depends on, without generating it.
+
+    Parameters
+    ----------
+    fn : casadi.Function
+        The Function; its serialisation holds every operation, constant, name and option.
+    *parts
+        Whatever else the C depends on (the generator's own version, a lane count ...),
+        as their ``repr``.
+
+    Returns
+    -------
+    str
+        A hex digest over ``fn``, CasADi's version and ``parts``.
+    """
+    digest = hashlib.sha256(fn.serialize().encode())
+    digest.update(repr((ca.__version__, *parts)).encode())
+    return digest.hexdigest()
+
+
+def build_library(name: str, source, flags, libraries=("-lm",), key: str | None = None) -> Path:
     """The shared library of C ``source``, compiled into the cache unless there already.
 
     Parameters
     ----------
     name : str
         Base name of the library file, as of the C source's entry points.
-    source : str
-        The C source.
+    source : str or callable
+        The C source, or a function of no arguments returning it, called only when the
+        cache does not hold the library yet.
     flags : iterable of str
         Compiler flags.
     libraries : iterable of str
         Linker arguments after the source, ``("-lm",)`` by default.
+    key : str, optional
+        What ``source`` is made from, the cache's key with the compiler and its arguments:
+        two sources of one key must be the same C (:func:`function_key`). The source
+        itself by default.
 
     Returns
     -------
@@ -106,18 +139,21 @@ def build_library(name: str, source: str, flags, libraries=("-lm",)) -> Path:
     """
     if not has_compiler():
         raise RuntimeError(f"compiling {name}: no C compiler found (set CC)")
+    if key is None:
+        key = source() if callable(source) else source
     with _BUILDING:
-        return _library(name, source.encode(), tuple(flags), tuple(libraries))
+        return _library(name, key, source, tuple(flags), tuple(libraries))
 
 
-def _library(name, source: bytes, flags, libraries=("-lm",)) -> Path:
+def _library(name, key: str, source, flags, libraries) -> Path:
     cc = _compiler()
-    key = hashlib.sha256(source + " ".join((*flags, *libraries, cc)).encode()).hexdigest()[:20]
-    lib = cache_dir() / f"{name}_{key}.so"
+    digest = hashlib.sha256("\0".join((key, *flags, *libraries, cc)).encode()).hexdigest()
+    lib = cache_dir() / f"{name}_{digest[:20]}.so"
     if not lib.exists():
+        text = source() if callable(source) else source
         with tempfile.TemporaryDirectory(prefix="itsense-cc-") as tmp:
             src = Path(tmp, f"{name}.c")
-            src.write_bytes(source)
+            src.write_text(text)
             partial = lib.with_suffix(f".{os.getpid()}.tmp")
             proc = subprocess.run([cc, *flags, str(src), "-o", str(partial), *libraries],
                                   capture_output=True, text=True)

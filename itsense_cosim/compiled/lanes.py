@@ -22,6 +22,8 @@ with the same statistics. A lane's result never depends on what the other lanes 
 """
 
 import ctypes
+import functools
+import hashlib
 import math
 import warnings
 from dataclasses import dataclass
@@ -31,7 +33,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ParameterError
-from .codegen import build_library, has_compiler
+from .codegen import build_library, function_key, has_compiler
 
 __all__ = ["Lanes", "LANES", "lane_source"]
 
@@ -74,6 +76,8 @@ _VECTOR_MATH = {"sin": 1, "cos": 1, "tan": 1, "exp": 1, "log": 1, "pow": 2, "ata
                 "asin": 1, "acos": 1, "atan": 1, "sinh": 1, "cosh": 1, "tanh": 1, "asinh": 1,
                 "acosh": 1, "atanh": 1, "erf": 1, "log1p": 1, "expm1": 1, "hypot": 2}
 _OP_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
+_EMITTER = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+"""A digest of this module, which writes the C: part of a library's cache key."""
 
 _PRELUDE = """\
 #include <math.h>
@@ -488,24 +492,32 @@ class Lanes:
         self.lanes = lanes
         self.nx, self.nu, self.np = (step.size1_in(i) for i in range(3))
         self.ny = step.size1_out(1)
-        source = lane_source(step, lanes)
         if not has_compiler():
+            lane_source(step, lanes)  # a step with no C form is refused all the same
             warnings.warn("no C compiler found: lanes run one copy after another on CasADi's "
                           "virtual machine, which is much slower", RuntimeWarning, stacklevel=2)
             self._run = _VirtualMachine(step, lanes)
             return
+        # The C is a function of the step, the lanes, this module's emitter and the machine
+        # (it names the processor's features), so the cache's key is made of those: a
+        # library built before is loaded without writing its C again.
+        key = function_key(step, lanes, _EMITTER, _machine())
+        source = functools.cache(lambda: lane_source(step, lanes))
         try:
             if lanes == 1:
-                lib = build_library(f"{step.name()}_lane", source, _SCALAR_FLAGS)
+                lib = build_library(f"{step.name()}_lane", source, _SCALAR_FLAGS, key=key)
             else:
-                lib = build_library(f"{step.name()}_lanes", source, _FLAGS, ("-lmvec", "-lm"))
+                lib = build_library(f"{step.name()}_lanes", source, _FLAGS, ("-lmvec", "-lm"),
+                                    key=key)
         except RuntimeError:
             # No vector math library (not glibc) or no -march=native: the same C, scalar.
-            scalar = "\n".join(line for line in source.splitlines()
-                               if "declare simd" not in line)
+            def scalar():
+                return "\n".join(line for line in source().splitlines()
+                                 if "declare simd" not in line)
+
             lib = build_library(f"{step.name()}_lanes", scalar,
                                 ("-O2", "-fno-math-errno", "-ffp-contract=off", "-fPIC",
-                                 "-shared"))
+                                 "-shared"), key=key)
         self._run = ctypes.CDLL(str(lib)).lanes_run
         pointer = np.ctypeslib.ndpointer(dtype=np.float64, flags="C_CONTIGUOUS")
         self._run.argtypes = [pointer] * 6 + [ctypes.c_int, ctypes.c_int]
