@@ -80,6 +80,9 @@ def _build_parser() -> argparse.ArgumentParser:
                      help="output folder (default: runs/<scenario name>)")
     _add_overrides(run)
     run.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
+    run.add_argument("--csv", action="store_true",
+                     help="write the time series as timeseries.csv (a 'name [unit]' header) "
+                     "instead of timeseries.parquet")
     run.add_argument("--export-bag", action="store_true",
                      help="also write the wrench the controller read, with the sensor pose it "
                      "placed the contacts with, as the ROS 2 bag wrench_bag/ (MCAP), which "
@@ -172,7 +175,8 @@ def _add_export_parser(sub) -> None:
     ssp.set_defaults(handler=_cmd_export_ssp)
 
 
-def _run_one(scenario, out: Path | None, overrides, plots: bool = True, quiet: bool = False):
+def _run_one(scenario, out: Path | None, overrides, plots: bool = True, quiet: bool = False,
+             csv: bool = False):
     from .scenarios import load_scenario, simulate
 
     sc = load_scenario(scenario, overrides)
@@ -181,16 +185,16 @@ def _run_one(scenario, out: Path | None, overrides, plots: bool = True, quiet: b
         result = simulate(sc, progress=False if quiet else None)
     except SimulationError as exc:
         if exc.partial is not None:
-            exc.partial.save(out, plots=plots)
+            exc.partial.save(out, plots=plots, csv=csv)
             print(f"partial results written to {out}", file=sys.stderr)
         raise
-    result.save(out, plots=plots)
+    result.save(out, plots=plots, csv=csv)
     return result, out
 
 
 def _cmd_run(args) -> int:
     result, out = _run_one(args.scenario, args.out, args.overrides, not args.no_plots,
-                           args.quiet)
+                           args.quiet, args.csv)
     if args.export_wrench_csv:
         from .replay import export_wrench_csv
 
