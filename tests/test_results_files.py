@@ -69,3 +69,14 @@ def test_a_run_saved_without_plots_imports_neither_scipy_nor_matplotlib(tmp_path
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                          text=True).stdout
     assert json.loads(out) == []
+
+
+def test_run_csv_writes_the_csv_instead(tmp_path):
+    """``itsense-cosim run --csv``, through a subprocess as a user runs it."""
+    done = subprocess.run([sys.executable, "-m", "itsense_cosim", "run", "cylinder_38mm",
+                           "--set", "duration=0.2", "--out", str(tmp_path), "--no-plots",
+                           "--quiet", "--csv"], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert not (tmp_path / "timeseries.parquet").exists()
+    frame, units = read_timeseries(tmp_path / "timeseries.csv")
+    assert len(frame) == 200 and units["true_normal_force"] == "N"
