@@ -15,6 +15,7 @@ from fmpy import simulate_fmu
 from fmu_sources import c_fmus
 
 from itsense_cosim.cosim import Block, Connection, Port
+from itsense_cosim.cosim.fmu_events import DEFAULT_TOLERANCE
 from itsense_cosim.cosim.fmu_unit import FMUUnit
 from itsense_cosim.cosim.master import BlockUnit, Master, check_connections
 from itsense_cosim.errors import ParameterError, SimulationError
@@ -92,7 +93,7 @@ def test_counter_time_events_match_fmpy(c_fmu, fmi, interface):
 def test_bouncing_ball_state_event_matches_fmpy(c_fmu, fmi, interface, monkeypatch):
     """A ball dropped from 1 m bouncing with e = 0.7 over 2 s (four bounces): ME locates
     each bounce by bisection to 1e-12 s and matches fmpy's CVode (rtol 1e-10) to 1e-8 m
-    and 1e-7 m/s (measured: 5.7e-10 m, 4.5e-9 m/s);
+    and 1e-7 m/s (measured: 5.7e-10 m, 4.6e-9 m/s);
     CS equals fmpy's run of the same FMU to round-off, FMI 3 CS although the FMU returns
     early from doStep at each bounce and the master steps on to the step's end. Each bounce
     takes two event iterations in ME (the FMU asks for a second)."""
@@ -128,6 +129,30 @@ def test_bouncing_ball_state_event_matches_fmpy(c_fmu, fmi, interface, monkeypat
     assert np.max(np.abs(got["b_v"] - want["v"])) < 10 * tol
     # Four bounces: v jumps up (by more than a step's 0.0981 m/s of gravity) four times.
     assert np.sum(np.diff(got["b_v"]) > 1.0) == 4
+
+
+@pytest.mark.parametrize("fmi", VERSIONS)
+def test_model_exchange_controls_its_step_on_a_stiff_lag(c_fmu, fmi):
+    """x' = -k (x - sin t), k = 1e4 1/s, over 0.2 s in 1 ms macro steps: a fixed explicit
+    step of 1 ms is unstable there (h k = 10; RK4's bound is 2.79), the error-controlled
+    pair follows the analytic solution within 10 times its tolerance (measured at rtol
+    1e-8: 1.0e-8; at the default 1e-6: 8.0e-7) and agrees with fmpy's CVode at rtol 1e-10
+    (itself 6.2e-11 off the analytic solution) as closely."""
+    path = c_fmu("stiff", fmi)
+    runs = {tolerance: _run(FMUUnit(path, name="s", interface="ModelExchange", step_size=1e-3,
+                                    tolerance=tolerance), 201, 1e-3)
+            for tolerance in (1e-8, None)}
+    t, k = runs[None]["time"].to_numpy(), 1e4
+    exact = (k * k * np.sin(t) - k * np.cos(t) + k * np.exp(-k * t)) / (1 + k * k)
+    want = _at(simulate_fmu(str(path), fmi_type="ModelExchange", solver="CVode",
+                            relative_tolerance=1e-10, stop_time=0.2, output_interval=1e-3),
+               t)["x"]
+    for tolerance, got in runs.items():
+        bound = 10 * (tolerance or DEFAULT_TOLERANCE)
+        assert np.max(np.abs(got["s_x"] - exact)) < bound
+        assert np.max(np.abs(got["s_x"] - want)) < bound
+    with pytest.raises(ParameterError, match="tolerance: expected a relative tolerance"):
+        FMUUnit(path, interface="ModelExchange", tolerance=0.0)
 
 
 @pytest.mark.parametrize(("fmi", "interface"), CASES)

@@ -13,8 +13,9 @@ FMI 2 ``fmi2Discard`` with ``fmi2Terminated`` true, or an FMI 3 ``terminateSimul
 the unit then records the FMU's last successful time in :attr:`FMUUnit.terminated_at` and
 the master ends the run there. An FMI 3 early return without termination is stepped on to
 the step's end. A Model Exchange FMU is integrated by
-:class:`~itsense_cosim.cosim.fmu_events.ModelExchange`: RK4 at ``step_size`` with time,
-state and step events, event iteration, and discrete inputs set in Event Mode.
+:class:`~itsense_cosim.cosim.fmu_events.ModelExchange`: an error-controlled Runge-Kutta
+pair (``tolerance``), with time, state and step events, event iteration, and discrete
+inputs set in Event Mode.
 
 Out of scope, refused with an error naming the FMU: FMI 3 Scheduled Execution, clocks,
 array variables (FMI 3 dimensions) and Binary ports.
@@ -40,7 +41,7 @@ from pathlib import Path, PurePosixPath
 import numpy as np
 
 from ..errors import ParameterError, SimulationError
-from .fmu_events import ModelExchange
+from .fmu_events import DEFAULT_TOLERANCE, ModelExchange
 from .fmu_variables import (
     FLOATS,
     check_value,
@@ -159,14 +160,19 @@ class FMUUnit(Unit):
     interface : {"CoSimulation", "ModelExchange"}, optional
         Which interface to use; Co-Simulation when the FMU offers it, if None.
     step_size : float, optional
-        Communication step (s) per ``do_step`` (Co-Simulation; the master's step if None),
-        or the Runge-Kutta step (Model Exchange; the DefaultExperiment step size if None).
+        Communication step (s) per ``do_step``: the master's step if None (Co-Simulation),
+        the DefaultExperiment step size if None (Model Exchange, where it also bounds the
+        integration step).
     start_values : dict, optional
         ``{variable name: value}`` set before initialization: parameters, inputs and
         variables with an exact or approximate start (e.g. states), of the variable's type.
     workdir : str or Path, optional
         Existing folder to extract into (a subfolder named after the unit); a temporary
         folder removed by :meth:`close` if None.
+    tolerance : float, optional
+        Relative tolerance of the Model Exchange integration, the absolute one being it
+        times each state's nominal: the DefaultExperiment tolerance if None, else
+        :data:`~itsense_cosim.cosim.fmu_events.DEFAULT_TOLERANCE`.
 
     Raises
     ------
@@ -177,7 +183,8 @@ class FMUUnit(Unit):
     """
 
     def __init__(self, path, name: str | None = None, interface: str | None = None,
-                 step_size: float | None = None, start_values=None, workdir=None):
+                 step_size: float | None = None, start_values=None, workdir=None,
+                 tolerance: float | None = None):
         from fmpy import read_model_description
 
         self.path = Path(path)
@@ -207,6 +214,7 @@ class FMUUnit(Unit):
         self.start_values = self._check_start_values(dict(start_values or {}), label)
         self.n_states = md.numberOfContinuousStates
         self.step_size = self._step_size(step_size)
+        self.tolerance = self._tolerance(tolerance)
         self.terminated_at = None
         self._fmu = self._me = None
         self._extract(workdir)
@@ -329,6 +337,22 @@ class FMUUnit(Unit):
         for kind, (vrs, vals) in by_kind.items():
             self._access("set", kind)(vrs, vals)
 
+    def _tolerance(self, tolerance) -> float:
+        """The checked relative tolerance of Model Exchange."""
+        if tolerance is None:
+            default = self.model_description.defaultExperiment
+            tolerance = getattr(default, "tolerance", None) or DEFAULT_TOLERANCE
+            tolerance = float(tolerance)  # fmpy keeps the attribute's text
+        if not (isinstance(tolerance, int | float) and 0 < tolerance < 1):
+            raise ParameterError(f"tolerance: expected a relative tolerance in (0, 1), got "
+                                 f"{tolerance!r}")
+        return float(tolerance)
+
+    def _nominals(self) -> list[float]:
+        """Each continuous state's nominal magnitude, in state order (1 if not given)."""
+        states = [d.variable.derivative for d in self.model_description.derivatives]
+        return [abs(float(getattr(v, "nominal", None) or 1.0)) for v in states]
+
     def setup(self, start_time: float) -> None:
         self._free()
         md, cs = self.model_description, self.interface == "CoSimulation"
@@ -356,7 +380,7 @@ class FMUUnit(Unit):
                 fmu, self.fmi_version, self.n_states, md.numberOfEventIndicators,
                 self.step_size, getattr(md.modelExchange, "needsCompletedIntegratorStep",
                                         False), self._call, self.time,
-                f"unit {self.name!r} ({self.label})")
+                f"unit {self.name!r} ({self.label})", self.tolerance, self._nominals())
             if self._me.terminated:
                 self.terminated_at = self.time
 

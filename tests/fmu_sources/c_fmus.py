@@ -9,7 +9,8 @@ the FMI headers fmpy ships, and zips the FMU (Model Exchange and Co-Simulation).
 - ``stopper``: ``x' = 1`` that asks to terminate at ``stop`` s;
 - ``step_events``: ``x' = 1`` whose ``completedIntegratorStep`` asks for an event at each
   integer ``x`` (``n`` counts them) and to terminate at ``stop`` (Model Exchange only);
-- ``feedthrough``: every variable type, inputs and parameters, copied to outputs.
+- ``feedthrough``: every variable type, inputs and parameters, copied to outputs;
+- ``stiff``: the stiff lag ``x' = -k (x - sin t)``, ``k = 1e4`` 1/s.
 """
 
 import re
@@ -79,6 +80,11 @@ MODELS = {
         Var("stop", "Float64", 2, unit="s", start=3.25, **_P),
         Var("n", "Int32", 100, "output", _D),
     ), needs_completed_step=True),
+    "stiff": Model("stiff", (
+        Var("x", "Float64", 0, "output", start=0.0, unit="m", initial="exact"),
+        Var("der(x)", "Float64", 1, unit="m/s", derivative=0),
+        Var("k", "Float64", 2, unit="1/s", start=1e4, **_P),
+    ), step=1e-3),
     "feedthrough": Model("feedthrough", (
         Var("float64_in", "Float64", 0, "input", start=0.0, unit="m"),
         Var("float64_out", "Float64", 1, "output", unit="m"),
