@@ -144,3 +144,43 @@ def test_frames_follow_simulated_time_and_are_capped():
     capped = frame_rows(np.arange(20001) * 1e-3, fps=25.0, max_frames=300)
     assert len(capped) == 300 and capped[0] == 0 and capped[-1] == 20000
     assert (np.diff(capped) > 0).all()
+
+
+def _sphere_replay():
+    """A replayed log of noiseless contacts on a 30 mm sphere about the world origin: the
+    fingertip (10 mm about (8, 0, 0) mm) rolls over a patch of it, the sensor posed so."""
+    from itsense_cosim.geometry import Sphere
+    from itsense_cosim.replay import WrenchLog, sense
+
+    tip = Sphere(0.01, (0.008, 0.0, 0.0))
+    n = 600
+    u, v = np.linspace(-0.5, 0.5, n), 0.4 * np.sin(np.linspace(0, 6 * np.pi, n))
+    normal_w = np.column_stack([np.sin(u), np.cos(u) * np.cos(v), np.cos(u) * np.sin(v)])
+    n_s = -normal_w  # the sensor axes parallel to the world's
+    point_s = tip.center + tip.radius * n_s
+    origin = 0.03 * normal_w - point_s
+    force = -1.0 * n_s + 0.2 * np.cross(n_s, [0.0, 0.0, 1.0])
+    log = WrenchLog(np.arange(n) * 1e-3, force, np.cross(point_s, force), origin,
+                    np.broadcast_to(np.eye(3), (n, 3, 3)).copy(), "sphere.csv")
+    return sense(log, tip, tare_time=0.0, estimator={"shape": "general"})
+
+
+def test_replay_view_converges_on_the_logged_sphere(tmp_path):
+    replay = _sphere_replay()
+    figure = read_figure(write_view(replay, tmp_path / "replay.html", fps=100.0))
+    assert [t["name"] for t in figure["data"]] == ["IT contact centroids",
+                                                   "batch lsq fit of the contacts so far"]
+    assert len(figure["frames"]) == 61  # 0.599 s at 100 frames/s and the end
+    trace = figure["frames"][-1]["data"][1]
+    grid = np.stack([decoded(trace[a]) for a in "xyz"], axis=-1).reshape(-1, 3) * 1e-3
+    grid = grid[np.isfinite(grid).all(axis=1)]
+    assert len(grid) > 100
+    # Noiseless contacts: the fit is the sphere to round-off; float32 mm store 2e-9 m.
+    np.testing.assert_allclose(np.linalg.norm(grid, axis=1), 0.03, rtol=0, atol=1e-8)
+
+
+def test_view_refuses_what_is_not_a_result(tmp_path):
+    from itsense_cosim.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="expected a SimulationResult or a ReplayResult"):
+        write_view(object(), tmp_path / "view.html")

@@ -83,14 +83,14 @@ def form_grid(form: tuple, near: np.ndarray, half_length: float, n: int = 16):
 
 
 def patch_grid(form: tuple, points: np.ndarray, normals: np.ndarray, half_length: float,
-               n: int = 15):
+               n: int = 15, z: float = 0.0):
     """The surface ``form`` over the patch its contacts ``points`` cover.
 
     The nodes of a grid in the mean tangent plane (3-D) or along the mean tangent line
     (2-D), over 1.5 times the contacts' spread, are projected onto the surface
     (:func:`~itsense_cosim.geometry.quadric.project_on`); a node whose projection fails or
     moves further than that spread is NaN. A planar (2-D) form is drawn as the cylinder
-    it defines, ``half_length`` either side of the plane z = 0.
+    it defines, ``half_length`` either side of the plane at height ``z``.
 
     Parameters
     ----------
@@ -102,6 +102,8 @@ def patch_grid(form: tuple, points: np.ndarray, normals: np.ndarray, half_length
         Half the drawn length (m) of a planar form's cylinder.
     n : int
         Nodes along each side.
+    z : float
+        Height (m) of a planar form's plane.
 
     Returns
     -------
@@ -121,6 +123,6 @@ def patch_grid(form: tuple, points: np.ndarray, normals: np.ndarray, half_length
     grid = grid.reshape(*offsets.shape)
     if dim == 3:
         return grid
-    along = np.array([-half_length, half_length])
+    along = z + np.array([-half_length, half_length])
     return np.concatenate([np.repeat(grid[:, None], 2, axis=1),
                            np.broadcast_to(along, (n, 2))[..., None]], axis=-1)

@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import ParameterError
+from ..estimation import fit_quadric
 from ..plant.contact import contact_parameters
 from ..plant.parameters import ParameterSet
 from ..scenarios.loop_parameters import plant_overrides
@@ -20,7 +22,8 @@ from ..scenarios.reconstruction import Reconstruction
 from .meshes import ellipsoid_grid, form_grid, patch_grid
 from .poses import finger_poses
 
-__all__ = ["Scene", "FPS", "MAX_FRAMES", "MAX_CONTACTS", "frame_rows", "run_scene"]
+__all__ = ["Scene", "FPS", "MAX_FRAMES", "MAX_CONTACTS", "frame_rows", "run_scene",
+           "replay_scene"]
 
 FPS = 25.0
 """Frames per second of simulated time."""
@@ -200,3 +203,55 @@ def _contact_stiffness(scenario) -> float | None:
     given = {k: v for k, v in plant_overrides(scenario).items() if k in params}
     stiffness = params.as_dict(params.vector(given))["contact_stiffness"]
     return stiffness * (1.0 + scenario.values["model_error"]["contact_stiffness"])
+
+
+def replay_scene(result, fps: float = FPS, max_frames: int = MAX_FRAMES,
+                 max_contacts: int = MAX_CONTACTS) -> Scene:
+    """The :class:`Scene` of a replayed log.
+
+    Its IT contacts and, at each frame, a batch least-squares fit of the contacts so far.
+    The contacts are in the world frame when the log has a pose, else in the sensor frame;
+    the log gives no finger and no object to draw.
+
+    Parameters
+    ----------
+    result : ReplayResult
+        The replay (its contacts table and summary).
+    fps : float
+        Frames per second of the log's time.
+    max_frames : int
+        The most frames.
+    max_contacts : int
+        The most contacts drawn.
+
+    Returns
+    -------
+    Scene
+    """
+    c, s = result.contacts, result.summary
+    prefix = "sensed" if "sensed_contact_point_x" in c else "sensor"
+    valid = c["contact_valid"].to_numpy() > 0.5
+    if not valid.any():
+        raise ParameterError(f"{s.get('source')}: no valid contact to view")
+    points = c[[f"{prefix}_contact_point_{a}" for a in "xyz"]].to_numpy()
+    # The table holds the fingertip's normals; the fits take the object's.
+    normals = -c[[f"{prefix}_normal_{a}" for a in "xyz"]].to_numpy()
+    rows = frame_rows(c["time"].to_numpy(), fps, max_frames)
+    drawn = _drawn_contacts(valid, max_contacts)
+    dim = s.get("fit_dimension", 3)
+    shape = s.get("estimator_shape") or "general"
+    used = np.flatnonzero(valid)
+    half = 0.5 * np.ptp(points[used], axis=0).max()
+    z = float(points[used, 2].mean())
+    estimates = []
+    for row in rows:
+        now = used[used <= row]
+        fit = (fit_quadric(points[now, :dim], normals[now, :dim], "lsq", shape=shape)
+               if len(now) >= 3 * dim else None)
+        estimates.append(patch_grid(fit.homogeneous(), points[used, :dim],
+                                    normals[used, :dim], half, z=z)
+                         if fit is not None and fit.determined else None)
+    return Scene(title=f"{s.get('source')}: replay, {prefix.replace('sensed', 'world')} "
+                 "frame", times=c["time"].to_numpy()[rows], contacts=points[drawn],
+                 contact_counts=np.searchsorted(drawn, rows, side="right"),
+                 estimates=estimates, estimate_label="batch lsq fit of the contacts so far")

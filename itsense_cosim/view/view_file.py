@@ -2,8 +2,9 @@
 
 from pathlib import Path
 
+from ..errors import ParameterError
 from .page import scene_figure, write_page
-from .scene import FPS, MAX_CONTACTS, MAX_FRAMES, run_scene
+from .scene import FPS, MAX_CONTACTS, MAX_FRAMES, replay_scene, run_scene
 
 __all__ = ["write_view"]
 
@@ -14,8 +15,9 @@ def write_view(result, path, fps: float = FPS, max_frames: int = MAX_FRAMES,
 
     Parameters
     ----------
-    result : SimulationResult
-        A scenario run, planar or spatial.
+    result : SimulationResult or ReplayResult
+        A scenario run, planar or spatial (:func:`~.scene.run_scene`), or a replayed log
+        (:func:`~.scene.replay_scene`).
     path : str or Path
         The ``.html`` file to write (written to a temporary file and renamed).
     fps : float
@@ -31,5 +33,13 @@ def write_view(result, path, fps: float = FPS, max_frames: int = MAX_FRAMES,
     Path
         ``path``.
     """
-    scene = run_scene(result, fps, max_frames, max_contacts)
+    # Told apart by what they hold: importing their classes would make the results
+    # module, which offers SimulationResult.view(), and this one import each other.
+    if hasattr(result, "timeseries"):
+        scene = run_scene(result, fps, max_frames, max_contacts)
+    elif hasattr(result, "contacts"):
+        scene = replay_scene(result, fps, max_frames, max_contacts)
+    else:
+        raise ParameterError(f"result: expected a SimulationResult or a ReplayResult, got "
+                             f"{type(result).__name__}")
     return write_page(scene_figure(scene, fps), path, scene.title)
