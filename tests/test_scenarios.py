@@ -287,6 +287,36 @@ def test_a_changed_radius_keeps_the_surface_under_the_fingertip_in_the_library()
                                              else (0.051, -0.092, 0.0))
 
 
+def test_a_radius_override_validates_the_scenario_once(monkeypatch):
+    """One schema, one validation and one look at the file's folder per load; the moved
+    scenario equals the reference of the file loaded with that position given explicitly
+    (validated as any override, nothing moved)."""
+    import itsense_cosim.scenarios.scenario as scenario
+
+    calls = {"validate": 0, "scenario_folder": 0}
+
+    def counted(name):
+        original = getattr(scenario, name)
+
+        def wrapper(*args, **kwargs):
+            calls[name] += 1
+            return original(*args, **kwargs)
+        monkeypatch.setattr(scenario, name, wrapper)
+
+    for name in calls:
+        counted(name)
+    with pytest.warns(scenario.ScenarioNote):
+        moved = load_scenario("cylinder_38mm", {"object.radius": 0.025})
+    assert calls == {"validate": 1, "scenario_folder": 1}
+    monkeypatch.undo()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        given = load_scenario("cylinder_38mm", {"object.radius": 0.025,
+                                                "object.position": moved.raw["object"]["position"]})
+    assert moved.values == given.values
+    assert moved.raw == given.raw
+
+
 def test_the_default_radius_leaves_the_scenario_as_it_was():
     """No move and no note when the radius is not changed: values, and so runs, are the
     same bit for bit."""

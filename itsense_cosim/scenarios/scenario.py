@@ -105,7 +105,7 @@ def _set_dotted(tree: dict, dotted: str, value, origin: str):
 
 
 def _build(raw: dict, source: str, overrides) -> Scenario:
-    """The scenario of ``raw`` with ``overrides``.
+    """The scenario of ``raw`` with ``overrides``, validated once.
 
     Problems with an override name it as ``--set`` when it was written ``KEY=VALUE``, else
     by its key alone (the Python API).
@@ -114,34 +114,39 @@ def _build(raw: dict, source: str, overrides) -> Scenario:
         items, origin = list(overrides.items()), ""
     else:
         items, origin = [parse_override(text) for text in overrides], "--set"
-    values = _validated(raw, source, items, origin)
-    moved = _kept_under_fingertip(raw, source, items, origin, values)
+    changed = _applied(raw, items, origin)
+    try:
+        schema = scenario_schema(changed, scenario_folder(source))
+    except ParameterError as exc:  # only a URDF finger can fail to build here
+        raise ScenarioError(f"{source}: finger.urdf: {exc}") from None
+    values = validate(changed, schema, source, _origins(items, origin))
+    moved = _kept_under_fingertip(raw, schema, items, origin, values)
     if moved is not None:
-        items.append(("object.position", moved))
-        values = _validated(raw, source, items, origin)
-    changed = copy.deepcopy(raw)
-    for key, value in items:
-        _set_dotted(changed, key, value, origin)
+        # A moved position is a vector of finite floats, which the position field (no
+        # bounds) takes as they are: validating again could not change or refuse it.
+        _set_dotted(changed, "object.position", moved, origin)
+        values["object"]["position"] = tuple(moved)
     return Scenario(name=values["name"] or Path(source).stem, source=source, raw=changed,
                     values=values)
 
 
-def _validated(raw: dict, source: str, items, origin: str) -> dict:
-    """The values of ``raw`` with the overrides ``items`` ((dotted key, value) pairs)."""
+def _applied(raw: dict, items, origin: str) -> dict:
+    """A copy of ``raw`` with the overrides ``items`` ((dotted key, value) pairs) set."""
     raw = copy.deepcopy(raw)
     for key, value in items:
         _set_dotted(raw, key, value, origin)
+    return raw
+
+
+def _origins(items, origin: str) -> dict:
+    """Where each overridden key came from, for the messages of :func:`validate`."""
     origins = {key: origin for key, _ in items}
     for key, _ in items:
         # An unknown table of an override (``objct.radius``) is the override's too.
         parts = key.split(".")
         for end in range(1, len(parts)):
             origins.setdefault(".".join(parts[:end]), origin)
-    try:
-        schema = scenario_schema(raw, scenario_folder(source))
-    except ParameterError as exc:  # only a URDF finger can fail to build here
-        raise ScenarioError(f"{source}: finger.urdf: {exc}") from None
-    return validate(raw, schema, source, origins)
+    return origins
 
 
 def scenario_folder(source: str) -> Path | None:
@@ -150,7 +155,7 @@ def scenario_folder(source: str) -> Path | None:
     return path.parent if path.is_file() else None
 
 
-def _kept_under_fingertip(raw: dict, source: str, items, origin: str, values: dict):
+def _kept_under_fingertip(raw: dict, schema, items, origin: str, values: dict):
     """Where an override of ``object.radius`` moves an object at ``object.position`` (m).
 
     It moves so that the surface point the fingertip approaches stays put, and warns with a
@@ -164,13 +169,7 @@ def _kept_under_fingertip(raw: dict, source: str, items, origin: str, values: di
     if ("object.radius" not in keys or keys & {"object.position", "object.placement"}
             or obj["placement"] != "position" or "radius" not in obj):
         return None
-    try:
-        before = _validated(raw, source, [(k, v) for k, v in items if k != "object.radius"],
-                            origin)["object"].get("radius")
-    except ScenarioError:
-        # Only the radius makes the overrides valid (a new object kind, say): there is no
-        # radius before to keep the surface of.
-        return None
+    before = _radius_before(raw, schema, items, origin)
     approach = np.asarray(values["control"]["approach_direction"], dtype=float)
     if before is None or before == obj["radius"] or not np.linalg.norm(approach) > 0:
         return None
@@ -182,6 +181,25 @@ def _kept_under_fingertip(raw: dict, source: str, items, origin: str, values: di
                   "object.placement = \"below_fingertip\" to place it object.gap from the "
                   "tip)", ScenarioNote, stacklevel=4)
     return position
+
+
+def _radius_before(raw: dict, schema, items, origin: str):
+    """``object.radius`` (m) with every override but its own, or None if that one is invalid.
+
+    The overrides of ``object.radius`` decide nothing in ``schema`` (the object's kind, the
+    finger, the tip and the scheme do), so only that key of the scenario without them needs
+    checking; an invalid one (the radius override alone makes the scenario valid) leaves no
+    surface to keep.
+    """
+    field = schema.fields["object"].fields["radius"]
+    others = [(key, value) for key, value in items if key != "object.radius"]
+    obj = _applied(raw, others, origin).get("object", {})
+    if "radius" not in obj:
+        return field.default
+    try:
+        return field.convert(obj["radius"], "object.radius")
+    except ScenarioError:
+        return None
 
 
 def builtin_names() -> list[str]:
