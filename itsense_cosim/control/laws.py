@@ -48,12 +48,8 @@ def normal_force_torque(J, n, f_d, pid_torque):
 
     Parameters
     ----------
-    J : SX or DM (3, n)
-        Translational Jacobian of the contact centroid (m/rad).
-    n : SX or DM (3, 1)
-        Outward unit normal of the fingertip at the contact.
-    f_d : SX or float
-        Desired normal force (N).
+    J, n, f_d
+        As for :func:`normal_force_error_torque`.
     pid_torque : SX or DM (n, 1)
         The PID's action on ``e_tau`` (N m).
     """

@@ -196,14 +196,13 @@ def check_graph(nodes, connections, external=(), kind: str = "block") -> list:
 
     Parameters
     ----------
-    nodes : sequence
-        Blocks or units (see the module docstring), with unique names.
-    connections : sequence of Connection
-        ``source`` an output, ``target`` an input, both ``"node.port"``.
-    external : iterable of str
-        Inputs ``"node.port"`` the caller drives instead of a connection.
-    kind : {"block", "unit"}
-        What the nodes are called in the messages.
+    nodes, connections, external, kind
+        As for :func:`graph_problems`.
+
+    Returns
+    -------
+    list
+        The nodes, each feedthrough node after the feedthrough nodes that drive it.
 
     Raises
     ------

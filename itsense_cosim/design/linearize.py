@@ -296,20 +296,10 @@ def linearize_contact(model: FingerModel, normal_force: float = 1.0,
                       actuator_damping: float = 0.0) -> ContactLinearization:
     """Linearise the finger pressing the object (see the module docstring).
 
-    The operating point is :func:`contact_operating_point`'s for the first five parameters.
-
     Parameters
     ----------
-    model : FingerModel
-        A planar finger.
-    normal_force : float
-        Desired normal force ``f_d`` (N), > 0.
-    sliding_speed : float
-        Slip speed ``V`` (m/s) along ``t = e_z x n``; 0 for rest.
-    q_guess : array_like
-        Posture (rad) near the contact wanted; the contact normal is kept at its value there.
-    p : array_like, optional
-        Parameters; the defaults if None.
+    model, normal_force, sliding_speed, q_guess, p
+        As for :func:`contact_operating_point`, which gives the operating point.
     actuator_damping : float
         Damping (N m s/rad) injected from the actuator rates, as for :func:`contact_io`;
         0 for the bare finger.

@@ -222,12 +222,9 @@ def channel_directions(loop, x, p) -> np.ndarray:
 
     Parameters
     ----------
-    loop : itsense_cosim.scenarios.Loop
-        A built loop of a planar finger.
-    x : numpy.ndarray
-        The loop's state vector (SI units, as ``loop.x0``).
-    p : numpy.ndarray
-        The loop's parameter vector (SI units, as ``loop.p``).
+    loop, x, p
+        As for :func:`~itsense_cosim.design.composed_loop.controller_frame`, ``loop`` of a
+        planar finger.
 
     Returns
     -------
@@ -243,10 +240,8 @@ def margins_at(loop, broken: BrokenLoop, x, p=None) -> dict:
 
     Parameters
     ----------
-    loop : itsense_cosim.scenarios.Loop
-        A built loop of a planar finger.
-    x : numpy.ndarray
-        The loop's state vector (SI units, as ``loop.x0``).
+    loop, x
+        As for :func:`channel_directions`.
     broken : BrokenLoop
         :func:`broken_loop` of ``loop``.
     p : numpy.ndarray, optional

@@ -210,8 +210,8 @@ def tip_surface(kind: str, sym, center, rotation):
     ----------
     kind : str
         One of :data:`TIP_KINDS`.
-    sym : callable
-        ``sym(name)`` gives the SX symbol of the plant parameter ``name``.
+    sym
+        As for :func:`object_surface`.
     center : casadi.SX
         Tip centre in world coordinates (m), shape (3, 1).
     rotation : casadi.SX

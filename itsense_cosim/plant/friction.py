@@ -256,7 +256,7 @@ def bristle_rate(z, v, c: FrictionCoefficients, model: str = "elastoplastic",
     z : casadi expression, shape (k, 1)
         Bristle deflection (m) in tangent-plane coordinates.
     v : casadi expression, shape (k, 1)
-        Slip velocity (m/s), same coordinates.
+        Slip velocity (m/s) of the body relative to the surface, same coordinates.
     c : FrictionCoefficients
         Coefficients (floats or symbols).
     model : {"elastoplastic", "lugre"}
@@ -278,18 +278,10 @@ def lugre(z, v, fn, c: FrictionCoefficients, model: str = "elastoplastic",
 
     Parameters
     ----------
-    z : casadi expression, shape (k, 1)
-        Bristle deflection (m) in tangent-plane coordinates.
-    v : casadi expression, shape (k, 1)
-        Slip velocity (m/s) of the body relative to the surface, same coordinates.
+    z, v, c, model, eps
+        As for :func:`bristle_rate`.
     fn : casadi expression
         Normal force (N), ``>= 0``.
-    c : FrictionCoefficients
-        Coefficients (floats or symbols).
-    model : {"elastoplastic", "lugre"}
-        Anti-drift variant or plain LuGre.
-    eps : float
-        Smoothing speed of ``|v|`` (m/s).
 
     Returns
     -------

@@ -351,12 +351,8 @@ def plant_period(model_or_rhs, scheme: str, dt: float, n_substeps: int) -> ca.Fu
 
     Parameters
     ----------
-    model_or_rhs : FingerModel or ca.Function
-        Anything with an ``rhs`` Function ``(x, u, p) -> xdot``, or that Function.
-    scheme : {"ros2", "linearly_implicit_euler", "rk4", "dopri5"}
-        See the module docstring.
-    dt : float
-        Step (s), > 0.
+    model_or_rhs, scheme, dt
+        As for :func:`fixed_step`.
     n_substeps : int
         Steps per control period, >= 1.
 

@@ -119,12 +119,8 @@ def solve(force, torque, tip, seed, max_iter, tol) -> dict:
 
     Parameters
     ----------
-    force : numpy.ndarray
-        Forces (N) in the sensor frame, shape (N, 3).
-    torque : numpy.ndarray
-        Torques (N m) about the sensor origin, shape (N, 3).
-    tip : itsense_cosim.geometry.Surface
-        The fingertip surface in the sensor frame (m).
+    force, torque, tip
+        As for :func:`wrench_axis_seed`.
     seed : numpy.ndarray
         Starting contact points (m), shape (N, 3), as from :func:`wrench_axis_seed`.
     max_iter : int

@@ -241,12 +241,10 @@ def save_sweep_map(frame: pd.DataFrame, heat: dict, path: Path) -> Path:
 
     Parameters
     ----------
-    frame : pandas.DataFrame
-        The sweep's table.
+    frame, path
+        As for :func:`save_sweep_plot`, which this mirrors for the ``[map]`` table.
     heat : dict
         The sweep file's ``[map]`` table.
-    path : Path
-        The PNG to write.
 
     Returns
     -------
