@@ -36,7 +36,7 @@ time constant ``bristle_release_time``, so contact is regained without stored fr
 
 import functools
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import casadi as ca
 import numpy as np
@@ -85,6 +85,13 @@ def _gravity_parameters():
     return [Parameter(f"gravity_{a}", "m/s^2", v, -math.inf, math.inf,
                       f"Gravity, world {a} component (the finger moves in the x-y plane, "
                       "y up).") for a, v in zip("xyz", (0.0, -9.81, 0.0), strict=True)]
+
+
+def _tip_parameters(tip: str, chain: Chain) -> list:
+    """The fingertip's parameters, defaulting to the chain's own tip where it has one (a
+    URDF's collision sphere: its radius and centre offset)."""
+    given = {} if chain.tip is None else chain.tip.overrides(tip)
+    return [replace(par, default=given.get(par.name, par.default)) for par in tip_parameters(tip)]
 
 
 def _release_parameter():
@@ -302,8 +309,9 @@ def _build(chain, tip, obj, friction, quadric_sign) -> FingerModel:
     n = chain.n_joints
     spatial = not chain.is_planar
     fric = friction_parameters()
-    full = ParameterSet(_gravity_parameters() + chain_parameters(chain) + tip_parameters(tip)
-                        + object_parameters(obj) + contact_parameters() + fric
+    full = ParameterSet(_gravity_parameters() + chain_parameters(chain)
+                        + _tip_parameters(tip, chain) + object_parameters(obj)
+                        + contact_parameters() + fric
                         + (spin_parameters() if spatial else []) + [_release_parameter()],
                         friction_relations())
     sym = full.symbol

@@ -3,9 +3,10 @@
 A URDF tree gives the chain from a base link to the fingertip link: its revolute (or
 continuous) joints, the inertias of the links they move (each link lumped with everything
 fixed to it), the joint limits, the sensor frame (a link or a fixed joint) and the fingertip
-sphere (the tip link's collision geometry). URDF has no series elasticity, so each joint's
-stiffness, damping and rotor inertia are arguments here and plant parameters of the built
-model (``joint{i}_stiffness``, ``joint{i}_damping``, ``actuator{i}_inertia``); a URDF
+sphere (the tip link's collision geometry), whose radius and centre offset are the built
+plant's ``tip_radius`` and ``tip_offset`` defaults. URDF has no series elasticity, so each
+joint's stiffness, damping and rotor inertia are arguments here and plant parameters of the
+built model (``joint{i}_stiffness``, ``joint{i}_damping``, ``actuator{i}_inertia``); a URDF
 ``<dynamics>`` element, a link-side damping, is not used.
 
 Frames. :class:`~itsense_cosim.plant.chain.Chain` lays every link along its own x axis with
