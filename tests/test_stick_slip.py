@@ -1,4 +1,5 @@
-"""Stick-slip of the Canudas de Wit benchmark: linear analysis against simulation."""
+"""Stick-slip of the Canudas de Wit benchmark: linear analysis against simulation (the map of
+regimes and its prediction are in test_stick_slip_prediction.py)."""
 
 import math
 
@@ -10,7 +11,6 @@ from itsense_cosim.design.stick_slip import (
     critical_velocity,
     simulate_drag,
     sliding_poles,
-    stability_map,
     stable_stiffness,
     sticks_again,
     table_i_coefficients,
@@ -93,22 +93,8 @@ def test_sticks_again_limits():
     assert not sticks_again(1.0, 1.0, 1e-3, C._replace(sigma2=3.0))
 
 
-def test_stability_map_agrees_with_simulation():
-    """10 x 10 map (1-1e4 N/m, 0.1-100 mm/s): prediction against CVODES runs from rest."""
-    sm = stability_map(np.geomspace(1.0, 1e4, 10), np.geomspace(1e-4, 1e-1, 10))
-    assert sm.agreement >= 0.9
-    # the local claim holds everywhere; the run from rest differs only by bistability
-    assert sm.local_agreement == 1.0
-    assert sm.linear_agreement < 0.8 and sm.bistable.sum() >= 30
-    wrong = sm.predicted != sm.from_rest
-    # the misses lie where only the approximate global test (first slip re-sticks) decides
-    assert np.all(sm.restick[wrong] & ~sm.linear_unstable[wrong])
-
-
 def test_bad_input():
     with pytest.raises(ParameterError, match="velocity"):
         sliding_poles(1.0, 2.0, 0.0, C)
     with pytest.raises(ParameterError, match="horizon"):
         simulate_drag(2.0, 0.1, -1.0)
-    with pytest.raises(ParameterError, match="stiffness"):
-        stability_map([0.0, 1.0], [0.1])

@@ -17,14 +17,10 @@ from .linearize import (
     linearize_contact,
 )
 from .loop_design import PressedEquilibrium, design_loop, force_loop_plant, pressed_equilibrium
-from .pidtune import KINDS, PIDGains, PIDTuneInfo, pidtune
-from .stick_slip import (
-    StabilityMap,
-    critical_velocity,
-    simulate_drag,
-    stability_map,
-    stable_stiffness,
-)
+from .pidtune import FOCUSES, KINDS, PIDGains, PIDTuneInfo, pidtune
+from .stick_slip import critical_velocity, simulate_drag, stable_stiffness
+from .stick_slip_map import StabilityMap, read_stability_map, stability_map
+from .stick_slip_prediction import REGIMES, classification_scores, first_return
 from .tangential import (
     HuntingCycle,
     TangentialLoop,
@@ -34,9 +30,10 @@ from .tangential import (
     tangential_map,
 )
 
-__all__ = ["KINDS", "PIDGains", "PIDTuneInfo", "pidtune", "OperatingPoint",
+__all__ = ["FOCUSES", "KINDS", "PIDGains", "PIDTuneInfo", "pidtune", "OperatingPoint",
            "ContactLinearization", "contact_operating_point", "linearize_contact",
-           "StabilityMap", "stability_map", "critical_velocity", "stable_stiffness",
+           "StabilityMap", "stability_map", "read_stability_map", "REGIMES",
+           "first_return", "classification_scores", "critical_velocity", "stable_stiffness",
            "simulate_drag", "TangentialLoop", "finger_tangential_loop", "TangentialMap",
            "tangential_map", "HuntingCycle", "hunting_cycle", "CoulombRelay", "coulomb_cycles",
            "PressedEquilibrium", "design_loop", "pressed_equilibrium", "force_loop_plant"]

@@ -18,9 +18,10 @@ and ``c2 k + (m a + c2) fn a F' > 0``, which bounds the stiffness (:func:`stable
 Bistability. The linear test is local. From rest the mass first sticks, and the slip that
 follows swings the velocity by about ``(Fs - Fc) / sqrt(k m)`` around ``V``: if the swing
 reaches zero the mass sticks again and a stick-slip cycle is entered although steady sliding
-is stable (Table I itself, k = 2 N/m, V = 0.1 m/s, is such a point). :func:`stability_map`
-therefore simulates each point twice, from rest and from a slightly perturbed steady sliding,
-and reports the bistable points apart.
+is stable (Table I itself, k = 2 N/m, V = 0.1 m/s, is such a point).
+:mod:`~itsense_cosim.design.stick_slip_prediction` predicts the three regimes (sliding,
+bistable, stick-slip) and :mod:`~itsense_cosim.design.stick_slip_map` maps them against
+simulation.
 """
 
 import functools
@@ -36,15 +37,11 @@ from ..plant.friction import FrictionCoefficients
 from ..plant.mass_spring import mass_spring_lugre
 
 __all__ = ["sliding_characteristic", "sliding_poles", "stable_stiffness",
-           "critical_velocity", "sticks_again", "StickSlipRun", "simulate_drag", "StabilityMap",
-           "stability_map", "table_i_coefficients"]
+           "critical_velocity", "sticks_again", "StickSlipRun", "simulate_drag",
+           "table_i_coefficients"]
 
 _STICK_FRACTION = 0.1
 """A run sticks when the velocity falls below this fraction of V in its last half."""
-
-
-_MAX_GROWTH_HORIZON = 100.0
-"""Longest horizon (s) given to a slowly growing unstable sliding (ten e-foldings)."""
 
 
 def table_i_coefficients() -> FrictionCoefficients:
@@ -309,117 +306,3 @@ def _run(integ, p, stiffness, velocity, horizon, x0, n_samples):
     x = np.vstack([start, xs])
     t = np.linspace(0.0, t_end, n_samples)
     return StickSlipRun(t, x, *_measure(t, x, stiffness, velocity))
-
-
-@dataclass(frozen=True)
-class StabilityMap:
-    """Predicted and simulated stick-slip over a stiffness x speed grid.
-
-    Attributes
-    ----------
-    stiffness, velocity : numpy.ndarray
-        Grid axes (N/m, m/s); the maps are indexed ``[i_stiffness, i_velocity]``.
-    max_real_pole : numpy.ndarray
-        Largest real part (1/s) of the sliding poles.
-    linear_unstable : numpy.ndarray of bool
-        Steady sliding linearly unstable (the local test).
-    restick : numpy.ndarray of bool
-        The first slip from rest ends in a stick (:func:`sticks_again`, the global test).
-    from_rest : numpy.ndarray of bool
-        Simulated from rest, the mass sticks in the last half of the run.
-    near_sliding : numpy.ndarray of bool
-        The same from steady sliding with the velocity perturbed by ``perturbation`` V.
-    agreement : float
-        Fraction of points where :attr:`predicted` equals ``from_rest``.
-    """
-
-    stiffness: np.ndarray
-    velocity: np.ndarray
-    max_real_pole: np.ndarray
-    linear_unstable: np.ndarray
-    restick: np.ndarray
-    from_rest: np.ndarray
-    near_sliding: np.ndarray
-    agreement: float
-
-    @property
-    def predicted(self) -> np.ndarray:
-        """Stick-slip from rest predicted: sliding unstable, or the first slip re-sticks."""
-        return self.linear_unstable | self.restick
-
-    @property
-    def bistable(self) -> np.ndarray:
-        """Sliding stable and kept when perturbed, yet the run from rest sticks and slips."""
-        return ~self.linear_unstable & self.from_rest & ~self.near_sliding
-
-    @property
-    def linear_agreement(self) -> float:
-        """Fraction of points where the local test alone matches the run from rest."""
-        return float(np.mean(self.linear_unstable == self.from_rest))
-
-    @property
-    def local_agreement(self) -> float:
-        """Fraction of points where the local test matches the perturbed sliding run."""
-        return float(np.mean(self.linear_unstable == self.near_sliding))
-
-
-def stability_map(stiffness, velocity, *, cycles: float = 4.0, min_horizon: float = 20.0,
-                  perturbation: float = 0.05, model: str = "lugre", n_samples: int = 4001,
-                  **overrides) -> StabilityMap:
-    """Linear stick-slip prediction against simulation over a grid.
-
-    Parameters
-    ----------
-    stiffness, velocity : array_like
-        Drive stiffness (N/m, > 0) and speed (m/s, > 0) axes.
-    cycles : float
-        Horizon in ideal stick-slip periods (:func:`~itsense_cosim.plant.ideal_stick_slip`).
-    min_horizon : float
-        Shortest horizon (s): long enough for a stable run's transient to die out (the
-        viscous time constant ``m / sigma2`` is 2.5 s with Table I).
-    perturbation : float
-        Relative velocity perturbation of the run started at steady sliding.
-    model : {"lugre", "elastoplastic"}
-        The friction model of the mass-spring benchmark.
-    n_samples : int
-        Output samples per run.
-    **overrides
-        Other benchmark parameters (mass, friction_*).
-
-    Returns
-    -------
-    StabilityMap
-    """
-    from ..plant.mass_spring import ideal_stick_slip
-
-    ks = finite_array("stiffness", stiffness, (None,))
-    vs = finite_array("velocity", velocity, (None,))
-    if np.any(ks <= 0) or np.any(vs <= 0):
-        raise ParameterError("stiffness, velocity: expected positive grid values")
-    bench, integ = _integrator_for(model, int(n_samples))
-    base = bench.param_vector(**overrides)
-    pd = bench.parameters.as_dict(base)
-    c = FrictionCoefficients(*(pd[f"friction_{f}"] for f in FrictionCoefficients._fields))
-    m = pd["mass"]
-    shape = (ks.size, vs.size)
-    growth = np.empty(shape)
-    restick = np.empty(shape, dtype=bool)
-    rest = np.empty(shape, dtype=bool)
-    near = np.empty(shape, dtype=bool)
-    for i, k in enumerate(ks):
-        for j, v in enumerate(vs):
-            growth[i, j] = sliding_poles(m, k, v, c).real.max()
-            restick[i, j] = sticks_again(m, k, v, c)
-            period = ideal_stick_slip(m, k, v, c.mu_s, c.mu_c)["period"]
-            # a slowly growing oscillation needs time to reach sticking
-            grow = 10.0 / growth[i, j] if growth[i, j] > 0 else 0.0
-            horizon = max(cycles * period, min_horizon, min(grow, _MAX_GROWTH_HORIZON))
-            p = bench.param_vector(**{**overrides, "spring_stiffness": k,
-                                      "drive_velocity": v})
-            rest[i, j] = _run(integ, p, k, v, horizon, None, int(n_samples)).sticks
-            g = c.mu_c + (c.mu_s - c.mu_c) * math.exp(-((v / c.v_s) ** 2))
-            sliding = [(g + c.sigma2 * v) / k, (1 + perturbation) * v, g / c.sigma0]
-            near[i, j] = _run(integ, p, k, v, horizon, sliding, int(n_samples)).sticks
-    unstable = growth > 0
-    return StabilityMap(ks, vs, growth, unstable, restick, rest, near,
-                        float(np.mean((unstable | restick) == rest)))
