@@ -84,7 +84,7 @@ from .composed_loop import (
     port_offsets,
 )
 from .pidtune import pidtune
-from .reduction import reduced_model
+from .reduction import hsv_tolerance, reduced_model
 
 __all__ = ["DESIGN_SCENARIO", "FORCE_PHASE_MARGIN", "FORCE_GAIN_MARGIN_DB", "FORCE_INPUT",
            "FORCE_OUTPUT", "POSITION_PHASE_MARGIN", "POSITION_GAIN_MARGIN_DB",
@@ -270,8 +270,7 @@ def force_loop_plant(loop, equilibrium: PressedEquilibrium | None = None,
     equilibrium : PressedEquilibrium, optional
         Where to linearise; :func:`pressed_equilibrium` of ``loop`` if None.
     hsv_tol : float
-        Balanced states whose Hankel singular value is below this times the largest are
-        truncated.
+        As for :func:`~itsense_cosim.design.reduction.reduced_model`.
 
     Returns
     -------
@@ -280,8 +279,7 @@ def force_loop_plant(loop, equilibrium: PressedEquilibrium | None = None,
         change of ``f_d``, output ``f_n`` (N), the sensed normal force. Its frequency
         response is within 1e-5 (relative) of the unreduced Jacobian model up to Nyquist.
     """
-    if not 0 < float(finite_array("hsv_tol", hsv_tol, ())) < 1:
-        raise ParameterError(f"hsv_tol: expected a value in (0, 1), got {hsv_tol!r}")
+    hsv_tol = hsv_tolerance(hsv_tol)
     eq = pressed_equilibrium(loop) if equilibrium is None else equilibrium
     return reduced_model(*_jacobians(loop, eq), loop.period, hsv_tol, ["u_f"], ["f_n"],
                     "force_loop")
@@ -460,8 +458,7 @@ def position_loop_plant(loop, point: PositionLoopPoint | None = None,
         :func:`position_operating_point` of ``loop`` (compensation as its scenario sets it)
         if None.
     hsv_tol : float
-        Balanced states whose Hankel singular value is below this times the largest are
-        truncated.
+        As for :func:`~itsense_cosim.design.reduction.reduced_model`.
 
     Returns
     -------
@@ -471,8 +468,7 @@ def position_loop_plant(loop, point: PositionLoopPoint | None = None,
         along ``t``. A PID ``C`` (gains in the controller's units, N m/rad ...) closes it
         as ``u = C (r - y)`` for a target displaced by ``r`` along ``t``.
     """
-    if not 0 < float(finite_array("hsv_tol", hsv_tol, ())) < 1:
-        raise ParameterError(f"hsv_tol: expected a value in (0, 1), got {hsv_tol!r}")
+    hsv_tol = hsv_tolerance(hsv_tol)
     pt = position_operating_point(loop) if point is None else point
     x = ca.MX.sym("x", loop.block.nx)
     u = ca.MX.sym("u")

@@ -15,10 +15,11 @@ import control
 import numpy as np
 import scipy.linalg as sla
 
+from .._checks import finite_array
 from ..errors import ParameterError
 
 __all__ = ["UNIT_CIRCLE_GAP", "REDUCTION_TOL", "structural_states", "without_integrators",
-           "balanced_truncation", "reduced_model", "without_uncontrollable"]
+           "balanced_truncation", "hsv_tolerance", "reduced_model", "without_uncontrollable"]
 
 UNIT_CIRCLE_GAP = 1e-6
 """Eigenvalues within this of ``z = 1`` form the integrator cluster split off the model."""
@@ -63,8 +64,8 @@ def without_integrators(a, b, c):
 
     Parameters
     ----------
-    a, b, c : numpy.ndarray
-        A discrete single-input single-output model ``x+ = a x + b u``, ``y = c x``.
+    a, b, c
+        As for :func:`structural_states`.
 
     Returns
     -------
@@ -114,6 +115,20 @@ def balanced_truncation(a, b, c, hsv_tol):
     return left @ a @ right, left @ b, c @ right
 
 
+def hsv_tolerance(hsv_tol) -> float:
+    """The relative Hankel-singular-value tolerance ``hsv_tol``, checked to lie in (0, 1).
+
+    Raises
+    ------
+    ParameterError
+        When ``hsv_tol`` is not a finite number strictly between 0 and 1.
+    """
+    value = float(finite_array("hsv_tol", hsv_tol, ()))
+    if not 0 < value < 1:
+        raise ParameterError(f"hsv_tol: expected a value in (0, 1), got {hsv_tol!r}")
+    return value
+
+
 def _response(a, b, c, d, zs):
     eye = np.eye(a.shape[0])
     return np.array([(c @ np.linalg.solve(z * eye - a, b))[0, 0] + d[0, 0] for z in zs])
@@ -132,8 +147,7 @@ def reduced_model(a, b, c, d, dt, hsv_tol, inputs, outputs, name):
     dt : float
         Its sampling period (s).
     hsv_tol : float
-        Balanced states whose Hankel singular value is below this times the largest are
-        truncated.
+        As for :func:`balanced_truncation`, in (0, 1) (:func:`hsv_tolerance`).
     inputs, outputs : list of str
         Its signals' names.
     name : str
