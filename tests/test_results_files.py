@@ -1,5 +1,5 @@
 """A run's time series on disk: Parquet by default, CSV on request, both read back exactly
-by read_timeseries; and a run that saves without plots imports neither scipy nor
+by read_timeseries; and a run that saves without plots imports no pandas, scipy or
 matplotlib.
 
 The reference is the result in memory: both writers store each double so that it reads
@@ -52,6 +52,20 @@ def test_the_dataframe_is_the_columns(run):
     assert again.timeseries is frame and again.estimates.empty
 
 
+def test_the_estimates_file_is_the_estimates(run, tmp_path):
+    """estimates.csv, written without pandas, reads back as the estimates' DataFrame to the
+    9 significant digits it keeps."""
+    import pandas as pd
+
+    written = run.save(tmp_path, plots=False)
+    back, want = pd.read_csv(written["estimates"]), run.estimates
+    assert list(back.columns) == ["step", "time", "method", "radius"] and len(back) == len(want)
+    assert back["step"].tolist() == want["step"].tolist()
+    assert back["method"].tolist() == want["method"].tolist()
+    for name in ("time", "radius"):
+        np.testing.assert_allclose(back[name], want[name], rtol=1e-8, atol=0)
+
+
 def test_missing_or_unknown_time_series_are_named(tmp_path):
     with pytest.raises(ParameterError, match="no time series in this folder; expected "
                                              "timeseries.parquet or timeseries.csv"):
@@ -61,11 +75,11 @@ def test_missing_or_unknown_time_series_are_named(tmp_path):
         read_timeseries(tmp_path / "t.txt")
 
 
-def test_a_run_saved_without_plots_imports_neither_scipy_nor_matplotlib(tmp_path):
+def test_a_run_saved_without_plots_imports_no_pandas_scipy_or_matplotlib(tmp_path):
     code = ("import json, sys; from itsense_cosim import simulate; "
             f"simulate('cylinder_38mm', duration=0.2, progress=False).save({str(tmp_path)!r}, "
             "plots=False); print(json.dumps(sorted({m.split('.')[0] for m in sys.modules} & "
-            "{'matplotlib', 'scipy'})))")
+            "{'pandas', 'matplotlib', 'scipy'})))")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                          text=True).stdout
     assert json.loads(out) == []

@@ -18,7 +18,6 @@ needs no averaging: every contact is one update.
 import math
 
 import numpy as np
-import pandas as pd
 
 from ..errors import ITSenseError, ScenarioError
 from ..estimation import METHODS, QuadricEstimator, fit_quadrics, update_together
@@ -197,21 +196,35 @@ class Reconstruction:
         fitted = self._fitted[:self._count][start:]
         return fitted[:, 0].copy(), fitted[:, 1].copy()
 
-    def history(self) -> pd.DataFrame:
-        """Estimated radius (m) against exploration step for each method: columns ``step``
-        (contacts fed), ``time`` (s), ``method`` and ``radius`` (m), one row per record and
-        method, the methods of a record together."""
-        columns = ["step", "time", "method", "radius"]
+    def history_columns(self) -> dict:
+        """:meth:`history`'s columns by name as numpy arrays, made without pandas.
+
+        Returns
+        -------
+        dict
+            ``step``, ``time`` (s), ``method`` and ``radius`` (m); empty arrays without
+            records.
+        """
         if not self._records:
-            return pd.DataFrame(columns=columns)  # untyped, as an empty history has always been
+            return {"step": np.empty(0, dtype=np.int64), "time": np.empty(0),
+                    "method": np.empty(0, dtype=object), "radius": np.empty(0)}
         radii = np.stack([est.recorded_radii() for est in self.estimators.values()], axis=-1)
         steps, times = zip(*self._records, strict=True)
         methods = len(self.estimators)
-        return pd.DataFrame(dict(zip(columns, (
-            np.repeat(np.array(steps, dtype=np.int64), methods),
-            np.repeat(np.array(times, dtype=float), methods),
-            np.tile(np.array(list(self.estimators), dtype=object), len(steps)),
-            radii.ravel()), strict=True)))
+        return {"step": np.repeat(np.array(steps, dtype=np.int64), methods),
+                "time": np.repeat(np.array(times, dtype=float), methods),
+                "method": np.tile(np.array(list(self.estimators), dtype=object), len(steps)),
+                "radius": radii.ravel()}
+
+    def history(self):
+        """Estimated radius (m) against exploration step for each method: columns ``step``
+        (contacts fed), ``time`` (s), ``method`` and ``radius`` (m), one row per record and
+        method, the methods of a record together (a pandas DataFrame)."""
+        import pandas as pd  # here: a run saves its estimates from history_columns() alone
+
+        columns = self.history_columns()
+        # An empty history untyped, as it has always been.
+        return pd.DataFrame(columns if self._records else None, columns=list(columns))
 
     def summary(self) -> dict:
         """``estimated_radius_m`` and ``radius_error_m`` of the scenario's method, the time

@@ -99,6 +99,5 @@ def result_from_frame(loop: Loop, frame: np.ndarray, wall: float, tracker: Recon
     if failure:
         summary["failure"] = failure
     summary.update(extra)
-    # The estimates' table is made when asked for: its DataFrame is pandas' only use here.
-    return SimulationResult(columns, units, summary, sc, estimates=tracker.history,
+    return SimulationResult(columns, units, summary, sc, estimates=tracker.history_columns(),
                             failure=failure, estimated_form=tracker.estimated_form())

@@ -58,9 +58,9 @@ class SimulationResult:
         Scalar metrics (see :func:`itsense_cosim.scenarios.metrics.summarise`).
     scenario : Scenario
         The scenario that was run, overrides applied.
-    estimates : pandas.DataFrame or callable, optional
-        Estimated radius against exploration step per estimator method, or a function
-        returning it when first asked for; None for none.
+    estimates : mapping or pandas.DataFrame, optional
+        Estimated radius against exploration step per estimator method, as a DataFrame or
+        its columns by name (numpy arrays); None for none.
     failure : str
         Empty for a completed run, else why and when it stopped.
     estimated_form : tuple or None
@@ -85,7 +85,11 @@ class SimulationResult:
             self._frame = None
             self.columns = {name: np.asarray(values) for name, values in timeseries.items()}
         self.units, self.summary, self.scenario = units, summary, scenario
-        self._estimates = estimates
+        self._estimate_frame = estimates if hasattr(estimates, "to_numpy") else None
+        self._estimate_columns = (
+            {} if estimates is None else
+            {name: estimates[name].to_numpy() for name in estimates.columns}
+            if self._estimate_frame is not None else dict(estimates))
         self.failure, self.estimated_form = failure, estimated_form
 
     @property
@@ -112,13 +116,11 @@ class SimulationResult:
             Columns ``step``, ``time`` (s), ``method`` and ``radius`` (m); empty without
             estimates.
         """
-        if callable(self._estimates):
-            self._estimates = self._estimates()
-        if self._estimates is None:
+        if self._estimate_frame is None:
             import pandas as pd
 
-            self._estimates = pd.DataFrame()
-        return self._estimates
+            self._estimate_frame = pd.DataFrame(self._estimate_columns)
+        return self._estimate_frame
 
     def __repr__(self) -> str:
         """The scenario, simulated time, outcome and a few metrics, on one line."""
@@ -159,10 +161,9 @@ class SimulationResult:
         atomic_write(path, lambda p: _write_timeseries(p, self.columns, self.units, csv))
         written = {"timeseries": path,
                    "summary": write_summary(out / "summary.json", self.summary)}
-        if not self.estimates.empty:
+        if any(len(values) for values in self._estimate_columns.values()):
             path = out / "estimates.csv"
-            atomic_write(path, lambda p: self.estimates.to_csv(p, index=False,
-                                                               float_format="%.9g"))
+            atomic_write(path, lambda p: _write_table(p, self._estimate_columns))
             written["estimates"] = path
         for name, plot in () if not plots else (("contacts", self.plot_contacts),
                            ("normal_force", self.plot_normal_force),
@@ -551,6 +552,23 @@ def _write_timeseries(path: Path, columns: dict, units: dict, csv: bool) -> None
 
         # Snappy: twice as fast as zstd on a run's columns, for files 10 % larger.
         parquet.write_table(table, path, compression="snappy", use_dictionary=False)
+
+
+def _write_table(path: Path, columns: dict) -> None:
+    """``columns`` as CSV at ``path``: numbers to 9 significant digits, NaN as an empty
+    field (as pandas writes them), text as it is."""
+    import csv
+
+    def text(value):
+        if isinstance(value, (float, np.floating)):
+            return "" if math.isnan(value) else f"{value:.9g}"
+        return str(value)
+
+    with open(path, "w", newline="") as f:
+        writer = csv.writer(f)
+        writer.writerow(columns)
+        writer.writerows(zip(*([text(v) for v in values.tolist()]
+                               for values in map(np.asarray, columns.values())), strict=True))
 
 
 def read_timeseries(path):
