@@ -9,6 +9,10 @@ Hunt-Crossley stiffness). ``""`` and ``"1"`` are dimensionless. :func:`parse_uni
 a unit to a factor and exponents over :data:`BASE_UNITS`, so two spellings of one unit
 compare equal (:func:`same_unit`).
 
+A unit an FMU declares (``<UnitDefinitions>``: base-unit exponents, ``factor`` and
+``offset``) is a :class:`DefinedUnit`: its name, as the FMU spells it, carrying that
+definition, which :func:`parse_unit` and :func:`same_unit` use instead of the spelling.
+
 Every quantity is stored in SI. A scenario may give a bare number, read in the field's SI
 unit, or a string such as ``"19 mm"``; :func:`to_si` converts the string to SI, and its unit
 must have the field's dimension.
@@ -20,7 +24,7 @@ from fractions import Fraction
 
 from .errors import ParameterError, ScenarioError
 
-__all__ = ["BASE_UNITS", "parse_unit", "same_unit", "to_si"]
+__all__ = ["BASE_UNITS", "DefinedUnit", "parse_unit", "same_unit", "to_si"]
 
 # Order and names of the base units (those of the FMI BaseUnit attributes).
 BASE_UNITS = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
@@ -57,6 +61,44 @@ _TOKEN = re.compile(r"^([A-Za-z]+|1)(?:\^?(-?[0-9]+(?:\.[0-9]+)?))?$")
 _SEPARATOR = re.compile(r"(?:[* ]|\.(?=[A-Za-z]))+")
 
 
+class DefinedUnit(str):
+    """A unit name with its definition: factor, offset and base-unit exponents.
+
+    One unit is ``factor`` times the product of the base units to ``exponents``, plus
+    ``offset`` (SI value = factor * value + offset).
+
+    Parameters
+    ----------
+    name : str
+        The unit's name, as its source spells it (``"degC"``, ``"Newton"``).
+    exponents : sequence of int or Fraction
+        Powers of :data:`BASE_UNITS`, in their order.
+    factor : float
+        SI value of one unit, offset aside.
+    offset : float
+        SI value of the unit's zero (273.15 for ``degC`` over K).
+    """
+
+    exponents: tuple
+    factor: float
+    offset: float
+
+    def __new__(cls, name: str, exponents, factor: float = 1.0, offset: float = 0.0):
+        self = super().__new__(cls, name)
+        exponents = tuple(Fraction(e) for e in exponents)
+        if len(exponents) != len(BASE_UNITS) or not (math.isfinite(factor) and factor > 0
+                                                      and math.isfinite(offset)):
+            raise ParameterError(f"unit {name!r}: expected {len(BASE_UNITS)} exponents, a "
+                                 f"factor > 0 and a finite offset, got {exponents}, "
+                                 f"{factor!r}, {offset!r}")
+        self.exponents, self.factor, self.offset = exponents, float(factor), float(offset)
+        return self
+
+    def __getnewargs__(self):
+        # Copies and pickles (a DataFrame's attrs are deep-copied) rebuild the definition.
+        return str(self), self.exponents, self.factor, self.offset
+
+
 def parse_unit(unit: str, argument: str = "unit") -> tuple[float, tuple[Fraction, ...]]:
     """Return ``(factor, exponents)`` of ``unit`` over :data:`BASE_UNITS`.
 
@@ -82,7 +124,14 @@ def parse_unit(unit: str, argument: str = "unit") -> tuple[float, tuple[Fraction
     ParameterError
         If ``unit`` is not a string built from the known symbols; the message names
         ``argument``.
+
+    Notes
+    -----
+    A :class:`DefinedUnit` gives its own factor and exponents, whatever its spelling; its
+    offset is not part of the result.
     """
+    if isinstance(unit, DefinedUnit):
+        return unit.factor, unit.exponents
     if not isinstance(unit, str):
         raise ParameterError(f"{argument}: expected a unit string, got {unit!r}")
     text = unit.strip()
@@ -111,15 +160,19 @@ def parse_unit(unit: str, argument: str = "unit") -> tuple[float, tuple[Fraction
 def same_unit(a: str, b: str) -> bool:
     """Whether unit strings ``a`` and ``b`` denote the same unit.
 
-    ``"N m"``, ``"N.m"`` and ``"N*m"`` are one unit, as are ``""`` and ``"1"``; strings the
-    parser does not know are the same only if they are spelled the same.
+    ``"N m"``, ``"N.m"`` and ``"N*m"`` are one unit, as are ``""`` and ``"1"``; a
+    :class:`DefinedUnit` is compared by its definition (offset included), so an FMU's
+    ``"metre"`` declared as m is ``"m"``; strings neither defined nor known to the parser
+    are the same only if they are spelled the same.
     """
+    offsets = [getattr(u, "offset", 0.0) for u in (a, b)]
     try:
         fa, ea = parse_unit(a or "1")
         fb, eb = parse_unit(b or "1")
     except ParameterError:
         return (a or "1").strip() == (b or "1").strip()
-    return ea == eb and math.isclose(fa, fb, rel_tol=1e-12)
+    return (ea == eb and math.isclose(fa, fb, rel_tol=1e-12)
+            and math.isclose(*offsets, rel_tol=1e-12, abs_tol=1e-12))
 
 
 _QUANTITY = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(.*?)\s*$")

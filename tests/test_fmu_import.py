@@ -19,6 +19,7 @@ from itsense_cosim.cosim.fmu_events import DEFAULT_TOLERANCE
 from itsense_cosim.cosim.fmu_unit import FMUUnit
 from itsense_cosim.cosim.master import BlockUnit, Master, check_connections
 from itsense_cosim.errors import ParameterError, SimulationError
+from itsense_cosim.units import same_unit
 
 VERSIONS = (2, 3)
 INTERFACES = ("ModelExchange", "CoSimulation")
@@ -73,6 +74,26 @@ def test_units_from_type_definitions(c_fmu, fmi):
         check_connections([ball, _sink("m")], [Connection("ball.h", "sink.u")])
         with pytest.raises(ParameterError, match="units 'm/s' and 'm' differ"):
             check_connections([ball, _sink("m")], [Connection("ball.v", "sink.u")])
+
+
+@pytest.mark.parametrize("fmi", VERSIONS)
+def test_units_the_fmu_defines_compare_by_their_definition(c_fmu, fmi):
+    """The FMU's <BaseUnit>s, the reference: metre = m, millimetre = 1e-3 m, degC = K +
+    273.15 and m/s2 = m s^-2 connect to the native spellings of the same units and to no
+    other; furlong, without a BaseUnit, only to furlong."""
+    with FMUUnit(c_fmu("units", fmi), name="u") as unit:
+        same = [("length", "m"), ("gap", "mm"), ("acceleration", "m/s^2"),
+                ("distance", "furlong")]
+        for port, native in same:
+            check_connections([unit, _sink(native)], [Connection(f"u.{port}", "sink.u")])
+        differ = [("gap", "millimetre", "m"), ("length", "metre", "mm"),
+                  ("temperature", "degC", "K"), ("distance", "furlong", "m")]
+        for port, spelled, native in differ:
+            with pytest.raises(ParameterError, match=f"units '{spelled}' and '{native}' "
+                               "differ"):
+                check_connections([unit, _sink(native)], [Connection(f"u.{port}", "sink.u")])
+    # The one parser reads several '/' as one denominator (a PI gain's N m/rad/s).
+    assert same_unit("N m/rad/s", "kg m^2 s^-3 rad^-1")
 
 
 @pytest.mark.parametrize(("fmi", "interface"), CASES)

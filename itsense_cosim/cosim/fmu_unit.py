@@ -50,6 +50,7 @@ from .fmu_variables import (
     parameters,
     port_dtype,
     type_of,
+    unit_definitions,
 )
 from .master import Unit
 
@@ -207,9 +208,10 @@ class FMUUnit(Unit):
         self.name = name or self.model_identifier
         self.fmi_version = int(md.fmiVersion[0])
         self._vars = {v.name: v for v in md.modelVariables}
-        self.inputs, self._input_vars = group_ports(md.modelVariables, "input")
-        self.outputs, self._output_vars = group_ports(md.modelVariables, "output")
-        self.parameters = parameters(md.modelVariables, label)
+        units = unit_definitions(md)
+        self.inputs, self._input_vars = group_ports(md.modelVariables, "input", units)
+        self.outputs, self._output_vars = group_ports(md.modelVariables, "output", units)
+        self.parameters = parameters(md.modelVariables, label, units)
         self.feedthrough = _has_feedthrough(md)
         self.start_values = self._check_start_values(dict(start_values or {}), label)
         self.n_states = md.numberOfContinuousStates

@@ -3,7 +3,9 @@
 Types are named as in FMI 3 (``Float64``, ``Float32``, ``Int8`` .. ``UInt64``, ``Boolean``,
 ``String``, ``Enumeration``); FMI 2's ``Real`` is ``Float64`` and ``Integer`` is ``Int32``.
 A variable's unit is its own ``unit`` attribute, else that of its declared type (FMI 2
-``<TypeDefinitions>``, FMI 3 ``<Float64Type unit=...>``), else ``"1"``.
+``<TypeDefinitions>``, FMI 3 ``<Float64Type unit=...>``), else ``"1"``; a unit the FMU
+defines with a ``<BaseUnit>`` is a :class:`~itsense_cosim.units.DefinedUnit`, compared by
+that definition (exponents, factor, offset) rather than by its spelling.
 
 Variables named ``base[1] .. base[n]`` of one type and unit
 (:func:`~itsense_cosim.units.same_unit`), or ``base[i,j]`` over a whole matrix, column by
@@ -19,11 +21,12 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..plant.parameters import Parameter
-from ..units import same_unit
+from ..units import BASE_UNITS, DefinedUnit, same_unit
 from .block import Port
 
 __all__ = ["FLOATS", "INTEGER_RANGES", "TypedParameter", "TypedPort", "check_value",
-           "group_ports", "items_of", "parameters", "port_dtype", "type_of", "unit_of"]
+           "group_ports", "items_of", "parameters", "port_dtype", "type_of", "unit_definitions",
+           "unit_of"]
 
 FLOATS = ("Float64", "Float32")
 # Range of every integer type (FMI 2's Integer is a 32-bit int).
@@ -80,10 +83,27 @@ def type_of(variable) -> str:
     return _FMI2_NAMES.get(variable.type, variable.type)
 
 
-def unit_of(variable) -> str:
-    """The unit of ``variable`` (an fmpy model variable), or its declared type's, or ``"1"``."""
+def unit_definitions(md) -> dict:
+    """``{unit name: DefinedUnit}`` of the units an FMU defines with a ``<BaseUnit>``.
+
+    ``md`` is the FMU's fmpy ModelDescription."""
+    out = {}
+    for unit in md.unitDefinitions or ():
+        base = unit.baseUnit
+        if base is not None:
+            out[unit.name] = DefinedUnit(unit.name, [int(getattr(base, b)) for b in BASE_UNITS],
+                                         float(base.factor), float(base.offset))
+    return out
+
+
+def unit_of(variable, definitions=None) -> str:
+    """The unit of ``variable`` (an fmpy model variable), or its declared type's, or ``"1"``.
+
+    It is a :class:`~itsense_cosim.units.DefinedUnit` when ``definitions`` (from
+    :func:`unit_definitions`) hold it."""
     declared = getattr(variable, "declaredType", None)
-    return variable.unit or (declared.unit if declared is not None else None) or "1"
+    name = variable.unit or (declared.unit if declared is not None else None) or "1"
+    return (definitions or {}).get(name, name)
 
 
 def items_of(variable) -> tuple:
@@ -163,8 +183,9 @@ def _is_integer(value) -> bool:
     return isinstance(value, (int, np.integer)) and not isinstance(value, (bool, np.bool_))
 
 
-def _scalar_port(v) -> TypedPort:
-    return TypedPort(v.name, 1, unit_of(v), v.description or "", (), type_of(v), items_of(v))
+def _scalar_port(v, definitions) -> TypedPort:
+    return TypedPort(v.name, 1, unit_of(v, definitions), v.description or "", (), type_of(v),
+                     items_of(v))
 
 
 def _ordered(members):
@@ -183,10 +204,17 @@ def _ordered(members):
     return None
 
 
-def group_ports(variables, causality: str) -> tuple:
+def group_ports(variables, causality: str, definitions=None) -> tuple:
     """``(ports, {port name: [variables]})`` of ``causality``, vectors grouped by base name.
 
-    ``variables`` are the fmpy model variables; ``causality`` is ``"input"`` or ``"output"``.
+    Parameters
+    ----------
+    variables : sequence
+        The fmpy model variables.
+    causality : {"input", "output"}
+        Which variables become ports.
+    definitions : dict, optional
+        The FMU's units (:func:`unit_definitions`).
     """
     groups: dict[str, list] = {}
     for v in variables:
@@ -202,25 +230,33 @@ def group_ports(variables, causality: str) -> tuple:
         first = key[0][1] if key else None
         uniform = key is not None and all(
             type_of(v) == type_of(first) and items_of(v) == items_of(first)
-            and same_unit(unit_of(first), unit_of(v)) for _, v in key)
+            and same_unit(unit_of(first, definitions), unit_of(v, definitions))
+            for _, v in key)
         if not uniform:
             # Not a whole vector or matrix of one type and unit: scalar ports.
             for _, v in members:
-                ports.append(_scalar_port(v))
+                ports.append(_scalar_port(v, definitions))
                 variables_of[v.name] = [v]
             continue
         labels = tuple("_".join(map(str, i)) for i, _ in key)
-        ports.append(TypedPort(base, len(key), unit_of(first), first.description or "",
+        ports.append(TypedPort(base, len(key), unit_of(first, definitions),
+                               first.description or "",
                                labels, type_of(first), items_of(first)))
         variables_of[base] = [v for _, v in key]
     return tuple(ports), variables_of
 
 
-def parameters(variables, label: str) -> tuple:
+def parameters(variables, label: str, definitions=None) -> tuple:
     """Float parameters as :class:`Parameter`, the others as :class:`TypedParameter`.
 
-    ``variables`` are the fmpy model variables, of which those of causality parameter are
-    taken; ``label`` names the FMU in error messages.
+    Parameters
+    ----------
+    variables : sequence
+        The fmpy model variables, of which those of causality parameter are taken.
+    label : str
+        Names the FMU in error messages.
+    definitions : dict, optional
+        The FMU's units (:func:`unit_definitions`).
     """
     out = []
     for v in variables:
@@ -231,7 +267,7 @@ def parameters(variables, label: str) -> tuple:
             default = float(v.start) if v.start is not None else 0.0
             lo = float(v.min) if v.min is not None else -math.inf
             hi = float(v.max) if v.max is not None else math.inf
-            out.append(Parameter(v.name, unit_of(v), default, min(lo, default),
+            out.append(Parameter(v.name, unit_of(v, definitions), default, min(lo, default),
                                  max(hi, default), v.description or ""))
         elif kind in ("Binary", "Clock"):
             continue  # refused as start values; listed nowhere

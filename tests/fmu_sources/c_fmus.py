@@ -10,7 +10,9 @@ the FMI headers fmpy ships, and zips the FMU (Model Exchange and Co-Simulation).
 - ``step_events``: ``x' = 1`` whose ``completedIntegratorStep`` asks for an event at each
   integer ``x`` (``n`` counts them) and to terminate at ``stop`` (Model Exchange only);
 - ``feedthrough``: every variable type, inputs and parameters, copied to outputs;
-- ``stiff``: the stiff lag ``x' = -k (x - sin t)``, ``k = 1e4`` 1/s.
+- ``stiff``: the stiff lag ``x' = -k (x - sin t)``, ``k = 1e4`` 1/s;
+- ``units``: constant outputs in units the FMU defines with ``<BaseUnit>`` (``metre``,
+  ``millimetre``, ``degC``, ``m/s2``) and one it does not (``furlong``).
 """
 
 import re
@@ -50,6 +52,7 @@ class Model:
     indicators: tuple = ()  # vrs of the event indicator variables (FMI 3)
     step: float = 0.1
     needs_completed_step: bool = False  # FMI 3 (FMI 2 FMUs always need it by default)
+    base_units: dict = field(default_factory=dict)  # unit name -> <BaseUnit> attributes
 
 
 _D = "discrete"
@@ -85,6 +88,14 @@ MODELS = {
         Var("der(x)", "Float64", 1, unit="m/s", derivative=0),
         Var("k", "Float64", 2, unit="1/s", start=1e4, **_P),
     ), step=1e-3),
+    "units": Model("units", (
+        Var("length", "Float64", 0, "output", unit="metre"),
+        Var("gap", "Float64", 1, "output", unit="millimetre"),
+        Var("temperature", "Float64", 2, "output", unit="degC"),
+        Var("acceleration", "Float64", 3, "output", unit="m/s2"),
+        Var("distance", "Float64", 4, "output", unit="furlong"),
+    ), base_units={"metre": {"m": 1}, "millimetre": {"m": 1, "factor": 1e-3},
+                   "degC": {"K": 1, "offset": 273.15}, "m/s2": {"m": 1, "s": -2}}),
     "feedthrough": Model("feedthrough", (
         Var("float64_in", "Float64", 0, "input", start=0.0, unit="m"),
         Var("float64_out", "Float64", 1, "output", unit="m"),
@@ -190,7 +201,10 @@ def model_description(model: Model, fmi: int) -> str:
     variables_xml, variables = _variables_xml(model, fmi)
     units = sorted({v.unit for v in variables if v.unit}
                    | {s for k, s in model.types.values() if k == "Float64"})
-    units_xml = "".join(f'<Unit name="{u}"/>' for u in units)
+    units_xml = "".join(
+        f'<Unit name="{u}">' + "<BaseUnit {}/>".format(" ".join(
+            f'{k}="{v!r}"' for k, v in model.base_units[u].items())) + "</Unit>"
+        if u in model.base_units else f'<Unit name="{u}"/>' for u in units)
     token = "instantiationToken" if fmi == 3 else "guid"
     n_z = "" if fmi == 3 else f' numberOfEventIndicators="{len(model.indicators)}"'
     needs = ' needsCompletedIntegratorStep="true"' * (fmi == 3 and model.needs_completed_step)
