@@ -25,6 +25,7 @@ from itsense_cosim.plant.integrators import fixed_step, simulate_fixed, simulate
 from itsense_cosim.plant.parameters import ParameterSet
 from itsense_cosim.plant.urdf import (
     BUILTIN_URDFS,
+    FINGERS,
     NOMINAL_Q_FOUR_JOINT,
     builtin_urdf_text,
     chain_from_urdf,
@@ -219,7 +220,7 @@ def test_turned_finger_trajectory_equals_the_builtin(turned, name, tip):
 @pytest.mark.parametrize("scenario, which", [("cylinder_38mm", "shipped"),
                                              ("sphere_3d", "turned")])
 def test_compiled_loop_from_urdf_equals_the_builtin(turned, monkeypatch, scenario, which):
-    """A scenario naming the URDF finger (registered in CHAINS for the test) runs the same
+    """A scenario naming the URDF finger (registered in FINGERS for the test) runs the same
     compiled closed loop for 1 s as with the built-in: the planar finger from its shipped
     file to the last bit (the Nano17 noise on), the spatial one from the turned file to
     1e-9 in the link angles (rad) and the normal force (N), on an ideal sensor, whose
@@ -230,7 +231,7 @@ def test_compiled_loop_from_urdf_equals_the_builtin(turned, monkeypatch, scenari
         chain, keys = _builtin_from_urdf("planar_two_link"), {}
     else:
         chain, keys = turned["spatial_three_joint"], {"sensor.noise": False}
-    monkeypatch.setitem(CHAINS, "from_urdf", lambda: chain)
+    monkeypatch.setitem(FINGERS, "from_urdf", lambda: chain)
     builtin = simulate(scenario, duration=1.0, **keys).timeseries
     urdf = simulate(scenario, duration=1.0, **keys, **{"finger.chain": "from_urdf"}).timeseries
     columns = [c for c in builtin.columns if c.startswith("q_") or c == "true_normal_force"]
@@ -249,8 +250,10 @@ def test_four_joint_finger_from_its_urdf(four):
     """The shipped four-joint finger: abduction about the base y axis (its turned frame
     absorbed), three parallel flexions, the sensor and the fingertip shell lumped into the
     distal phalanx (10 + 9.4 + 2 g), URDF limits, the collision sphere as its tip; it is
-    registered in CHAINS for scenarios."""
-    assert CHAINS["four_joint"] is four_joint
+    registered in FINGERS for scenarios, and chain.py's CHAINS (which urdf.py imports)
+    is left as it is."""
+    assert FINGERS["four_joint"] is four_joint
+    assert "four_joint" not in CHAINS and FINGERS.keys() >= CHAINS.keys()
     assert [j.axis for j in four.joints] == [(0.0, 1.0, 0.0)] + [(0.0, 0.0, 1.0)] * 3
     assert [link.length for link in four.links] == pytest.approx([0.0, 0.045, 0.030, 0.025])
     assert four.links[3].mass == pytest.approx(0.0214)
@@ -491,7 +494,7 @@ def test_four_joint_finger_runs_a_spatial_scenario():
 def test_scenario_chain_reads_a_finger_table(tmp_path):
     """The hook a scenario's [finger] table goes through: ``urdf`` relative to the
     scenario's folder with ``tip_link`` and ``sensor_frame``, its start posture the chain's
-    home (checked against the limits); or a CHAINS name; a missing tip link or an unknown
+    home (checked against the limits); or a FINGERS name; a missing tip link or an unknown
     name gets one line naming the key."""
     (tmp_path / "fingers").mkdir()
     (tmp_path / "fingers" / "index.urdf").write_text(shipped_urdf("four_joint").read_text())

@@ -434,5 +434,6 @@ def _newton_euler(chain: Chain, sym, q, dq, ddq, gravity) -> ca.SX:
 
 
 CHAINS = {"planar_two_link": planar_two_link, "spatial_three_joint": spatial_three_joint}
-"""The built-in finger descriptions by name (what a scenario's ``finger.chain`` selects)."""
+"""The chains built in this module by name; :data:`~itsense_cosim.plant.urdf.FINGERS`, what
+a scenario's ``finger.chain`` selects, adds the shipped URDF fingers."""
 

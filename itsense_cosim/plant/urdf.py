@@ -30,7 +30,8 @@ from .chain import CHAINS, Chain, Fingertip, Joint, Link
 from .contact import tip_parameters
 
 __all__ = ["chain_from_urdf", "chain_to_urdf", "shipped_urdf", "builtin_urdf_text",
-           "four_joint", "scenario_chain", "URDF_DIR", "BUILTIN_URDFS", "NOMINAL_Q_FOUR_JOINT"]
+           "four_joint", "scenario_chain", "FINGERS", "URDF_DIR", "BUILTIN_URDFS",
+           "NOMINAL_Q_FOUR_JOINT"]
 
 URDF_DIR = Path(__file__).with_name("urdf")
 """Folder of the shipped finger descriptions (package data)."""
@@ -479,9 +480,9 @@ def four_joint() -> Chain:
                            nominal_q=NOMINAL_Q_FOUR_JOINT, stiffness=30.0)
 
 
-# A scenario's finger.chain names it; the package's __init__ imports this module, so the
-# entry is there whenever plant.chain is.
-CHAINS["four_joint"] = four_joint
+FINGERS = {**CHAINS, "four_joint": four_joint}
+"""Every finger by name, what a scenario's ``finger.chain`` selects: the chains built in
+:data:`~itsense_cosim.plant.chain.CHAINS` and the shipped URDF :func:`four_joint`."""
 
 
 def scenario_chain(finger: dict, folder=None) -> Chain:
@@ -493,9 +494,9 @@ def scenario_chain(finger: dict, folder=None) -> Chain:
         With ``urdf`` (a path, relative to ``folder``), ``tip_link`` and optionally
         ``sensor_frame`` and ``base_link`` (see :func:`chain_from_urdf`), the URDF finger,
         its home posture ``initial_joint_angles`` (rad) if given; without ``urdf``, the
-        :data:`~itsense_cosim.plant.chain.CHAINS` entry ``chain`` (``planar_two_link`` if
-        absent). The joints' series elasticity, damping and rotor inertia are the plant's
-        ``joint{i}_*`` and ``actuator{i}_inertia`` keys, as for the built-in fingers.
+        :data:`FINGERS` entry ``chain`` (``planar_two_link`` if absent). The joints' series
+        elasticity, damping and rotor inertia are the plant's ``joint{i}_*`` and
+        ``actuator{i}_inertia`` keys, as for the built-in fingers.
     folder : str or Path, optional
         The scenario file's folder; the working directory if None.
 
@@ -505,10 +506,10 @@ def scenario_chain(finger: dict, folder=None) -> Chain:
     """
     if not finger.get("urdf"):
         name = finger.get("chain", "planar_two_link")
-        if name not in CHAINS:
-            raise ParameterError(f"finger.chain: expected one of {sorted(CHAINS)}, got "
+        if name not in FINGERS:
+            raise ParameterError(f"finger.chain: expected one of {sorted(FINGERS)}, got "
                                  f"{name!r}")
-        return CHAINS[name]()
+        return FINGERS[name]()
     if not finger.get("tip_link"):
         raise ParameterError("finger.tip_link: expected the fingertip link's name of "
                              f"finger.urdf = {finger['urdf']!r}")

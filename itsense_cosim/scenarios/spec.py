@@ -17,11 +17,10 @@ import math
 from ..control.hybrid import controller_parameters
 from ..cosim.master import ALGORITHMS
 from ..estimation import METHODS
-from ..plant.chain import CHAINS
 from ..plant.contact import OBJECT_KINDS, TIP_KINDS
 from ..plant.finger import build_finger
 from ..plant.integrators import RECOMMENDED_STEPS, SCHEMES
-from ..plant.urdf import scenario_chain
+from ..plant.urdf import FINGERS, scenario_chain
 from ..sensing.sensor_block import DEFAULT_MAX_LATENCY
 from ..sensing.sensor_model import ForceTorqueSensor
 from .exploration import STRATEGIES
@@ -192,7 +191,7 @@ def _schema_chain(finger: dict, folder):
     """The chain ``finger`` names; an unknown built-in name is left to validation."""
     if not finger.get("urdf"):
         name = finger.get("chain")
-        return CHAINS[name if name in CHAINS else "planar_two_link"]()
+        return FINGERS[name if name in FINGERS else "planar_two_link"]()
     return scenario_chain(finger, folder)
 
 
@@ -244,7 +243,7 @@ def scenario_schema(raw: dict | None = None, folder=None) -> Section:
 def _finger_section(model) -> Section:
     """``[finger]``: which finger, its fingertip and its posture at rest (from ``model``)."""
     return Section({
-        "chain": Field("str", "planar_two_link", choices=tuple(CHAINS),
+        "chain": Field("str", "planar_two_link", choices=tuple(FINGERS),
                        description="the finger: the paper's planar two-link finger, a "
                        "spatial three-joint one (abduction and two flexions) or the "
                        "shipped URDF four_joint (abduction and three flexions); unused "
