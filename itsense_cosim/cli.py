@@ -316,11 +316,11 @@ def _field_kind(spec) -> str:
 
 def _cmd_export_fmu(args) -> int:
     from .fmi.plant_fmu import export_plant_fmu
-    from .plant.chain import CHAINS
+    from .plant.urdf import FINGERS
 
     folder = args.out.parent if args.out.suffix == ".fmu" else args.out
     folder.mkdir(parents=True, exist_ok=True)
-    print(export_plant_fmu(args.out, fmi_version=args.fmi, chain=CHAINS[args.chain](),
+    print(export_plant_fmu(args.out, fmi_version=args.fmi, chain=FINGERS[args.chain](),
                            tip=args.tip, obj=args.obj))
     return 0
 
