@@ -15,7 +15,7 @@ from fmpy import simulate_fmu
 from fmu_sources import c_fmus
 
 from itsense_cosim.cosim import Block, Connection, Port
-from itsense_cosim.cosim.fmu_events import DEFAULT_TOLERANCE
+from itsense_cosim.cosim.fmu_events import DEFAULT_TOLERANCE, MAX_EVENT_ITERATIONS
 from itsense_cosim.cosim.fmu_unit import FMUUnit
 from itsense_cosim.cosim.master import BlockUnit, Master, check_connections
 from itsense_cosim.errors import ParameterError, SimulationError
@@ -205,6 +205,38 @@ def test_an_fmu_that_terminates_early_ends_the_run(c_fmu, fmi, interface):
             unit.do_step(1.0, 1.0)
         finally:
             unit.close()
+
+
+@pytest.mark.parametrize("fmi", VERSIONS)
+def test_event_handling_that_goes_wrong_stops_the_run(c_fmu, fmi):
+    """At the time event at 0.5 s: an event update that asks for another iteration every
+    time stops after MAX_EVENT_ITERATIONS with the records up to the last macro step; one
+    that announces its next event at 0.4 s stops at the next step. Both at 0.5 s."""
+    path = c_fmu("bad_events", fmi)
+    with pytest.raises(SimulationError, match=f"event iteration did not converge in "
+                       f"{MAX_EVENT_ITERATIONS} iterations") as stuck:
+        _run(FMUUnit(path, name="e", interface="ModelExchange", step_size=0.1), 10, 0.1)
+    assert stuck.value.time == pytest.approx(0.5, abs=1e-12)
+    assert np.allclose(stuck.value.partial["time"], np.arange(5) * 0.1, atol=1e-12)
+    with pytest.raises(SimulationError, match=r"next event time 0\.4 s is not after the "
+                       r"current time 0\.5 s") as stale:
+        _run(FMUUnit(path, name="e", interface="ModelExchange", step_size=0.1,
+                     start_values={"mode": 2.0}), 10, 0.1)
+    assert stale.value.time == pytest.approx(0.5, abs=1e-12)
+    assert stale.value.partial["e_iterations"].tolist() == [0] * 5 + [1]
+
+
+@pytest.mark.parametrize("fmi", VERSIONS)
+def test_a_discarded_step_without_termination_stops_the_run(c_fmu, fmi):
+    """The FMU discards the step that reaches 0.35 s (FMI 2 fmi2Discard with fmi2Terminated
+    false, FMI 3 fmi3Discard): the master, which does not retry steps, stops at that step's
+    start with one clear line, whatever the FMI version."""
+    with pytest.raises(SimulationError, match=r"unit 'd' .*doStep\(t = 0\.3 s, h = 0\.1 s\) "
+                       "was discarded without termination; this master does not retry "
+                       "steps") as discarded:
+        _run(FMUUnit(c_fmu("discarder", fmi), name="d"), 10, 0.1)
+    assert discarded.value.time == pytest.approx(0.3, abs=1e-12)
+    assert np.allclose(discarded.value.partial["d_x"], [0.0, 0.1, 0.2, 0.3], atol=1e-12)
 
 
 @pytest.mark.parametrize("fmi", VERSIONS)

@@ -57,7 +57,7 @@ from .master import Unit
 __all__ = ["FMUUnit", "INTERFACES"]
 
 INTERFACES = ("CoSimulation", "ModelExchange")
-_FMI2_DISCARD = 2
+_DISCARD = 2  # fmi2Discard and fmi3Discard
 # fmpy's get/set method suffix per type: FMI 2 has four, FMI 3 one per type.
 _FMI2_ACCESS = {"Float64": "Real", "Int32": "Integer", "Enumeration": "Integer",
                 "Boolean": "Boolean", "String": "String"}
@@ -439,26 +439,38 @@ class FMUUnit(Unit):
         try:
             self._fmu.doStep(time, step)
         except FMICallException as exc:
-            if exc.status != _FMI2_DISCARD:
+            if exc.status != _DISCARD:
                 raise SimulationError(f"unit {self.name!r} ({self.label}): {what} failed: "
                                       f"{exc}", time=time) from exc
             # Discard: the FMU stopped inside the step; it is done if it says terminated.
             if not self._call("fmi2GetBooleanStatus(fmi2Terminated)",
                               self._fmu.getBooleanStatus, fmi2Terminated):
-                raise SimulationError(f"unit {self.name!r} ({self.label}): {what} was "
-                                      "discarded without termination; this master does not "
-                                      "retry steps", time=time) from exc
+                raise self._discarded(what, time) from exc
             self.time = self._call("fmi2GetRealStatus(fmi2LastSuccessfulTime)",
                                    self._fmu.getRealStatus, fmi2LastSuccessfulTime)
             self.terminated_at = self.time
             return
         self.time = time + step
 
+    def _discarded(self, what: str, time: float) -> SimulationError:
+        return SimulationError(f"unit {self.name!r} ({self.label}): {what} was discarded "
+                               "without termination; this master does not retry steps",
+                               time=time)
+
     def _step_fmi3(self, time: float, step: float) -> None:
+        from fmpy.fmi1 import FMICallException
+
         end, t = time + step, time
         while True:
-            _, terminate, early, last = self._call(
-                f"doStep(t = {t:.9g} s, h = {end - t:.9g} s)", self._fmu.doStep, t, end - t)
+            what = f"doStep(t = {t:.9g} s, h = {end - t:.9g} s)"
+            try:
+                _, terminate, early, last = self._fmu.doStep(t, end - t)
+            except FMICallException as exc:
+                if exc.status != _DISCARD:
+                    raise SimulationError(f"unit {self.name!r} ({self.label}): {what} "
+                                          f"failed: {exc}", time=t) from exc
+                # FMI 3 asks to stop by terminateSimulation, not by a Discard.
+                raise self._discarded(what, t) from exc
             if terminate:
                 self.time = self.terminated_at = last if early else end
                 return

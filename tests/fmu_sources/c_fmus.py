@@ -12,7 +12,12 @@ the FMI headers fmpy ships, and zips the FMU (Model Exchange and Co-Simulation).
 - ``feedthrough``: every variable type, inputs and parameters, copied to outputs;
 - ``stiff``: the stiff lag ``x' = -k (x - sin t)``, ``k = 1e4`` 1/s;
 - ``units``: constant outputs in units the FMU defines with ``<BaseUnit>`` (``metre``,
-  ``millimetre``, ``degC``, ``m/s2``) and one it does not (``furlong``).
+  ``millimetre``, ``degC``, ``m/s2``) and one it does not (``furlong``);
+- ``bad_events``: at its time event at 0.5 s, an event iteration that never converges
+  (``mode`` 1) or a next event time before the current time (``mode`` 2), Model Exchange
+  only;
+- ``discarder``: ``x' = 1`` whose Co-Simulation steps are discarded from ``discard_at`` s
+  on, without a termination request.
 """
 
 import re
@@ -96,6 +101,15 @@ MODELS = {
         Var("distance", "Float64", 4, "output", unit="furlong"),
     ), base_units={"metre": {"m": 1}, "millimetre": {"m": 1, "factor": 1e-3},
                    "degC": {"K": 1, "offset": 273.15}, "m/s2": {"m": 1, "s": -2}}),
+    "bad_events": Model("bad_events", (
+        Var("mode", "Float64", 0, unit="1", start=1.0, **_P),
+        Var("iterations", "Int32", 100, "output", _D),
+    )),
+    "discarder": Model("discarder", (
+        Var("x", "Float64", 0, "output", start=0.0, unit="s", initial="exact"),
+        Var("der(x)", "Float64", 1, unit="1", derivative=0),
+        Var("discard_at", "Float64", 2, unit="s", start=0.35, **_P),
+    )),
     "feedthrough": Model("feedthrough", (
         Var("float64_in", "Float64", 0, "input", start=0.0, unit="m"),
         Var("float64_out", "Float64", 1, "output", unit="m"),

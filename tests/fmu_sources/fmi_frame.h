@@ -19,6 +19,7 @@ typedef struct {
     int64_t i[NI + 1];
     bool b[NB + 1], next_event_defined, terminate, states_changed, early_return_allowed;
     bool iterate_again; /* set by event(): ask the importer for one more event iteration */
+    bool discard; /* set by event(): doStep returns Discard without terminating */
     char *s[NS + 1];
     double z[NZ + 1];
 } Model;
@@ -227,7 +228,7 @@ fmi2Status fmi2GetNominalsOfContinuousStates(fmi2Component c, fmi2Real x[], size
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real t, fmi2Real h, fmi2Boolean no_set) {
     do_step(c, t, h);
     /* FMI 2 has no terminate flag on doStep: Discard, then fmi2Terminated. */
-    return ((Model *)c)->terminate ? fmi2Discard : OK;
+    return ((Model *)c)->terminate || ((Model *)c)->discard ? fmi2Discard : OK;
 }
 fmi2Status fmi2GetBooleanStatus(fmi2Component c, const fmi2StatusKind s, fmi2Boolean *v) {
     if (s != fmi2Terminated) return fmi2Discard;
@@ -396,6 +397,6 @@ fmi3Status fmi3DoStep(fmi3Instance c, fmi3Float64 t, fmi3Float64 h, fmi3Boolean 
     *terminate = m->terminate;
     *early_return = m->early_return_allowed && m->time < t + h - EPS;
     *last_time = m->time;
-    return OK;
+    return m->discard ? fmi3Discard : OK;
 }
 #endif
