@@ -76,10 +76,20 @@ class NoiseTerms:
         self.trace_row = np.einsum("iik->k", grads)
 
     def expected(self, phi_sum: np.ndarray, sums: tuple) -> tuple[np.ndarray, np.ndarray]:
-        """The noise terms of the information matrix and right-hand side at the model's
-        level, given ``phi_sum``, the sum of the point rows (unweighted), and the sums
-        ``(normal_gram, gram_q, count)`` of the same contacts (see the class notes); for
-        stacks of both (leading axes), stacks."""
+        """The noise terms of the information matrix and right-hand side at the model's level.
+
+        Parameters
+        ----------
+        phi_sum : numpy.ndarray
+            The sum of the point rows (unweighted).
+        sums : tuple
+            ``(normal_gram, gram_q, count)`` of the same contacts (see the class notes).
+
+        Returns
+        -------
+        info, rhs : numpy.ndarray
+            The terms; for stacks of both arguments (leading axes), stacks.
+        """
         normal_gram, gram_q, count = sums
         q, count = self.trace_row, np.asarray(count, dtype=float)[..., None]
         info = (self.layout.dim * normal_gram
@@ -91,8 +101,7 @@ class NoiseTerms:
 def compensated_solve(info: np.ndarray, rhs: np.ndarray, target_power: float,
                       noise_info: np.ndarray, noise_rhs: np.ndarray, prior: np.ndarray,
                       min_excitation: float) -> tuple[np.ndarray, float, float]:
-    """Least squares on the normal equations with the noise terms removed at the level the
-    data show.
+    """Least squares on the normal equations with the noise terms removed at the data's level.
 
     Parameters
     ----------

@@ -31,7 +31,21 @@ class Frame:
 
     @classmethod
     def from_contact(cls, point: np.ndarray, normal: np.ndarray, scale: float) -> "Frame":
-        """The frame whose origin is ``scale`` outside ``point`` along its outward ``normal``."""
+        """The frame whose origin is ``scale`` outside ``point`` along its outward ``normal``.
+
+        Parameters
+        ----------
+        point : numpy.ndarray
+            The first contact point (m).
+        normal : numpy.ndarray
+            The outward unit normal there.
+        scale : float
+            Unit length of the frame (m).
+
+        Returns
+        -------
+        Frame
+        """
         return cls(point + scale * normal, scale)
 
     def to_internal(self, r: np.ndarray) -> np.ndarray:
@@ -40,6 +54,8 @@ class Frame:
 
     def homogeneous(self, q: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """``(A, b, c)`` with ``r^T A r + 2 b^T r + c = 0`` (m) equal to the internal quadric.
+
+        The internal quadric is ``u^T Q u + 2 p^T u = 1`` of ``q`` and ``p``.
 
         Substituting ``u = (r - center) / scale`` in ``u^T Q u + 2 p^T u - 1`` keeps the sign
         of the internal function, so the outward side is the same in both frames.

@@ -46,7 +46,7 @@ class Layout:
         self._diag = np.arange(dim)
 
     def gradient_map(self, u: np.ndarray) -> np.ndarray:
-        """``J(u)``, shape ``(dim, n_params)`` (or ``(N, dim, n_params)`` for a batch)."""
+        """``J(u)`` of a point ``u``, shape ``(dim, n_params)`` (``(N, dim, n_params)`` for N)."""
         lead = u.shape[:-1]
         jac = np.zeros(lead + (self.dim, self.n_params))
         jac[..., self._rows, self._cols] = u[..., self._comps]
@@ -54,20 +54,25 @@ class Layout:
         return jac
 
     def point_row(self, u: np.ndarray, jac: np.ndarray) -> np.ndarray:
-        """``phi(u)`` from ``J(u)``: ``phi theta = u^T Q u + 2 p^T u``."""
+        """``phi(u)`` of a point ``u`` from ``jac``, its ``J(u)``.
+
+        ``phi theta = u^T Q u + 2 p^T u``.
+        """
         phi = np.einsum("...i,...ij->...j", u, jac)
         phi[..., self.n_q:] += u
         return phi
 
     def unpack(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(Q, p)`` from a parameter vector (extra trailing entries, such as k, ignored), or
-        stacks of them from a stack ``(..., n)``."""
+        """``(Q, p)`` from a parameter vector ``theta``, or stacks of them from a stack.
+
+        Extra trailing entries, such as k, are ignored; a stack has shape ``(..., n)``.
+        """
         q = np.zeros(theta.shape[:-1] + (self.dim, self.dim))
         q[..., self._rows, self._comps] = theta[..., self._cols]
         return q, np.array(theta[..., self.n_q:self.n_params], dtype=float)
 
     def pack(self, q: np.ndarray, p: np.ndarray) -> np.ndarray:
-        """The parameter vector of ``(Q, p)``; for ``"sphere"`` the mean diagonal of ``Q``."""
+        """The parameter vector of ``q`` and ``p``; for ``"sphere"`` the mean diagonal of ``q``."""
         theta = np.empty(self.n_params)
         if self.shape == "general":
             theta[self._cols] = q[self._rows, self._comps]
@@ -78,7 +83,33 @@ class Layout:
 
 
 def check_options(dim, method, methods, shape, length_scale, point_noise, normal_noise):
-    """Validate the options shared by the online and batch estimators."""
+    """Validate the options shared by the online and batch estimators.
+
+    Parameters
+    ----------
+    dim : int
+        2 or 3.
+    method : str
+        The method asked for.
+    methods : sequence of str
+        The methods there are.
+    shape : str
+        One of :data:`SHAPES`.
+    length_scale : float
+        Unit length of the estimation frame (m), > 0.
+    point_noise, normal_noise : float
+        Expected errors of the points (m) and normals (rad), > 0.
+
+    Returns
+    -------
+    tuple of float
+        ``(length_scale, point_noise, normal_noise)``, checked.
+
+    Raises
+    ------
+    ParameterError
+        Naming the first option that is not valid.
+    """
     if dim not in (2, 3) or isinstance(dim, bool):
         raise ParameterError(f"dim: expected 2 or 3, got {dim!r}")
     if method not in methods:

@@ -79,9 +79,10 @@ def fit_quadric(points, normals, method: str = "geometric", *, shape: str = "gen
 def fit_quadrics(points, normals, methods=FIT_METHODS, *, shape: str = "general",
                  length_scale: float | None = None, point_noise: float = 1e-4,
                  normal_noise: float = 0.005, min_excitation: float = 1e-10) -> dict:
-    """:func:`fit_quadric` by several methods on the same contacts, which share the checks,
-    the estimation frame, the rows and (``"lsq"`` and ``"geometric"``) the least-squares
-    solution.
+    """:func:`fit_quadric` by several methods on the same contacts.
+
+    The methods share the checks, the estimation frame, the rows and (``"lsq"`` and
+    ``"geometric"``) the least-squares solution.
 
     Parameters
     ----------

@@ -1,5 +1,6 @@
-"""A contact's rows, their running sums and its method's step, as one compiled CasADi step
-folded over the contacts of a batch.
+"""A contact's rows, their running sums and its method's step, as one compiled CasADi step.
+
+The step is folded over the contacts of a batch.
 
 Each measurement, a contact point ``c`` and the outward unit normal ``n`` there, gives the
 point row of eq. 7 and the tangent rows weighted as :mod:`~.methods` says. The spacing rule,
@@ -13,10 +14,10 @@ import functools
 import casadi as ca
 import numpy as np
 
-from ..geometry.quadric import tangent_bases
+from ..compiled.folds import blank_blocks, compiled_fold
 from ._layout import Layout
 from .methods import METHOD_TABLE
-from .steps import blank_blocks, compiled_fold, step_function
+from .steps import step_function
 
 __all__ = ["Batch", "contact_fold", "contact_step", "sum_plan"]
 
@@ -53,7 +54,7 @@ def sum_plan(p: int, noise: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 @functools.cache
 def contact_fold(dim: int, shape: str, method: str):
     """:func:`contact_step` folded over blocks of candidates and compiled
-    (:func:`~.steps.compiled_fold`)."""
+    (:func:`~itsense_cosim.compiled.folds.compiled_fold`)."""
     return compiled_fold(contact_step(dim, shape, method), 1)
 
 
@@ -130,14 +131,15 @@ def contact_step(dim: int, shape: str, method: str) -> ca.Function:
                        [ca.vertcat(*outputs)])
 
 
-def _blocks(c, n, starts):
-    """The blocks of :func:`contact_fold` of candidates ``c``, unit normals ``n``, the
-    runs of contacts starting at positions ``starts``, stepped from the first on; with
-    the padding after them (:func:`~.steps.blank_blocks`)."""
+def _blocks(c, n, bases, starts):
+    """The blocks of :func:`contact_fold` of candidates ``c``, unit normals ``n`` and their
+    tangent bases ``bases`` (row after row), the runs of contacts starting at positions
+    ``starts``, stepped from the first on; with the padding after them
+    (:func:`~itsense_cosim.compiled.folds.blank_blocks`)."""
     count, dim = c.shape
     blocks = blank_blocks(count, _block_width(dim))
     blocks[:count, :dim], blocks[:count, dim:2 * dim] = c, n
-    blocks[:count, 2 * dim:-3] = tangent_bases(n).reshape(count, -1)
+    blocks[:count, 2 * dim:-3] = bases
     blocks[:count, -2:] = 1.0
     blocks[starts, -3] = 1.0
     return blocks
@@ -150,6 +152,9 @@ class Batch:
     ----------
     points, normals : numpy.ndarray
         Candidate points (m) and unit normals, shapes ``(N, dim)``.
+    bases : numpy.ndarray
+        Their tangent bases, row after row, shape ``(N, dim * (dim - 1))``
+        (:func:`~.front_end.contact_check`).
     cuts : list of int
         Positions after which the estimate is recorded, ascending.
 
@@ -160,12 +165,12 @@ class Batch:
         batch, as are the fold's ``blocks``.
     """
 
-    def __init__(self, points, normals, cuts):
-        self.points, self.normals, self.cuts = points, normals, cuts
+    def __init__(self, points, normals, bases, cuts):
+        self.points, self.normals, self.bases, self.cuts = points, normals, bases, cuts
         count = len(points)
         self.ends = sorted({cut for cut in cuts if 0 < cut < count} | {count})
 
     @functools.cached_property
     def blocks(self) -> np.ndarray:
         """The fold's blocks (:func:`contact_fold`), runs starting after each cut."""
-        return _blocks(self.points, self.normals, [0, *self.ends[:-1]])
+        return _blocks(self.points, self.normals, self.bases, [0, *self.ends[:-1]])

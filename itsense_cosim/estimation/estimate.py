@@ -1,5 +1,7 @@
-"""A quadric (3-D) or conic (2-D) estimate and what is read from it: ``Q``, ``p``, principal
-radii, the shape and its semi-axes."""
+"""A quadric (3-D) or conic (2-D) estimate and what is read from it.
+
+That is ``Q``, ``p``, principal radii, the shape and its semi-axes.
+"""
 
 import numpy as np
 
@@ -97,8 +99,7 @@ class QuadricEstimate:
         return self._frame.to_internal(r)
 
     def sampson_distance(self, points) -> np.ndarray:
-        """First-order distance ``S / |grad S|`` (m) of ``points`` to the estimated surface,
-        positive outside."""
+        """First-order distance ``S / |grad S|`` (m) of ``points`` to the surface, + outside."""
         u = self._internal_point("points", points)
         g = u @ self._q + self._p
         s = np.einsum("...i,...i->...", u, g + self._p) - 1.0
@@ -155,15 +156,18 @@ class QuadricEstimate:
         return radii
 
     def equivalent_radius(self, point=None, *, require_determined: bool = True) -> float:
-        """Radius (m) of the circle (2-D) or of the most curved direction (3-D) at ``point``:
-        the magnitude of the smallest principal radius there, which is the radius of a
+        """Radius (m) of the circle (2-D) or of the most curved direction (3-D) at ``point``.
+
+        It is the magnitude of the smallest principal radius there, which is the radius of a
         circle, sphere or circular cylinder. Default point: :attr:`anchor`;
         ``require_determined`` as in :meth:`principal_radii`."""
         return float(np.abs(self.principal_radii(point, require_determined=require_determined)[0]))
 
     def shape(self) -> QuadricShape:
-        """Classify the estimate and give its centre (m, in the user's frame), principal
-        axes and semi-axes (m) (:func:`~itsense_cosim.geometry.quadric.quadric_shape`)."""
+        """Classify the estimate and give its centre, principal axes and semi-axes.
+
+        The centre is in the user's frame (m), the semi-axes in m
+        (:func:`~itsense_cosim.geometry.quadric.quadric_shape`)."""
         shape = quadric_shape(self._q, self._p)
         return QuadricShape(shape.kind, self._frame.center + self._frame.scale * shape.center,
                             shape.axes, shape.semi_axes * self._frame.scale)

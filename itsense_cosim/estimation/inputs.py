@@ -5,8 +5,8 @@ import enum
 import numpy as np
 
 from ..errors import ParameterError
-from ..geometry.quadric import row_norms
 from .contacts import Batch
+from .front_end import checked_contacts
 
 __all__ = ["UpdateStatus", "check_batch", "code", "statuses"]
 
@@ -51,30 +51,23 @@ def code(status: UpdateStatus) -> int:
 
 
 def _checked(dim, points, normals):
-    """``(points, unit normals, status codes)`` of a batch: shapes ``(N, dim)`` twice and
-    ``(N,)`` (all None when the arrays are not numbers of shape ``(N, dim)``); the ones not
-    ``OK`` are not used, the others are candidates for the spacing rule."""
+    """``(points, unit normals, tangent bases, status codes)`` of a batch: shapes
+    ``(N, dim)`` twice, ``(N, dim * (dim - 1))`` and ``(N,)`` (all None when the arrays are
+    not numbers of shape ``(N, dim)``), by the front end's checks
+    (:func:`~.front_end.contact_check`); the ones not ``OK`` are not used, the others are
+    candidates for the spacing rule."""
     try:
         c = np.array(points, dtype=float, ndmin=2)
         n = np.array(normals, dtype=float, ndmin=2)
     except (TypeError, ValueError):
-        return None, None, None
+        return None, None, None, None
     if c.ndim != 2 or c.shape[1] != dim or n.shape != c.shape:
-        return None, None, None
-    # Whole batches are finite as a rule: rows are looked at only when one is not.
-    finite = None
-    if not (np.isfinite(c).all() and np.isfinite(n).all()):
-        finite = np.isfinite(c).all(axis=1) & np.isfinite(n).all(axis=1)
-        n = np.where(finite[:, None], n, 1.0)
-    size = row_norms(n)
-    ok = size >= 1e-12
-    if finite is None and ok.all():
-        return c, n / size[:, None], np.full(len(c), _CODE[UpdateStatus.OK])
-    codes = np.where(ok, _CODE[UpdateStatus.OK], _CODE[UpdateStatus.ZERO_NORMAL])
-    if finite is not None:
-        ok &= finite
-        codes[~finite] = _CODE[UpdateStatus.NOT_FINITE]
-    return c, n / np.where(ok, size, 1.0)[:, None], codes
+        return None, None, None, None
+    c, units, bases, finite, directed = checked_contacts(c, n)
+    codes = np.full(len(c), _CODE[UpdateStatus.OK])
+    codes[~directed] = _CODE[UpdateStatus.ZERO_NORMAL]
+    codes[~finite] = _CODE[UpdateStatus.NOT_FINITE]
+    return c, units, bases, codes
 
 
 def check_batch(dim: int, points, normals, record_at=()) -> tuple[np.ndarray, np.ndarray, Batch]:
@@ -105,7 +98,7 @@ def check_batch(dim: int, points, normals, record_at=()) -> tuple[np.ndarray, np
         When the arrays are not numbers of shape ``(N, dim)`` or ``record_at`` is not
         ascending within the batch.
     """
-    c, n, codes = _checked(dim, points, normals)
+    c, n, bases, codes = _checked(dim, points, normals)
     if codes is None:
         raise ParameterError(f"points, normals: expected two arrays of shape (N, {dim}), "
                              f"got {np.shape(points)} and {np.shape(normals)}")
@@ -114,8 +107,8 @@ def check_batch(dim: int, points, normals, record_at=()) -> tuple[np.ndarray, np
         raise ParameterError(f"record_at: expected ascending positions from 0 to "
                              f"{len(codes)}, got {cuts}")
     use = np.flatnonzero(codes == _CODE[UpdateStatus.OK])
-    batch = (Batch(c, n, cuts) if len(use) == len(codes)
-             else Batch(c[use], n[use], np.searchsorted(use, cuts).tolist()))
+    batch = (Batch(c, n, bases, cuts) if len(use) == len(codes)
+             else Batch(c[use], n[use], bases[use], np.searchsorted(use, cuts).tolist()))
     return codes, use, batch
 
 

@@ -1,5 +1,4 @@
-"""The online estimation methods, one table each: what a method steps, when, and how its
-estimate is read.
+"""The online estimation methods, one table each: what a method steps, when, how it is read.
 
 Every method sums the rows of each measurement (the point row of eq. 7 and the tangent rows
 ``t_j . J(c) theta = 0``) into the normal equations, which give
@@ -54,8 +53,11 @@ class Method:
     options: tuple[str, ...] = ()
 
     def stepped_size(self, n_params: int) -> int:
-        """Entries of the step's state after the running sums: the stepped parameters and
-        the covariance; 0 for a method that steps nothing."""
+        """Entries of the step's state after the running sums, for ``n_params`` parameters.
+
+        They are the stepped parameters and the covariance; 0 for a method that steps
+        nothing.
+        """
         if self.step is None:
             return 0
         return n_params + self.with_k + (n_params * n_params if self.covariance else 0)

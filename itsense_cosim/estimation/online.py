@@ -11,6 +11,7 @@ import bisect
 import numpy as np
 
 from .._checks import positive
+from ..compiled.folds import fold_states
 from ..errors import ITSenseError, ParameterError
 from ..geometry.quadric import curvature_radii
 from ._bias import NoiseTerms, compensated_solve
@@ -21,19 +22,28 @@ from .contacts import contact_fold, contact_step, sum_plan
 from .estimate import QuadricEstimate, at_centre
 from .inputs import UpdateStatus, check_batch, code, statuses
 from .methods import METHOD_TABLE, METHODS
-from .steps import fold_states
 
 __all__ = ["METHODS", "QuadricEstimator", "UpdateStatus", "update_together"]
 
 
 def update_together(estimators, points, normals, *, record_at=(), states=None) -> list:
-    """:meth:`QuadricEstimator.update_many` of several estimators of one dimension on the
-    same measurements, each as if alone: the batch is checked and its blocks built once.
+    """:meth:`QuadricEstimator.update_many` of several estimators on the same measurements.
 
-    ``states``, per estimator, are its :func:`~.contacts.contact_step` states after each
-    measurement, shape ``(N, size)``, computed elsewhere from its
-    :meth:`~QuadricEstimator.loop_start` (inside a compiled loop): it takes them instead of
-    folding the batch itself.
+    Each is updated as if alone; the batch is checked and its blocks built once.
+
+    Parameters
+    ----------
+    estimators : iterable of QuadricEstimator
+        Estimators of one dimension.
+    points, normals : array_like
+        Shapes ``(N, dim)``: contact points (m) and outward normals.
+    record_at : sequence of int, optional
+        As in :meth:`QuadricEstimator.update_many`.
+    states : sequence of numpy.ndarray, optional
+        Per estimator, its :func:`~.contacts.contact_step` states after each measurement,
+        shape ``(N, size)``, computed elsewhere from its
+        :meth:`~QuadricEstimator.loop_start` (inside a compiled loop): it takes them
+        instead of folding the batch itself.
 
     Returns
     -------
@@ -183,8 +193,9 @@ class QuadricEstimator:
         return status
 
     def update_many(self, points, normals, *, record_at=()) -> list:
-        """Add measurements in order, as :meth:`update` one after the other would, with the
-        rows of the whole batch built and summed at once.
+        """Add measurements in order, as :meth:`update` one after the other would.
+
+        The rows of the whole batch are built and summed at once.
 
         Parameters
         ----------
@@ -307,7 +318,7 @@ class QuadricEstimator:
         (by default :meth:`_fold_start`)."""
         return fold_states(contact_fold(self.dim, self.layout.shape, self.method),
                            self._fold_start() if state is None else state, blocks,
-                           self._fold_constants(), count)
+                           self.fold_constants(), count)
 
     def _fold_start(self) -> np.ndarray:
         """The state :func:`~.contacts.contact_step` starts a batch from: the estimator's
@@ -340,16 +351,25 @@ class QuadricEstimator:
         return self._frame is not None and not self._waiting
 
     def loop_start(self) -> tuple[np.ndarray, bool]:
-        """``(state, ready)``: the state :func:`~.contacts.contact_step` continues from in a
-        compiled loop (zeros before the frame is set), and whether it can (else the
-        estimator folds its next batch itself)."""
+        """``(state, ready)``: where its per-contact step continues from in a compiled loop.
+
+        The state is that of :func:`~.contacts.contact_step` (zeros before the frame is
+        set); ``ready`` whether the step can continue from it (else the estimator folds its
+        next batch itself)."""
         if self._frame is None:
             return np.zeros(self.fold_size), False
         return self._fold_start(), self._continues
 
-    def _fold_constants(self) -> np.ndarray:
-        """The constants of :func:`~.contacts.contact_step` in its order, once the frame is
-        set: the frame's, then the step's targets and options (:attr:`~.methods.Method.options`)."""
+    def fold_constants(self) -> np.ndarray:
+        """The constants of its per-contact step (:func:`~.contacts.contact_step`), in order.
+
+        Returns
+        -------
+        numpy.ndarray
+            Once the frame is set: the frame's centre (m), scale (m), the weights of the
+            point and tangent rows and ``min_spacing**2`` (m^2), then the step's targets
+            and options (:attr:`~.methods.Method.options`).
+        """
         constants = [*self._frame.center, self.length_scale, self._w_point, self._w_normal,
                      self.min_spacing**2]
         if self._method.step is not None:
@@ -467,9 +487,10 @@ class QuadricEstimator:
 
     @property
     def excitation(self) -> float:
-        """How well the data so far determine the parameters: smallest over largest
-        eigenvalue of the equilibrated information matrix of the point and tangent rows
-        (dimensionless, 0 when a parameter is undetermined, at most 1); for
+        """How well the data so far determine the parameters (dimensionless, 0 to 1).
+
+        It is the smallest over the largest eigenvalue of the equilibrated information
+        matrix of the point and tangent rows (0 when a parameter is undetermined); for
         ``"bias_compensated"``, of that matrix with the noise terms removed."""
         if self._frame is None:
             return 0.0
@@ -477,9 +498,10 @@ class QuadricEstimator:
 
     @property
     def noise_scale(self) -> float:
-        """``"bias_compensated"`` only: the noise level the data show, as a factor on the
-        model's variances ``point_noise^2`` and ``normal_noise^2`` (dimensionless; 0 while
-        the residuals show no noise).
+        """``"bias_compensated"`` only: the noise level the data show.
+
+        It is a factor on the model's variances ``point_noise^2`` and ``normal_noise^2``
+        (dimensionless; 0 while the residuals show no noise).
 
         Raises
         ------
@@ -520,8 +542,9 @@ class QuadricEstimator:
         return self._make(*self._solution(reading)[:2])
 
     def fit(self) -> QuadricEstimate:
-        """Batch least squares over everything accepted so far (whatever the method),
-        from the accumulated normal equations, without bias compensation."""
+        """Batch least squares over everything accepted so far, whatever the method.
+
+        It is solved from the accumulated normal equations, without bias compensation."""
         return self._make(*self._solution()[:2])
 
     @property
@@ -535,13 +558,17 @@ class QuadricEstimator:
         return self.estimate().p
 
     def principal_radii(self, point=None, *, require_determined: bool = True) -> np.ndarray:
-        """Principal radii (m) of the current estimate near ``point`` (default: the last
-        accepted point); see :meth:`QuadricEstimate.principal_radii`."""
+        """Principal radii (m) of the current estimate near ``point``.
+
+        ``point`` defaults to the last accepted point; ``require_determined`` as in
+        :meth:`QuadricEstimate.principal_radii`."""
         return self.estimate().principal_radii(point, require_determined=require_determined)
 
     def equivalent_radius(self, point=None, *, require_determined: bool = True) -> float:
-        """Radius (m) of the most curved direction at ``point`` (default: the last accepted
-        point); see :meth:`QuadricEstimate.equivalent_radius`."""
+        """Radius (m) of the most curved direction at ``point``.
+
+        ``point`` defaults to the last accepted point; ``require_determined`` as in
+        :meth:`QuadricEstimate.equivalent_radius`."""
         return self.estimate().equivalent_radius(point, require_determined=require_determined)
 
     # -- records ------------------------------------------------------------------------
@@ -571,8 +598,9 @@ class QuadricEstimator:
                 count, last)
 
     def recorded_radii(self) -> np.ndarray:
-        """Equivalent radius (m) of the estimate at each :meth:`record`, at the point last
-        accepted before it.
+        """Equivalent radius (m) of the estimate at each :meth:`record`.
+
+        It is read at the point last accepted before the record.
 
         As :meth:`equivalent_radius` with ``require_determined=False`` then (records are read
         while the data do not yet determine every parameter too), but NaN where that raises

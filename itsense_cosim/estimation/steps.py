@@ -1,14 +1,13 @@
-"""One step of the online estimators: the paper's eq. 11 and recursive least squares; and
-the compiled folds that run steps over blocks in order.
+"""One step of the online estimators: the paper's eq. 11 and recursive least squares.
 
 Both steps act on a block of rows ``W`` (one measurement) with targets ``y``. Each is written once
 as a symbolic CasADi step; given a stack of blocks, the step is folded over them in order in
 compiled code (numpy's per-call overhead would dominate a run's thousands of contacts),
 which gives the state after every block: the states a
 batch's records ask for come from the same one call. The functions are public so that the
-behaviour of the paper's gain can be examined on its own (see :func:`projection_step`);
-:func:`compiled_fold` and :func:`fold_states` also run the estimator's whole update of a
-contact (``online``).
+behaviour of the paper's gain can be examined on its own (see :func:`projection_step`).
+The folds are :mod:`~itsense_cosim.compiled.folds`'s, which also run the estimator's whole
+update of a contact (``online``).
 """
 
 import functools
@@ -16,19 +15,10 @@ import functools
 import casadi as ca
 import numpy as np
 
-from ..compiled.codegen import BufferedCall, compiled
+from ..compiled.folds import compiled_fold, fold_states
 from ..errors import ParameterError
 
 __all__ = ["projection_step", "rls_step"]
-
-_FOLD = 512
-"""Blocks per compiled call; a shorter stack is padded with blocks marked inactive, which
-costs less than the overhead of more calls."""
-
-_SHORT = 16
-"""Blocks per compiled call for the last few of a stack (``QuadricEstimator.update`` gives
-one), so that a single contact is not padded to :data:`_FOLD`."""
-
 
 def projection_step(theta: np.ndarray, rows: np.ndarray, targets: np.ndarray,
                     mu: float) -> np.ndarray:
@@ -93,90 +83,6 @@ def rls_step(theta: np.ndarray, cov: np.ndarray, rows: np.ndarray, targets: np.n
     state = np.concatenate([theta, np.asarray(cov, dtype=float).ravel(order="F")])
     state = _stepped("rls", state, rows, targets, (forgetting, max_trace))
     return state[:n], state[n:].reshape((n, n), order="F")
-
-
-def fold_states(fold, state: np.ndarray, blocks: np.ndarray, constants,
-                count: int | None = None) -> np.ndarray:
-    """The states of a compiled fold (:func:`compiled_fold`) from ``state`` over ``blocks``
-    in order.
-
-    Parameters
-    ----------
-    fold : callable
-        From :func:`compiled_fold`; a block of zeros must leave the state as it is (its
-        entry that marks a block active is 0): the last call's blocks are padded with them.
-    state : numpy.ndarray
-        The state before the first block.
-    blocks : numpy.ndarray
-        Shape ``(N, width)``: one block a row, its per-block inputs one after the other.
-    constants : numpy.ndarray
-        The step's other inputs, the same for every block, one after the other.
-    count : int, optional
-        How many of the rows of ``blocks`` are blocks, when it already holds the padding
-        (:func:`blank_blocks`); all by default.
-
-    Returns
-    -------
-    numpy.ndarray
-        Shape ``(state size, N + 1)``: column ``k`` is the state after the first ``k``
-        blocks.
-    """
-    state = np.asarray(state, dtype=float)
-    if count is None:
-        count = len(blocks)
-        padded = blank_blocks(count, blocks.shape[1])
-        padded[:count] = blocks
-        blocks = padded
-    states = np.empty((state.size, count + 1))
-    states[:, 0] = state
-    for start in range(0, count, _FOLD):
-        size = min(count - start, _FOLD)
-        width = _SHORT if size <= _SHORT else _FOLD
-        states[:, start + 1:start + size + 1] = fold(width)(
-            states[:, start], blocks[start:start + width].T, constants)[0][:, :size]
-    return states
-
-
-def blank_blocks(count: int, width: int) -> np.ndarray:
-    """Zeros for ``count`` blocks of ``width`` entries and the padding of :func:`fold_states`
-    after them (up to a whole number of compiled calls), one block a row."""
-    return np.zeros((-(-count // _FOLD) * _FOLD, width))
-
-
-def compiled_fold(step: ca.Function, blocks: int):
-    """``step`` folded over :data:`_FOLD` or :data:`_SHORT` blocks, compiled on first use.
-
-    Parameters
-    ----------
-    step : casadi.Function
-        Inputs: the state, ``blocks`` inputs that change from block to block, then inputs
-        that do not (constants); output: the state after the block.
-    blocks : int
-        How many of its inputs change from block to block.
-
-    Returns
-    -------
-    callable
-        Of the number of blocks per call, the compiled fold (a :class:`BufferedCall`):
-        inputs the state, the blocks (one column each, its per-block inputs one after the
-        other) and the constants (one after the other); output the state after each block,
-        one column each.
-    """
-    sizes = [step.numel_in(i) for i in range(1, step.n_in())]
-
-    @functools.cache
-    def fold(width):
-        state = ca.MX.sym("state", step.sparsity_in(0))
-        stacked = ca.MX.sym("blocks", sum(sizes[:blocks]), width)
-        constants = ca.MX.sym("constants", sum(sizes[blocks:]))
-        each = ca.vertsplit(constants, np.cumsum([0, *sizes[blocks:]]).tolist())
-        states = step.mapaccum(f"{step.name()}_each", width)(
-            state, *ca.vertsplit(stacked, np.cumsum([0, *sizes[:blocks]]).tolist()),
-            *(ca.repmat(constant, 1, width) for constant in each))
-        return BufferedCall(compiled(ca.Function(f"{step.name()}_fold{width}",
-                                                 [state, stacked, constants], [states])))
-
-    return fold
 
 
 def _stepped(kind, state, rows, targets, options):

@@ -24,12 +24,13 @@ from ..plant.integrators import integrator_states
 from ..plant.urdf import scenario_chain
 from ..sensing.sensor_block import sensor_block, sensor_initial_state, sensor_parameters
 from .exploration import check_motion
-from .loop_estimators import estimator_stage, with_estimators
+from .loop_estimators import STAGE_INPUTS, estimator_stage
 from .loop_parameters import controller_vector, place_below_fingertip, plant_overrides, sensor_from
 from .reconstruction import estimated_methods
 from .scenario import Scenario, scenario_folder
 
-__all__ = ["Loop", "build_loop", "CONNECTIONS", "columns_for", "forget_structures"]
+__all__ = ["Loop", "build_loop", "CONNECTIONS", "ESTIMATOR_CONNECTIONS", "columns_for",
+           "forget_structures"]
 
 CONNECTIONS = (
     Connection("plant.force_sensor", "sensor.force_true"),
@@ -39,6 +40,11 @@ CONNECTIONS = (
     Connection("plant.theta", "controller.theta"),
     Connection("controller.tau", "plant.tau"),
 )
+
+ESTIMATOR_CONNECTIONS = tuple(Connection(f"controller.{port.name}", f"estimators.{port.name}")
+                              for port in STAGE_INPUTS)
+"""The estimator block's inputs (:mod:`~itsense_cosim.scenarios.loop_estimators`), wired to
+the controller's IT contact after :data:`CONNECTIONS`."""
 
 # Plant outputs recorded under another name: "true_" marks ground truth the controller never
 # sees. The sensor rotation is not recorded (its columns would add nine series of little use).
@@ -72,9 +78,9 @@ class Loop:
     columns : list of (str, int, int, str)
         Recorded column name, output index, component, unit.
     stage : EstimatorStage
-        The scenario's online estimators in the period function, after ``block``
+        The scenario's online estimators as a block after the controller
         (:func:`~itsense_cosim.scenarios.loop_estimators.estimator_stage`); runs step the
-        two together (:meth:`lanes` with ``estimators``).
+        blocks composed with it (:meth:`lanes` with ``estimators``).
     """
 
     def __init__(self, scenario: Scenario):
@@ -108,8 +114,7 @@ class Loop:
         self._lanes = built.lanes
         est = v["estimator"]
         self._stage_key = (2 if self.model.chain.is_planar else 3, est["shape"],
-                           estimated_methods(scenario), est["penetration_correction"],
-                           est["average"])
+                           estimated_methods(scenario), est["penetration_correction"])
         if self._stage_key not in built.stages:
             built.stages[self._stage_key] = estimator_stage(self.block, *self._stage_key)
         self.stage = built.stages[self._stage_key]
@@ -155,13 +160,16 @@ class Loop:
     def lanes(self, count: int = LANES, estimators: bool = False) -> Lanes:
         """The loop's control period for ``count`` loops of its structure at once
         (compiled on first use and shared by every loop of the structure); with
-        ``estimators``, with its :attr:`stage` after it
-        (:func:`~itsense_cosim.scenarios.loop_estimators.with_estimators`), as runs use it."""
+        ``estimators``, its blocks composed with the :attr:`stage`'s after them (state,
+        parameters and outputs extended by the stage's), as runs use it."""
         key = (count, self._stage_key if estimators else None)
         if key not in self._lanes:
             step = self.block.info["step"]
-            self._lanes[key] = Lanes(with_estimators(step, self.stage) if estimators else step,
-                                     count)
+            if estimators:
+                step = compose("loop", (*self.blocks, self.stage.block),
+                               CONNECTIONS + ESTIMATOR_CONNECTIONS,
+                               external=["sensor.noise"]).info["step"]
+            self._lanes[key] = Lanes(step, count)
         return self._lanes[key]
 
 

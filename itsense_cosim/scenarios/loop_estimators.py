@@ -1,158 +1,181 @@
-"""The online estimators inside the compiled period function.
+"""The online estimators as a block of the compiled loop, after the controller.
 
-After the controller, each period's IT contact goes through what
-:meth:`Reconstruction.update <itsense_cosim.scenarios.reconstruction.Reconstruction.update>`
-does to the contacts of a chunk, operation for operation: taken when valid and pressing,
-moved out by the pad's penetration, averaged over runs of ``estimator.average``, checked
-(finite, a normal with a direction), its normal made unit with its tangent basis, and then
-each method's per-contact step (:func:`~itsense_cosim.estimation.contacts.contact_step`: the
-spacing rule, the rows, the run sums and the step), a run of sums starting at the first
-contact of a chunk and after every ``estimator.record_every`` contacts fed. The steps'
-states are written out every period after the loop's own outputs; the estimators read them
-at their contacts (:func:`~itsense_cosim.estimation.update_together`'s ``states``), make
-their records, running sums and solves from them as from their own fold, and hand the loop
-its starting state again before each chunk (:meth:`EstimatorStage.seed`), so that a run
-equals feeding the estimators after each chunk to round-off. An estimator with nothing to
-continue from (no frame before its first contact, ``"rls"`` before its start from the
-batch solution) folds that chunk itself; so do the runs with the plant as an FMU, after
-the run. The methods share their frame, and all but ``"bias_compensated"`` their last
-point and run sums, computed once.
+Each period the block takes the controller's IT contact through the estimators' front end
+(:func:`~itsense_cosim.estimation.front_end.contact_front_end`: taken when valid and
+pressing, corrected, averaged, checked, with its tangent basis and the record rule), then
+each method's per-contact step (:func:`~itsense_cosim.estimation.contacts.contact_step`:
+the spacing rule, the rows, the run sums and the step). Its output is its state after the
+period, which the loop records after its own outputs; the estimators read it at their
+contacts (:func:`~itsense_cosim.estimation.update_together`'s ``states``) and make their
+records, running sums and solves from it as from their own fold. Before each chunk the
+loop is handed the front end's and the estimators' state again (:meth:`EstimatorStage.seed`),
+so that a run equals feeding the estimators after each chunk to round-off. An estimator
+with nothing to continue from (no frame before its first contact, ``"rls"`` before its
+start from the batch solution) folds that chunk itself; so do the runs with the plant as
+an FMU, after the run. The methods share their frame, and all but ``"bias_compensated"``
+their last point and run sums, computed once.
 """
 
+import math
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
-from ..cosim.block import output_rows
+from ..cosim.block import Block, Port, output_rows
 from ..estimation.contacts import contact_step
+from ..estimation.front_end import contact_front_end, front_size
 from ..estimation.methods import METHOD_TABLE
+from ..plant.parameters import Parameter
 
-__all__ = ["EstimatorStage", "estimator_stage", "with_estimators"]
+__all__ = ["EstimatorStage", "estimator_stage", "STAGE_INPUTS"]
 
 _FRAME = range(2, 7)
 """The inputs of :func:`~itsense_cosim.estimation.contacts.contact_step` that hold the frame
 (centre, scale, row weights, spacing): the same for every method of a run."""
 
-
-def _head(dim: int, average: int) -> int:
-    """States of the stage before the methods': the open run of the means (when contacts
-    are averaged), the contacts fed modulo ``record_every`` and whether the next contact
-    starts a run of sums."""
-    return (2 * dim + 1 if average > 1 else 0) + 2
-
-
-def _tangents(unit, dim):
-    """The tangent basis of :func:`~itsense_cosim.geometry.quadric.tangent_bases`, row
-    after row as a block of :func:`~itsense_cosim.estimation.contacts.contact_step` holds it,
-    in the same operations."""
-    if dim == 2:
-        return ca.vertcat(-unit[1], unit[0])
-
-    def cross(a, b):
-        return ca.vertcat(a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                          a[0] * b[1] - a[1] * b[0])
-
-    size = [ca.fabs(unit[i]) for i in range(3)]
-    # numpy's argmin: the first of the smallest
-    first = ca.logic_and(size[0] <= size[1], size[0] <= size[2])
-    second = ca.logic_and(ca.logic_not(first), size[1] <= size[2])
-    axis = [ca.DM(np.eye(3)[:, k]) for k in range(3)]
-    t1 = ca.if_else(first, cross(unit, axis[0]),
-                    ca.if_else(second, cross(unit, axis[1]), cross(unit, axis[2])))
-    t1 = t1 / ca.sqrt(t1[0] * t1[0] + t1[1] * t1[1] + t1[2] * t1[2])
-    t2 = cross(unit, t1)
-    return ca.vertcat(*(ca.vertcat(t1[i], t2[i]) for i in range(3)))
+STAGE_INPUTS = (
+    Port("contact_valid", 1, "1", "1 when IT sensing reports a valid contact"),
+    Port("phase", 1, "1", "the controller's phase: contacts count from 1 (press) on"),
+    Port("sensed_contact_point", 3, "m", "IT contact centroid in the base frame"),
+    Port("sensed_normal", 3, "1", "IT fingertip normal in the base frame"),
+    Port("sensed_normal_force", 1, "N", "normal force from IT sensing"),
+)
+"""The estimator block's inputs, the controller's outputs of the same names (a planar
+exploration reads the first two components of the vectors)."""
 
 
 @dataclass(frozen=True)
 class EstimatorStage:
-    """The estimators of a loop's structure inside its period function.
+    """The estimators of a loop's structure as a block of its period function.
 
     Attributes
     ----------
-    dim, shape, methods, corrected, average
+    dim, shape, methods, corrected
         What it was built for (see :func:`estimator_stage`).
+    block : Block
+        ``estimators``: inputs :data:`STAGE_INPUTS`, its state the front end's and the
+        methods' step states, its parameters the constants :meth:`seed` gives, its output
+        ``states`` the state after the period.
     step : casadi.Function
-        ``(s, y, c) -> s_next``: the estimators' state after a period from the loop's
-        outputs ``y`` at its start and the constants ``c``.
+        ``(s, y, c) -> s_next``: the block's update from the composed loop's outputs ``y``
+        (read by name), to step the estimators on recorded outputs.
     sizes, n_constants : dict
         Per method, the size of its step's state and of its constants after the frame's.
     frame : int
         Size of the frame's constants (centre, scale, row weights, spacing), which the
         methods share.
-    shared : int
-        The leading states (last point kept, whether it was, the run's sums) the methods
-        other than ``"bias_compensated"`` share, computed once.
     """
 
     dim: int
     shape: str
     methods: tuple
     corrected: bool
-    average: int
+    block: Block
     step: ca.Function
     sizes: dict
     n_constants: dict
     frame: int
-    shared: int
 
     @property
     def head(self) -> int:
-        """States before the methods' (:func:`_head`)."""
-        return _head(self.dim, self.average)
+        """Size of the states before the methods': the front end's.
+
+        See :func:`~itsense_cosim.estimation.front_end.front_size`.
+        """
+        return front_size(self.dim)
 
     @property
     def nx(self) -> int:
-        return self.head + sum(self.sizes.values())
+        """Size of the stage's state."""
+        return self.block.nx
 
     def states(self, rows: np.ndarray) -> np.ndarray:
-        """The methods' step states in ``rows`` (one per period, the stage's states after
-        the loop's outputs), one after the other: ``(periods, total size)``, as
-        :meth:`~itsense_cosim.scenarios.reconstruction.Reconstruction.update` takes them."""
+        """The methods' step states in the outputs of a loop with the stage.
+
+        Parameters
+        ----------
+        rows : numpy.ndarray
+            One row per period, the stage's state after the loop's own outputs.
+
+        Returns
+        -------
+        numpy.ndarray
+            ``(periods, total size)``, the methods' states one after the other, as
+            :meth:`~itsense_cosim.scenarios.reconstruction.Reconstruction.update` takes them.
+        """
         return rows[:, rows.shape[1] - self.nx + self.head:]
 
     def seed(self, tracker) -> tuple[np.ndarray, np.ndarray]:
-        """``(s, c)``: the stage's state and constants before the next chunk of
-        ``tracker``'s run (a :class:`~itsense_cosim.scenarios.reconstruction.Reconstruction`),
-        from which its steps continue as the estimators' own fold would. An estimator
-        without its frame yet, or whose step waits for its start (``"rls"``), computes
-        its chunk itself (its states here are not read)."""
-        state = [*tracker.open_means(), [tracker.fed % tracker.record_every, 1.0]]
-        constants = [[float(tracker.record_every)]]
-        if self.corrected:
-            constants.append([tracker.contact_stiffness])
-        n, frame, steps, shared = self.frame, None, [], None
+        """The stage's state and constants before the next chunk of a run.
+
+        Parameters
+        ----------
+        tracker : Reconstruction
+            The run's estimators
+            (:class:`~itsense_cosim.scenarios.reconstruction.Reconstruction`).
+
+        Returns
+        -------
+        s, c : numpy.ndarray
+            The state from which the block continues as the estimators' own fold would, and
+            its parameters. An estimator without its frame yet, or whose step waits for its
+            start (``"rls"``), computes its chunk itself: its states here are not read, and
+            its constants are any finite values. The frame is the first ready estimator's:
+            every estimator of a run sets its frame from the same first contact.
+        """
+        state, steps, frame = [tracker.front.state], [], None
         for method in self.methods:
             est = tracker.estimators[method]
             start, ready = est.loop_start()
             state.append(start)
-            if not METHOD_TABLE[method].compensated:  # the part the stage shares
-                common = start[:self.shared]
-                if shared is not None and not np.array_equal(common, shared):
-                    raise RuntimeError(f"estimator {method!r}: its last point or sums differ "
-                                       "from the run's other estimators'")
-                shared = common
-            if not ready:  # any finite constants: its states are not read
+            if not ready:
                 steps += [[0.0], np.ones(self.n_constants[method])]
                 continue
-            own = est._fold_constants()
-            # The estimators of a run set their frames from the same first contact.
-            if frame is not None and not np.array_equal(own[:n], frame):
-                raise RuntimeError(f"estimator {method!r}: its frame differs from the "
-                                   "run's other estimators'")
-            frame = own[:n]
-            steps += [[1.0], own[n:]]
-        frame = np.ones(n) if frame is None else frame
-        return np.concatenate(state), np.concatenate([*constants, frame, *steps])
+            own = est.fold_constants()
+            frame = own[:self.frame] if frame is None else frame
+            steps += [[1.0], own[self.frame:]]
+        frame = np.ones(self.frame) if frame is None else frame
+        return (np.concatenate(state),
+                np.concatenate([tracker.front.constants, frame, *steps]))
 
 
-def estimator_stage(block, dim: int, shape: str, methods: tuple, corrected: bool,
-                    average: int) -> EstimatorStage:
-    """The stage for the composed loop ``block`` (its outputs are read by name).
+def _parameters(dim, corrected, steps) -> tuple:
+    """The block's parameters: the front end's constants, the frame's, then per method
+    whether it is stepped here and its step's constants."""
+    free = dict(lower=-math.inf, upper=math.inf)
+    pars = [Parameter("record_every", "1", 1.0, **free, description="contacts per record"),
+            Parameter("average", "1", 1.0, **free, description="contacts per mean")]
+    if corrected:
+        pars.append(Parameter("contact_stiffness", "N/m^1.5", 1.0, **free,
+                              description="pad stiffness of the penetration correction"))
+    pars += [Parameter(f"center_{a}", "m", 1.0, **free, description="frame centre")
+             for a in "xyz"[:dim]]
+    pars += [Parameter("length_scale", "m", 1.0, **free, description="frame unit length"),
+             Parameter("w_point", "1", 1.0, **free, description="point row weight"),
+             Parameter("w_normal", "1", 1.0, **free, description="tangent row weight"),
+             Parameter("min_spacing_squared", "m^2", 1.0, **free,
+                       description="squared spacing of the spacing rule")]
+    for method, step in steps.items():
+        pars.append(Parameter(f"{method}.stepped", "1", 1.0, **free,
+                              description="1 when the block steps this method"))
+        for i in range(_FRAME.stop, step.n_in()):
+            size = step.numel_in(i)
+            pars += [Parameter(f"{method}.{step.name_in(i)}" + (f"_{k}" if size > 1 else ""),
+                               "1", 1.0, **free, description="step constant")
+                     for k in range(size)]
+    return tuple(pars)
+
+
+def estimator_stage(block, dim: int, shape: str, methods: tuple,
+                    corrected: bool) -> EstimatorStage:
+    """The estimator stage of the composed loop ``block`` (its outputs are read by name).
 
     Parameters
     ----------
+    block : Block
+        The composed loop (plant, sensor, controller) whose outputs :attr:`~EstimatorStage.step`
+        reads.
     dim : int
         2 for a planar exploration, 3 for a spatial one.
     shape : str
@@ -160,104 +183,72 @@ def estimator_stage(block, dim: int, shape: str, methods: tuple, corrected: bool
     methods : tuple of str
         The methods, in the order of their states.
     corrected : bool
-        Whether a contact is moved out by the pad's penetration (the stiffness is the
-        constant after ``record_every``).
-    average : int
-        Consecutive contacts averaged into one update.
+        Whether a contact is moved out by the pad's penetration.
+
+    Returns
+    -------
+    EstimatorStage
     """
-    y = ca.SX.sym("y", block.output.nnz_out())
-
-    def rows(name, size=1):
-        at = output_rows(block, name).start
-        return y[at:at + size]
-
     steps = {m: contact_step(dim, shape, m) for m in methods}
     sizes = {m: step.numel_in(0) for m, step in steps.items()}
-    # One frame for all methods: the rows are then computed once for all.
-    frame_sizes = [steps[methods[0]].numel_in(i) for i in _FRAME]
     n_constants = {m: sum(step.numel_in(i) for i in range(_FRAME.stop, step.n_in()))
                    for m, step in steps.items()}
-    head = _head(dim, average)
-    s = ca.SX.sym("s", head + sum(sizes.values()))
-    c = ca.SX.sym("c", 1 + corrected + sum(frame_sizes)
-                  + sum(1 + n for n in n_constants.values()))
-    point, unit, candidate, start, heads = _candidate(rows, s, c, dim, corrected, average)
-    at_c = 1 + corrected
-    frame = ca.vertsplit(c[at_c:at_c + sum(frame_sizes)], np.cumsum([0, *frame_sizes]).tolist())
-    nexts, at_s, at_c = [], head, at_c + sum(frame_sizes)
-    tangents = _tangents(unit, dim)
-    # "lsq"'s state is just that: the last point, whether it was kept, the run's sums.
-    shared, common = None, contact_step(dim, shape, "lsq").numel_in(0)
+    params = _parameters(dim, corrected, steps)
+    x = ca.SX.sym("x", front_size(dim) + sum(sizes.values()))
+    signals = [ca.SX.sym(port.name, port.size) for port in STAGE_INPUTS]
+    p = ca.SX.sym("p", len(params))
+    x_next = ca.cse(_stage_update(x, signals, p, dim, corrected, shape, steps))
+    names = ["x", *(port.name for port in STAGE_INPUTS), "p"]
+    states = (Port("front", front_size(dim), "1", "the estimators' front end"),
+              *(Port(m, size, "1", f"the step state of {m!r}") for m, size in sizes.items()))
+    stage = Block("estimators", STAGE_INPUTS,
+                  (Port("states", x.numel(), "1", "the state after the period"),),
+                  states, params,
+                  ca.Function("estimators_output", [x, *signals, p], [x_next], names,
+                              ["states"]),
+                  ca.Function("estimators_update", [x, *signals, p], [x_next], names,
+                              ["x_next"]))
+    frame = sum(steps[methods[0]].numel_in(i) for i in _FRAME)
+    return EstimatorStage(dim, shape, tuple(methods), corrected, stage,
+                          _recorded_step(block, stage), sizes, n_constants, frame)
+
+
+def _stage_update(x, signals, p, dim, corrected, shape, steps):
+    """The stage's state after a period: the front end, then each method's step.
+
+    The methods share the frame; and all but ``"bias_compensated"`` the leading part of
+    their states, the last point kept, whether it was, and the run's sums (one spacing rule,
+    one frame, the same contacts): taken from the first of them, it is computed once.
+    """
+    front = contact_front_end(dim, corrected)
+    head, at_p = front_size(dim), front.numel_in(front.n_in() - 1)
+    valid, phase, point, normal, force = signals
+    out = front(x[:head], valid, phase, point[:dim], normal[:dim], force, p[:at_p])
+    s_next, contact, start, candidate = out[0], out[5], out[6], out[7]
+    frame_sizes = [next(iter(steps.values())).numel_in(i) for i in _FRAME]
+    frame = ca.vertsplit(p[at_p:at_p + sum(frame_sizes)], np.cumsum([0, *frame_sizes]).tolist())
+    at_p += sum(frame_sizes)
+    # "lsq"'s state is just the shared part.
+    nexts, at_x, shared, common = [s_next], head, None, contact_step(dim, shape, "lsq").numel_in(0)
     for method, step in steps.items():
-        block_in = ca.vertcat(point, unit, tangents, start, c[at_c], candidate)
-        cut = np.cumsum([at_c + 1]
+        cut = np.cumsum([at_p + 1]
                         + [step.numel_in(i) for i in range(_FRAME.stop, step.n_in())])
-        own = s[at_s:at_s + sizes[method]]
+        own = x[at_x:at_x + step.numel_in(0)]
         if not METHOD_TABLE[method].compensated:
-            # The last point kept and the run's sums are the same for these methods (one
-            # spacing rule, one frame, the same contacts; seed checks it): taken from the
-            # first, they are computed once for all.
             shared = own[:common] if shared is None else shared
             own = ca.vertcat(shared, own[common:])
-        nexts.append(step(own, block_in, *frame,
-                          *(c[a:b] for a, b in zip(cut[:-1], cut[1:], strict=True))))
-        at_s, at_c = at_s + sizes[method], cut[-1]
-    fn = ca.Function("estimators_step", [s, y, c], [ca.cse(ca.vertcat(*heads, *nexts))],
-                     ["s", "y", "c"], ["s_next"])
-    return EstimatorStage(dim, shape, tuple(methods), corrected, average, fn, sizes,
-                          n_constants, sum(frame_sizes), common)
+        nexts.append(step(own, ca.vertcat(contact, start, p[at_p], candidate), *frame,
+                          *(p[a:b] for a, b in zip(cut[:-1], cut[1:], strict=True))))
+        at_x, at_p = at_x + step.numel_in(0), cut[-1]
+    return ca.vertcat(*nexts)
 
 
-def _candidate(rows, s, c, dim, corrected, average):
-    """The period's contact as the estimators take it, from the loop's outputs (``rows``),
-    the stage's state ``s`` and constants ``c``: ``(point, unit normal, candidate, start,
-    heads)``, with ``heads`` the next states before the methods' (:func:`_head`)."""
-    head = _head(dim, average)
-    record_every = c[0]
-    fed = ca.logic_and(rows("controller_contact_valid") > 0.5, rows("controller_phase") >= 1)
-    point = rows("controller_sensed_contact_point", dim)
-    normal = -rows("controller_sensed_normal", dim)
-    if corrected:
-        depth = ca.fmax(rows("controller_sensed_normal_force"), 0.0) / c[1]
-        point = point + depth ** (2.0 / 3.0) * normal
-    # A period without a contact leaves every sum as it is, and its values may be anything.
-    point = ca.if_else(fed, point, ca.DM.zeros(dim))
-    normal = ca.if_else(fed, normal, ca.DM.zeros(dim))
-    heads = []
-    if average > 1:
-        sums = s[:2 * dim] + ca.vertcat(point, normal)
-        count = s[2 * dim] + fed
-        given = ca.logic_and(fed, count == average)
-        point, normal = sums[:dim] / average, sums[dim:] / average
-        heads += [ca.if_else(given, ca.DM.zeros(2 * dim), ca.if_else(fed, sums, s[:2 * dim])),
-                  ca.if_else(given, 0.0, count)]
-    else:
-        given = fed
-    fed_count, starts = s[head - 2], s[head - 1]
-    size = ca.sqrt(ca.sumsqr(normal))
-    finite = ca.logic_and(ca.fabs(ca.sum1(point)) < ca.inf, ca.fabs(ca.sum1(normal)) < ca.inf)
-    candidate = ca.logic_and(given, ca.logic_and(finite, size >= 1e-12))
-    point = ca.if_else(candidate, point, ca.DM.zeros(dim))
-    unit = ca.if_else(candidate, normal / size, ca.DM.eye(dim)[:, 0])
-    start = ca.logic_and(candidate, starts > 0.5)
-    counted = fed_count + given
-    wrapped = counted == record_every
-    heads += [ca.if_else(wrapped, 0.0, counted),
-              ca.if_else(wrapped, 1.0, ca.if_else(candidate, 0.0, starts))]
-    return point, unit, candidate, start, heads
-
-
-def with_estimators(step: ca.Function, stage: EstimatorStage) -> ca.Function:
-    """The loop's period function ``step`` with ``stage`` after it: state and parameters
-    extended by the stage's (``s``, ``c``), its outputs by the stage's state after the
-    period."""
-    # Separate symbols joined, so that the loop's own call stays one structured call for
-    # the C writer (a split of one symbol would expand the whole period to SX).
-    x, s = ca.MX.sym("x", step.numel_in(0)), ca.MX.sym("s", stage.nx)
-    p, c = ca.MX.sym("p", step.numel_in(2)), ca.MX.sym("c", stage.step.numel_in(2))
-    noise = ca.MX.sym(step.name_in(1), step.sparsity_in(1))
-    x_next, y = step(x, noise, p)
-    s_next = stage.step(s, y, c)
-    return ca.Function("loop_step", [ca.vertcat(x, s), noise, ca.vertcat(p, c)],
-                       [ca.vertcat(x_next, s_next), ca.vertcat(y, s_next)],
-                       ["x", step.name_in(1), "p"], ["x_next", "y"])
+def _recorded_step(loop_block, stage: Block) -> ca.Function:
+    """``(s, y, c) -> s_next``: ``stage``'s update from the outputs ``y`` of ``loop_block``,
+    each input read from the controller's output of its name."""
+    s, c = ca.SX.sym("s", stage.nx), ca.SX.sym("c", stage.n_params)
+    y = ca.SX.sym("y", loop_block.output.nnz_out())
+    inputs = {port.name: y[output_rows(loop_block, f"controller_{port.name}")]
+              for port in stage.inputs}
+    s_next = stage.update.call({"x": s, "p": c, **inputs})["x_next"]
+    return ca.Function("estimators_step", [s, y, c], [s_next], ["s", "y", "c"], ["s_next"])

@@ -21,6 +21,7 @@ import numpy as np
 
 from ..errors import ITSenseError, ScenarioError
 from ..estimation import METHODS, QuadricEstimator, fit_quadrics, update_together
+from ..estimation.front_end import FrontEnd
 
 __all__ = ["Reconstruction", "ContactMeans", "CONVERGED_WITHIN", "estimated_methods"]
 
@@ -36,44 +37,49 @@ def estimated_methods(scenario) -> tuple:
 
 
 class ContactMeans:
-    """Consecutive contacts in runs of ``size``, each run replaced by its mean, a run carried
-    over from one chunk of the loop to the next.
+    """Consecutive contacts in runs of ``size``, each run replaced by its mean.
+
+    A run is carried over from one call to the next. This is the estimators' averaging
+    (:class:`~itsense_cosim.estimation.front_end.FrontEnd`) on contacts already taken.
 
     The algebraic fits' bias grows with the noise variance, which the mean of ``size`` white
     samples divides by ``size`` (``bias_compensated`` has none); and a mean stands for the
     contacts along its share of the path, as an exploration plan predicts them.
+
+    Parameters
+    ----------
+    dim : int
+        2 or 3.
+    size : int
+        Contacts per run, at least 1.
     """
 
     def __init__(self, dim: int, size: int):
         self.size = int(size)
-        self._pending = (np.empty((0, dim)), np.empty((0, dim)), np.empty(0))
+        self._front = FrontEnd(dim, math.inf, self.size)
 
     def add(self, points, normals, times):
-        """``(points, normals, times)`` of the runs completed by these contacts, shapes
-        ``(M, dim)``, ``(M, dim)`` and ``(M,)`` (the time, or any label, of each run's last
-        contact)."""
-        if self.size == 1:
-            return points, normals, times  # a run of one is its own mean, nothing pending
-        points, normals, times = (np.concatenate([old, new]) for old, new in
-                                  zip(self._pending, (points, normals, times), strict=True))
-        whole = len(points) // self.size * self.size
-        self._pending = (points[whole:], normals[whole:], times[whole:])
-        shape = (-1, self.size, points.shape[1])
-        return (points[:whole].reshape(shape).mean(axis=1),
-                normals[:whole].reshape(shape).mean(axis=1),
-                times[self.size - 1:whole:self.size])
+        """The runs completed by these contacts.
 
-    def open_run(self) -> list:
-        """The run not complete yet as a compiled loop continues it: the sums of its points
-        and of its normals, added in order, and its length (nothing when runs are of
-        one)."""
-        if self.size == 1:
-            return []
-        points, normals, _ = self._pending
-        sums = np.zeros(2 * points.shape[1])
-        for row in np.hstack([points, normals]):
-            sums = sums + row
-        return [sums, [float(len(points))]]
+        Parameters
+        ----------
+        points, normals : numpy.ndarray
+            Contact points (m) and outward normals, shapes ``(M, dim)``.
+        times : numpy.ndarray
+            Shape ``(M,)``: the time, or any label, of each contact.
+
+        Returns
+        -------
+        points, normals, times : numpy.ndarray
+            Per completed run, the mean point and normal and the label of its last
+            contact, shapes ``(K, dim)``, ``(K, dim)`` and ``(K,)``.
+        """
+        points, normals = np.asarray(points, dtype=float), np.asarray(normals, dtype=float)
+        ones = np.ones((len(points), 1))
+        # Taken contacts of the object's normals: valid, pressing, the fingertip's normals.
+        at, means, mean_normals, _ = self._front.feed(
+            np.hstack([ones, ones, points, -normals, np.zeros((len(points), 1))]))
+        return means, mean_normals, np.asarray(times)[at]
 
 
 class Reconstruction:
@@ -110,7 +116,7 @@ class Reconstruction:
         self.true_radius = obj.get("radius") if obj["kind"] in ("cylinder", "sphere") else None
         self._fitted = np.empty((0, 2, dim))  # points and normals as fitted; capacity doubles
         self._count = 0
-        self._means = ContactMeans(dim, self.average)
+        self.front = FrontEnd(dim, self.record_every, self.average, self.contact_stiffness)
         self._records = []
         self._index = None
 
@@ -124,14 +130,17 @@ class Reconstruction:
                    contact_stiffness=values["contact_stiffness"] * (1.0 + error))
 
     def _columns(self, columns):
-        """Where the rows hold validity, phase, contact point, normal and normal force."""
+        """Where the rows hold the front end's signals
+        (:meth:`~itsense_cosim.estimation.front_end.FrontEnd.feed`): validity, phase,
+        contact point, normal and normal force."""
         if self._index is None:
             where = {name: i for i, (name, _, _) in enumerate(columns)}
-            self._index = {key: where[key] for key in ("contact_valid", "phase")}
-            self._index["sensed"] = [where[f"sensed_{kind}_{a}"] for kind in
-                                     ("contact_point", "normal") for a in self._axes]
-            if self.contact_stiffness is not None:
-                self._index["sensed"].append(where["sensed_normal_force"])
+            # Without the correction the force is not read: any column will do.
+            force = (where["sensed_normal_force"] if self.contact_stiffness is not None
+                     else where["phase"])
+            self._index = [where["contact_valid"], where["phase"],
+                           *(where[f"sensed_{kind}_{a}"] for kind in ("contact_point", "normal")
+                             for a in self._axes), force]
         return self._index
 
     @property
@@ -139,43 +148,36 @@ class Reconstruction:
         """Updates given to the estimators so far."""
         return self._count
 
-    def open_means(self) -> list:
-        """The run of contacts :class:`ContactMeans` has not completed yet, as
-        :meth:`~itsense_cosim.scenarios.loop_estimators.EstimatorStage.seed` hands it to a
-        compiled loop."""
-        return self._means.open_run()
-
     def update(self, rows: np.ndarray, columns, times: np.ndarray, states=None) -> None:
-        """Feed the valid contacts among ``rows`` (one per control period) at ``times`` (s),
-        each run of ``estimator.average`` consecutive ones as their mean, in order, to the
-        estimators (:func:`~itsense_cosim.estimation.update_together`), recording the
-        estimate every ``estimator.record_every`` updates.
+        """Feed the contacts of a chunk of control periods to the estimators.
 
-        ``states``: the methods' step states after each of the periods, one after the
-        other in the order of the methods (shape ``(periods, total size)``), computed in
-        the compiled loop from
-        :meth:`~itsense_cosim.scenarios.loop_estimators.EstimatorStage.seed`; the
-        estimators then read them at their contacts instead of folding the contacts
-        themselves."""
-        ix = self._columns(columns)
-        use = np.flatnonzero((rows[:, ix["contact_valid"]] > 0.5) & (rows[:, ix["phase"]] >= 1))
-        sensed = rows[:, ix["sensed"]][use]
-        points, normals = sensed[:, :self.dim], -sensed[:, self.dim:2 * self.dim]
-        if self.contact_stiffness is not None:
-            # IT sensing locates the contact on the undeformed fingertip, which sinks into the
-            # object by the pad's static Hunt-Crossley depth (f_n / k)^(2/3) (0.1 mm at 1 N
-            # here): the object's surface lies that far out along its normal.
-            force = np.maximum(sensed[:, -1], 0.0)
-            points = points + (force / self.contact_stiffness)[:, None] ** (2.0 / 3.0) * normals
-        points, normals, at = self._means.add(points, normals, use.astype(float))
+        The rows go through the estimators' front end
+        (:class:`~itsense_cosim.estimation.front_end.FrontEnd`: valid and pressing,
+        corrected, each run of ``estimator.average`` consecutive ones as their mean), in
+        order, to the estimators (:func:`~itsense_cosim.estimation.update_together`),
+        which record the estimate every ``estimator.record_every`` updates.
+
+        Parameters
+        ----------
+        rows : numpy.ndarray
+            One row per control period, in the columns ``columns``.
+        columns : sequence of (str, int, str)
+            The rows' columns (name first), with ``contact_valid``, ``phase``,
+            ``sensed_contact_point_*``, ``sensed_normal_*`` and ``sensed_normal_force``.
+        times : numpy.ndarray
+            The periods' times (s), ``(periods,)``.
+        states : numpy.ndarray, optional
+            The methods' step states after each of the periods, one after the other in the
+            order of the methods (shape ``(periods, total size)``), computed in the compiled
+            loop from :meth:`~itsense_cosim.scenarios.loop_estimators.EstimatorStage.seed`;
+            the estimators then read them at their contacts instead of folding the
+            contacts themselves.
+        """
+        at, points, normals, cuts = self.front.feed(rows[:, self._columns(columns)])
         if not len(points):
             return
-        at = at.astype(int)
         ends = times[at]
         done = self._count
-        cuts = [k - done for k in range(done + self.record_every
-                                        - done % self.record_every, done + len(points) + 1,
-                                        self.record_every)]
         if states is not None:
             picked = states[at]
             cut = np.cumsum([0, *(est.fold_size for est in self.estimators.values())])
