@@ -1,6 +1,6 @@
 """A run's time series on disk: Parquet by default, CSV on request, both read back exactly
-by read_timeseries; and a run that saves without plots imports no pandas, scipy or
-matplotlib.
+by read_timeseries; and a run and its save import neither pandas nor scipy, nor
+matplotlib without plots.
 
 The reference is the result in memory: both writers store each double so that it reads
 back bit for bit (Parquet as raw IEEE doubles, Arrow's CSV as the shortest decimal that
@@ -75,14 +75,18 @@ def test_missing_or_unknown_time_series_are_named(tmp_path):
         read_timeseries(tmp_path / "t.txt")
 
 
-def test_a_run_saved_without_plots_imports_no_pandas_scipy_or_matplotlib(tmp_path):
+@pytest.mark.parametrize(("plots", "unused"), [(False, ["matplotlib", "pandas", "scipy"]),
+                                               (True, ["pandas", "scipy"])])
+def test_a_run_and_its_save_import_only_what_they_use(tmp_path, plots, unused):
+    """Without plots no pandas, scipy or matplotlib; with them matplotlib only."""
     code = ("import json, sys; from itsense_cosim import simulate; "
-            f"simulate('cylinder_38mm', duration=0.2, progress=False).save({str(tmp_path)!r}, "
-            "plots=False); print(json.dumps(sorted({m.split('.')[0] for m in sys.modules} & "
-            "{'pandas', 'matplotlib', 'scipy'})))")
+            f"simulate('cylinder_38mm', duration=0.6, progress=False).save({str(tmp_path)!r}, "
+            f"plots={plots}); print(json.dumps(sorted({{m.split('.')[0] for m in "
+            "sys.modules} & {'pandas', 'matplotlib', 'scipy'})))")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                          text=True).stdout
-    assert json.loads(out) == []
+    assert json.loads(out) == sorted({"matplotlib", "pandas", "scipy"} - set(unused))
+    assert (tmp_path / "normal_force.png").exists() == plots
 
 
 def test_run_csv_writes_the_csv_instead(tmp_path):

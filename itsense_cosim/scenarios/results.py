@@ -312,12 +312,14 @@ class SimulationResult:
     def plot_estimates(self, ax=None):
         """Estimated radius against exploration step for each online method on a symlog
         scale, with the batch fits of all the contacts as horizontal lines."""
-        if self.estimates.empty:
+        est = {name: np.asarray(values) for name, values in self._estimate_columns.items()}
+        if not len(est.get("radius", ())):
             return None
         fig, ax = _axes(ax)
         true = self.summary.get("true_radius_m")
-        for method, group in self.estimates.groupby("method"):
-            ax.plot(group["step"], group["radius"] * 1e3, lw=0.9, label=method)
+        for method in sorted(set(est["method"].tolist())):
+            rows = est["method"] == method
+            ax.plot(est["step"][rows], est["radius"][rows] * 1e3, lw=0.9, label=method)
         batch = {m: r for m, r in (self.summary.get("radius_by_method_m") or {}).items()
                  if m.startswith("batch_") and isinstance(r, float) and math.isfinite(r)}
         for k, (method, radius) in enumerate(sorted(batch.items())):
@@ -328,7 +330,8 @@ class SimulationResult:
         # Radii span millimetres to metres (the paper's constant gain starts metres off), so
         # a symlog scale keeps every method on the plot, linear within 1 mm of zero.
         ax.set_yscale("symlog", linthresh=1.0)
-        if (self.estimates["radius"].dropna() >= 0).all():
+        radii = est["radius"].astype(float)
+        if (radii[~np.isnan(radii)] >= 0).all():
             ax.set_ylim(bottom=0.0)
         _finish(ax, "exploration step (valid contacts)", "estimated radius (mm, symlog)",
                 self._title("surface reconstruction"))
