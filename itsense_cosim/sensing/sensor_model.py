@@ -16,6 +16,10 @@ Signal chain per axis, at each sample instant ``k / sample_rate``:
 3. rounded to a multiple of the resolution;
 4. delayed by ``latency`` whole samples; between samples the output is held.
 
+Each sample is computed by the chain the control-rate block runs
+(:func:`~itsense_cosim.sensing.sensor_chain.sensor_sample`), compiled; rounding takes
+halves up.
+
 Nano17 SI-12-0.12 figures: resolution 1/320 N and 1/64 N mm (1.5625e-5 N m), raw sample
 rate 7.2 kHz. Chosen defaults: noise standard deviation one resolution count per axis
 (the data sheet's resolution is quoted with counts of noise), a 500 Hz bandwidth (a
@@ -23,13 +27,16 @@ software filter well below the 3.6 kHz Nyquist frequency and above a 1 kHz contr
 useful band) and one sample of latency (one conversion period, about 0.14 ms).
 """
 
-from collections import deque
-from dataclasses import dataclass, field
+import functools
+from dataclasses import dataclass
 
+import casadi as ca
 import numpy as np
 
 from .._checks import finite_array, positive
+from ..compiled.folds import compiled_fold, fold_states
 from ..errors import ParameterError
+from .sensor_chain import OPEN_BANDWIDTH, chain_values, chain_vector, sensor_sample
 
 __all__ = ["ForceTorqueSensor", "SensorState"]
 
@@ -101,17 +108,14 @@ class ForceTorqueSensor:
     bandwidth: float = 500.0
     sample_rate: float = 7200.0
     latency: int = 1
-    _arrays: dict = field(init=False, repr=False, compare=False)
 
     def __post_init__(self):
-        arrays = {}
         for name in ("force_noise", "torque_noise", "force_resolution", "torque_resolution",
                      "force_bias", "torque_bias", "force_drift"):
             values = _per_axis(name, getattr(self, name))
             if name.endswith(("noise", "resolution")) and min(values) < 0:
                 raise ParameterError(f"{name}: expected values >= 0, got {values}")
             object.__setattr__(self, name, values)
-            arrays[name] = np.asarray(values)
         scale = float(finite_array("scale_error", self.scale_error, ()))
         if scale <= -1:
             raise ParameterError(f"scale_error: expected a relative error > -1, got {scale!r}")
@@ -127,13 +131,6 @@ class ForceTorqueSensor:
             raise ParameterError(f"latency: expected a whole number of samples >= 0, got "
                                  f"{self.latency!r}")
         object.__setattr__(self, "latency", int(self.latency))
-        object.__setattr__(self, "_arrays", {
-            "noise": np.concatenate([arrays["force_noise"], arrays["torque_noise"]]),
-            "resolution": np.concatenate([arrays["force_resolution"],
-                                          arrays["torque_resolution"]]),
-            "bias": np.concatenate([arrays["force_bias"], arrays["torque_bias"]]),
-            "drift": np.concatenate([arrays["force_drift"], np.zeros(3)]),
-        })
 
     @classmethod
     def ideal(cls, **overrides) -> "ForceTorqueSensor":
@@ -181,38 +178,86 @@ class ForceTorqueSensor:
         if f.shape[-1:] != (3,) or f.shape != m.shape or f.ndim > 2:
             raise ParameterError(f"forces, torques: expected equal shapes (3,) or (N, 3), got "
                                  f"{f.shape} and {m.shape}")
-        out = self._output_stage(np.concatenate([f, m], axis=-1), rng)
+        wrench = np.concatenate([f, m], axis=-1)
+        flat = wrench.reshape(-1, 6)
+        # An open filter's pole is exactly 0: its output is the wrench, as settled.
+        p = _chain_vector(self, 0.0, bandwidth=OPEN_BANDWIDTH)
+        blocks = np.hstack([flat, rng.standard_normal(flat.shape), np.ones((len(flat), 1))])
+        out = fold_states(_sample_fold(1.0 / self.sample_rate, 0, True), np.zeros(_SETTLED),
+                          blocks, p)[_SETTLED - 6:, 1:]
+        out = out.T.reshape(wrench.shape)
         return out[..., :3], out[..., 3:]
 
-    def _output_stage(self, filtered, rng, times=0.0):
-        """Calibration error, bias, drift, noise and quantisation of filtered wrenches (..., 6).
 
-        The wrenches are sampled at ``times`` (s since the first sample; scalar or (...,)).
-        """
-        arrays = self._arrays
-        if self.scale_error or self.crosstalk:
-            filtered = filtered @ self.calibration.T
-        bias = arrays["bias"] + arrays["drift"] * np.asarray(times, dtype=float)[..., None]
-        raw = filtered + bias + arrays["noise"] * rng.standard_normal(filtered.shape)
-        res = arrays["resolution"]
-        step = np.where(res > 0, res, 1.0)
-        return np.where(res > 0, np.round(raw / step) * step, raw)
+_SETTLED = 6 + 3 + 12
+"""Size of the state of a fold without delay line (:func:`_sample_fold`)."""
+
+
+def _chain_vector(sensor, latency, **changes) -> np.ndarray:
+    """The chain's parameter vector (:mod:`~.sensor_chain`) of ``sensor`` read with
+    ``latency`` (s), some values changed."""
+    return chain_vector({**chain_values(sensor, latency), **changes})
+
+
+@functools.cache
+def _sample_fold(period: float, depth: int, settled: bool = False):
+    """:func:`~.sensor_chain.sensor_sample` over a stack of samples, compiled
+    (:func:`~itsense_cosim.compiled.folds.compiled_fold`).
+
+    A block is the true force and torque, the noise samples and whether the block is a
+    sample (0: the padding); the fold's state is the chain's, its last output (force and
+    torque) and its last reading. ``settled``: each sample from the filter settled at its
+    wrench and no drift, whatever the state (the readings of constant wrenches).
+    """
+    sample = sensor_sample(period, depth)
+    nx = sample.numel_in(0)
+    state, block = ca.SX.sym("state", nx + 12), ca.SX.sym("block", 13)
+    p = ca.SX.sym("p", sample.numel_in(4))
+    x = ca.vertcat(block[:6], ca.DM.zeros(nx - 6)) if settled else state[:nx]
+    force, torque, reading, x_next = sample(x, block[:3], block[3:6], block[6:12], p)
+    new = ca.vertcat(x_next, force, torque, reading)
+    step = ca.Function(f"sensor_fold_{depth}{'_settled' * settled}", [state, block, p],
+                       [ca.if_else(block[12] > 0, new, state)])
+    return compiled_fold(step, 1)
 
 
 class SensorState:
-    """Run-time values of one :class:`ForceTorqueSensor`: filter state, delay line, time.
+    """Run-time values of one :class:`ForceTorqueSensor`: the chain's state and the time.
 
     Made by :meth:`ForceTorqueSensor.new_state`. The first call to :meth:`measure` starts
-    the sensor settled at the wrench it is given.
+    the sensor settled at the wrench it is given. The samples are those of the chain the
+    control-rate block runs (:func:`~.sensor_chain.sensor_sample`), at ``sample_rate``.
+
+    Parameters
+    ----------
+    sensor : ForceTorqueSensor
+        The sensor.
+    rng : numpy.random.Generator
+        Source of the noise.
     """
 
     def __init__(self, sensor: ForceTorqueSensor, rng: np.random.Generator):
         self.sensor = sensor
         self.rng = rng
-        self._filtered = None
-        self._delay = deque(maxlen=sensor.latency + 1)
+        period = 1.0 / sensor.sample_rate
+        self._fold = _sample_fold(period, sensor.latency)
+        self._p = _chain_vector(sensor, sensor.latency * period)
+        self._nx = sensor_sample(period, sensor.latency).numel_in(0)
+        self._state = None  # the fold's: the chain's, its output, its reading
         self._since_sample = 0.0
-        self._samples = 0  # samples taken before the newest
+
+    def _settle(self, u):
+        """Start settled at the wrench ``u``: its reading at time 0, the filter at it and
+        the delay line full of that reading."""
+        nx, depth = self._nx, self.sensor.latency
+        start = np.zeros(nx + 12)
+        start[:6] = u
+        block = np.concatenate([u, self.rng.standard_normal(6), [1.0]])
+        after = fold_states(self._fold, start, block[None], self._p)[:, -1]
+        first = after[-6:]
+        after[6:6 + 6 * depth] = np.tile(first, depth)
+        after[nx:nx + 6] = first
+        self._state = after
 
     def measure(self, force, torque, dt) -> tuple[np.ndarray, np.ndarray]:
         """Advance by ``dt`` with the true wrench held and return the latest output.
@@ -234,24 +279,19 @@ class SensorState:
         u = np.concatenate([finite_array("force", force, (3,)),
                             finite_array("torque", torque, (3,))])
         dt = positive("dt", dt, allow_zero=True)
-        sensor = self.sensor
-        if self._filtered is None:
-            self._filtered = u.copy()
-            first = sensor._output_stage(u, self.rng)
-            self._delay.extend([first] * self._delay.maxlen)
-        period = 1.0 / sensor.sample_rate
+        if self._state is None:
+            self._settle(u)
+        period = 1.0 / self.sensor.sample_rate
         elapsed = self._since_sample + dt
         count = int(np.floor(elapsed / period + _TIME_SLACK))
         self._since_sample = max(elapsed - count * period, 0.0)
         if count:
-            # Only the newest latency + 1 samples can reach the output; the filter state
-            # after j held-input samples is u + (y0 - u) pole^j.
-            kept = min(count, self._delay.maxlen)
-            steps = np.arange(count - kept + 1, count + 1)
-            filtered = u + (self._filtered - u) * sensor.filter_pole ** steps[:, None]
-            self._filtered = filtered[-1]
-            times = (self._samples + steps) / sensor.sample_rate
-            self._samples += count
-            self._delay.extend(sensor._output_stage(filtered, self.rng, times))
-        out = self._delay[0]
+            # Only the newest latency + 1 samples can reach the output: the noise is drawn
+            # for those.
+            blocks = np.zeros((count, 13))
+            blocks[:, :6], blocks[:, 12] = u, 1.0
+            kept = min(count, self.sensor.latency + 1)
+            blocks[count - kept:, 6:12] = self.rng.standard_normal((kept, 6))
+            self._state = fold_states(self._fold, self._state, blocks, self._p)[:, -1]
+        out = self._state[self._nx:self._nx + 6]
         return out[:3].copy(), out[3:].copy()
