@@ -82,3 +82,27 @@ def test_the_controller_meets_the_acceptance_on_twelve_envelope_points():
            if not a.ok]
     assert not bad
     assert not all(acceptance(point, NOMINAL).ok for point in points)
+
+
+def test_the_joint_damping_grows_with_the_latency_the_controller_knows():
+    """Envelope points 98 and 154 (compensated, 4.3 and 4.1 ms of latency) meet the
+    acceptance because the damping injected from the actuator rates grows with the sensor
+    latency beyond damping_latency; a controller told the latency is 0
+    (model_error.sensor_latency = -latency) injects the design's damping and rings above
+    2 % of f_d at both: the reference is the same loop without the schedule."""
+    from itsense_cosim.design.robust import acceptance
+
+    points = [envelope_points(200, 1)[k] for k in (98, 154)]
+    assert all(point["control.friction_compensation"] for point in points)
+    assert all(acceptance(point).ok for point in points)
+    unaware = [acceptance({**point, "model_error.sensor_latency": -point["sensor.latency"]})
+               for point in points]
+    assert all(a.ringing > 0.02 for a in unaware)
+
+
+def test_a_modelled_latency_below_zero_names_the_key():
+    from itsense_cosim.errors import ScenarioError
+
+    with pytest.raises(ScenarioError, match=r"model_error\.sensor_latency: expected an error "
+                       r"leaving the modelled latency >= 0 s"):
+        simulate("cylinder_38mm", progress=False, **{"model_error.sensor_latency": -0.002})

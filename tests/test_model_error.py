@@ -45,7 +45,8 @@ def test_a_bad_value_gets_one_line_naming_the_key(key, value, fragment):
 def test_defaults_are_a_perfect_model_and_a_tared_sensor():
     v = load_scenario("cylinder_38mm").values
     assert v["model_error"] == {"link_lengths": 0.0, "joint_stiffness": 0.0,
-                                "tip_radius": 0.0, "contact_stiffness": 0.0}
+                                "tip_radius": 0.0, "contact_stiffness": 0.0,
+                                "sensor_latency": 0.0}
     assert v["sensor"]["bias_force"] == v["sensor"]["bias_torque"] == (0.0, 0.0, 0.0)
     assert v["sensor"]["bias_drift"] == (0.0, 0.0, 0.0)
     assert v["sensor"]["scale_error"] == v["sensor"]["crosstalk"] == 0.0

@@ -121,6 +121,13 @@ def _gain_parameters() -> tuple:
         P("joint_damping", "N m s/rad", 0.021, 0.0, 10.0, "damping injected from the measured "
           "actuator rates, which damps the elastic modes the force loop would ring on; "
           f"{_ROBUST}"),
+        P("damping_latency", "s", 1.4e-3, 0.0, 1.0, "the sensor latency joint_damping is "
+          "designed for: behind a longer one (model_sensor_latency) the damping grows as the "
+          "cube root of the ratio, since the actuator rates it reads arrive without the "
+          "sensor's delay and make up the phase the delayed force and position loops lose "
+          "at the elastic finger's 20-90 Hz coupled modes", lower_inclusive=False),
+        P("model_sensor_latency", "s", 1e-3, 0.0, 1.0, "the sensor latency the controller "
+          "knows: the scenario's sensor.latency plus model_error.sensor_latency"),
         P("integral_limit", "N m", 0.3, 0.0, 100.0, "clamp of each integral action "
           "(anti-windup)", lower_inclusive=False),
         P("torque_limit", "N m", 0.6, 0.0, 100.0, "actuator torque limit",
@@ -429,7 +436,7 @@ def _period(model: _Model, force, torque, theta, sensing_options):
     # Actuator rates by a filtered difference of the measured angles (encoders give angles).
     theta_rate = ((P["position_tf"] * X["theta_rate"] + theta - X["theta_prev"])
                   / (P["position_tf"] + model.period))
-    tau_v = -P["joint_damping"] * theta_rate
+    tau_v = -_joint_damping(P) * theta_rate
     limit = P["torque_limit"]
     tau = ca.fmin(ca.fmax(position_law.pop("tau_q") + force_law.pop("tau_n")
                           + compensation["friction_torque"]
@@ -579,6 +586,17 @@ def _force_law(model: _Model, phases, normal, jac, f_n) -> dict:
         model.period, P["integral_limit"], in_contact)
     tau_n = in_contact * normal_force_torque(jac, normal, P["normal_force"], pid_f)
     return dict(tau_n=tau_n, force_int=f_int, force_prev=f_prev, force_der=f_der)
+
+
+def _joint_damping(P):
+    """The damping (N m s/rad) injected from the actuator rates.
+
+    ``joint_damping`` times ``(model_sensor_latency / damping_latency) ** (1/3)`` where that
+    exceeds 1: the design's damping, raised behind a sensor slower than the one it was
+    designed for. ``P`` maps the controller's parameter names to their (symbolic) values.
+    """
+    return P["joint_damping"] * ca.fmax(
+        1.0, P["model_sensor_latency"] / P["damping_latency"]) ** (1.0 / 3.0)
 
 
 def _compensation(model: _Model, phases, contact, valid, force_t, rot, normal, jac,

@@ -9,7 +9,8 @@ from ..control.hybrid import MODEL_PREFIX, sensor_frame_tip
 from ..errors import ScenarioError
 from ..sensing.sensor_model import ForceTorqueSensor
 from .scenario import Scenario
-from .spec import CONTROL_KEYS, CONTROL_SWITCHES, MOTIONS, OBJECT_KEYS, SENSOR_DERIVED
+from .spec import (CONTROL_KEYS, CONTROL_SWITCHES, MODELLED_LATENCY, MOTIONS, OBJECT_KEYS,
+                   SENSOR_DERIVED)
 
 __all__ = ["plant_overrides", "place_below_fingertip", "controller_vector", "model_errors",
            "sensor_from", "controller_tip"]
@@ -70,6 +71,7 @@ def controller_vector(scenario: Scenario, ctrl, model, p_plant) -> np.ndarray:
               for name, key in SENSOR_DERIVED.items()})
     for name, value in model_errors(scenario, model.parameter_set.as_dict(p_plant)).items():
         c[f"{MODEL_PREFIX}{name}"] = value
+    c[MODELLED_LATENCY] = _modelled_latency(scenario)
     return np.array([float(c[par.name]) for par in ctrl.parameters])
 
 
@@ -91,6 +93,18 @@ def model_errors(scenario: Scenario, values: dict) -> dict:
                                     f"error leaving the modelled {name} > 0, got "
                                     f"{err['tip_radius']:g} m on {value:g} m")
     return out
+
+
+def _modelled_latency(scenario: Scenario) -> float:
+    """The sensor latency (s) the controller knows: ``sensor.latency`` plus
+    ``model_error.sensor_latency``."""
+    error = scenario.values["model_error"]["sensor_latency"]
+    latency = scenario.values["sensor"]["latency"] + error
+    if latency < 0:
+        raise ScenarioError(f"{scenario.source}: model_error.sensor_latency: expected an error "
+                            f"leaving the modelled latency >= 0 s, got {error:g} s on "
+                            f"{scenario.values['sensor']['latency']:g} s")
+    return latency
 
 
 def sensor_from(scenario: Scenario) -> ForceTorqueSensor:

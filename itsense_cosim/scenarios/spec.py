@@ -28,7 +28,7 @@ from .exploration import STRATEGIES
 from .schema import Field, Section
 
 __all__ = ["scenario_schema", "OBJECT_KEYS", "CONTROL_KEYS", "CONTROL_SWITCHES", "PLANT_RUNS",
-           "MOTIONS", "SENSOR_DERIVED"]
+           "MOTIONS", "SENSOR_DERIVED", "MODELLED_LATENCY"]
 
 PLANT_RUNS = ("native", "fmu")
 """How ``simulation.plant`` runs the plant: compiled into the loop, or as an FMU."""
@@ -42,6 +42,8 @@ CONTROL_SWITCHES = ("friction_compensation", "spin_compensation", "tare")
 """Controller parameters that are on/off switches (1 or 0), booleans in a scenario."""
 
 SENSOR_DERIVED = {"tare_force_step": "force_resolution", "tare_torque_step": "torque_resolution"}
+MODELLED_LATENCY = "model_sensor_latency"
+"""The controller parameter set from ``sensor.latency`` and ``model_error.sensor_latency``."""
 """Controller parameters the runner sets from the ``[sensor]`` table (no ``[control]`` key):
 the controller holds its tare in counts of the sensor's resolution (none without noise)."""
 
@@ -139,7 +141,7 @@ def _control_section() -> Section:
                             description="control rate")}
     grouped = {n for names in CONTROL_KEYS.values() for n in names}
     for name, par in params.items():
-        if name in grouped or name in SENSOR_DERIVED:
+        if name in grouped or name in SENSOR_DERIVED or name == MODELLED_LATENCY:
             continue
         if name in CONTROL_SWITCHES:
             fields[name] = Field("bool", bool(par.default), description=par.description)
@@ -185,6 +187,9 @@ def _model_error_section() -> Section:
         "contact_stiffness": Field("float", 0.0, "1", lower=-1.0, lower_open=True, upper=10.0,
                                    description="relative error of the pad stiffness the "
                                    "estimators' penetration correction uses"),
+        "sensor_latency": Field("float", 0.0, "s", lower=-1.0, upper=1.0, description="error "
+                                "of the sensor latency the controller knows, added to "
+                                "sensor.latency (the modelled latency must stay >= 0)"),
     }, "errors of the model the controller and the estimators have of the finger (0: exact)")
 
 
