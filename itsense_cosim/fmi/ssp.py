@@ -33,7 +33,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..scenarios.loop import CONNECTIONS, build_loop
 from ._layout import _element_names
-from .block_fmu import block_exportable, fmi_names
+from .block_fmu import block_exportable
 from .export import _write_archive, export_fmu  # one zip writer: temporary file, rename
 from .plant_fmu import plant_exportable
 from .units import base_unit_attributes
@@ -43,10 +43,6 @@ __all__ = ["SSD_NAME", "export_ssp", "parameter_values", "ssp_components",
 
 SSD_NAME = "SystemStructure.ssd"
 """The system structure's file name in the archive, fixed by the standard."""
-
-def ssv_name(component: str) -> str:
-    """The file name of the parameter set of ``component`` in the archive."""
-    return f"resources/{component}.ssv"
 
 _NS = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
        "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
@@ -58,6 +54,11 @@ for _prefix, _uri in _NS.items():
 def _tag(qualified: str) -> str:
     prefix, name = qualified.split(":")
     return f"{{{_NS[prefix]}}}{name}"
+
+
+def ssv_name(component: str) -> str:
+    """The file name of the parameter set of ``component`` in the archive."""
+    return f"resources/{component}.ssv"
 
 
 def ssp_components(loop) -> list:
@@ -123,13 +124,13 @@ def _output_names(model) -> list[list[str]]:
             for i, v in enumerate(model.output_variables)]
 
 
-def _connections(loop_connections, sizes: dict):
-    """``ssd:Connections`` of the loop, one per scalar component."""
+def _connections(loop_connections, elements: dict):
+    """``ssd:Connections`` of the loop, one per scalar component; ``elements`` maps
+    ``(component, port)`` to its FMI variables' names."""
     connections = ET.Element(_tag("ssd:Connections"))
     for c in loop_connections:
         (su, sp), (tu, tp) = c.source.split("."), c.target.split(".")
-        size = sizes[(su, sp)]
-        for a, b in zip(fmi_names(sp, size), fmi_names(tp, size), strict=True):
+        for a, b in zip(elements[(su, sp)], elements[(tu, tp)], strict=True):
             ET.SubElement(connections, _tag("ssd:Connection"), startElement=su,
                           startConnector=a, endElement=tu, endConnector=b)
     return connections
@@ -168,21 +169,20 @@ def system_structure(name: str, components, connections, stop_time: float,
     """
     root = ET.Element(_tag("ssd:SystemStructureDescription"), version="1.0", name=name)
     system = ET.SubElement(root, _tag("ssd:System"), name=name, description=description)
-    elements = ET.SubElement(system, _tag("ssd:Elements"))
-    units, sizes = {}, {}
+    members = ET.SubElement(system, _tag("ssd:Elements"))
+    units, elements = {}, {}
     for comp, model, values in components:
-        element = ET.SubElement(elements, _tag("ssd:Component"), name=comp,
+        element = ET.SubElement(members, _tag("ssd:Component"), name=comp,
                                 type="application/x-fmu-sharedlibrary",
                                 source=f"resources/{comp}.fmu")
         element.append(_connectors(model, values, units))
         bindings = ET.SubElement(element, _tag("ssd:ParameterBindings"))
         ET.SubElement(bindings, _tag("ssd:ParameterBinding"), source=ssv_name(comp))
-        sizes.update({(comp, v.name): len(names) for v, names in
-                      zip(model.output_variables, _output_names(model), strict=True)})
+        elements.update({(comp, v.name): names for v, names in
+                         zip(model.output_variables, _output_names(model), strict=True)})
         for v in model.inputs:
-            port = v.name.partition("[")[0]
-            sizes[(comp, port)] = sizes.get((comp, port), 0) + 1
-    system.append(_connections(connections, sizes))
+            elements.setdefault((comp, v.name.partition("[")[0]), []).append(v.name)
+    system.append(_connections(connections, elements))
     root.append(_units_element("ssd:Units", units))
     ET.SubElement(root, _tag("ssd:DefaultExperiment"), startTime="0",
                   stopTime=repr(float(stop_time)))
