@@ -81,7 +81,7 @@ def _moving(scene: Scene, k: int) -> list:
 def _ranges(scene: Scene) -> dict:
     """Fixed axis ranges (mm) around everything drawn, so frames do not rescale."""
     parts = [scene.contacts.reshape(-1, 3)]
-    for grid in (scene.links, scene.tips, scene.object_grid):
+    for grid in (scene.links, scene.tips, scene.object_grid, *scene.estimates):
         if grid is not None:
             parts.append(grid.reshape(-1, 3))
     points = np.vstack(parts) * 1e3
@@ -103,7 +103,7 @@ def _controls(scene: Scene, fps: float) -> dict:
                               dict(label="Play", method="animate", args=[None, play]),
                               dict(label="Pause", method="animate", args=[[None], still])])],
         # Hundreds of tick labels would overlap: only the current time is written.
-        sliders=[dict(x=0.12, len=0.88, y=0.0, yanchor="top", pad=dict(t=30), ticklen=2,
+        sliders=[dict(x=0.16, len=0.84, y=0.0, yanchor="top", pad=dict(t=30), ticklen=2,
                       font=dict(color="rgba(0,0,0,0)"),
                       currentvalue=dict(prefix="t = ", suffix=" s", font=dict(color="#444")),
                       steps=[dict(method="animate", label=f"{t:.2f}", args=[[str(k)], still])
