@@ -7,6 +7,8 @@ archive; the native blocks under :class:`~itsense_cosim.cosim.master.Master`, wh
 (``tests/test_cosim_scenario.py``).
 """
 
+import subprocess
+import sys
 import warnings
 import xml.etree.ElementTree as ET
 import zipfile
@@ -188,6 +190,18 @@ def test_the_lag_of_other_masters_against_the_native_loop(lagged, resolved, loop
 
 def test_bad_targets_are_refused(scenario, tmp_path):
     with pytest.raises(ParameterError, match="out: expected an existing folder or a .ssp"):
+        export_ssp(scenario, tmp_path / "missing" / "system.ssp")
+    with pytest.raises(ParameterError, match="out: expected an existing folder or a .ssp"):
         export_ssp(scenario, tmp_path / "system.zip")
     with pytest.raises(ParameterError, match="fmi_version"):
         export_ssp(scenario, tmp_path, fmi_version=4)
+
+
+def test_the_command_line_reports_a_bad_scenario_in_one_line(tmp_path):
+    """Through a subprocess, as a user runs it: exit 2 and one line naming the scenario."""
+    done = subprocess.run([sys.executable, "-m", "itsense_cosim", "export-ssp", "no_such",
+                           "--out", str(tmp_path)], capture_output=True, text=True,
+                          check=False)
+    assert done.returncode == 2
+    assert done.stderr.strip().splitlines() == [done.stderr.strip()]
+    assert "no built-in scenario 'no_such'" in done.stderr
