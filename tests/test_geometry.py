@@ -142,3 +142,50 @@ def test_bad_parameters_name_the_argument(make, match):
 def test_bad_point_shape():
     with pytest.raises(ValueError, match="r: expected shape"):
         Sphere(0.01).implicit(np.zeros(4))
+
+
+def _sphere_form(centre, radius):
+    """``u^T q u + 2 p^T u = 1`` of the sphere ``|u - centre| = radius`` (``|centre| < radius``)."""
+    k = 1.0 / (radius**2 - centre @ centre)
+    return k * np.eye(centre.size), -k * centre
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("together", [False, True])
+def test_projection_on_a_sphere_against_the_radial_foot(dim, together):
+    """``_foot`` (Newton along the gradient) against the closed form on a sphere: the gradient
+    there is radial, so the steps stay on the ray from the centre and end at
+    ``c + R (u - c) / |u - c|``. Query points at 1e-18 R to 10 R from the centre: a settled
+    point is within the round-off of that direction, ``eps (|c| + R) R / d``, of it; from
+    1e-6 R on every point settles; at the centre the gradient vanishes (failure 1). Beside
+    the centre Newton is flung far away: it must report a failure there, never a far-away
+    point as settled (the convergence test once mixed the new point with the old
+    gradient, and a query 1e-16 from a unit sphere's centre settled 3e15 away)."""
+    from itsense_cosim.geometry.quadric import _foot, curvature_radii
+
+    rng = np.random.default_rng(dim)
+    centre, radius = rng.uniform(-0.4, 0.4, dim), 0.8
+    q, p = _sphere_form(centre, radius)
+    distance = np.concatenate([[0.0, 1e-16, 1e-15], radius * np.geomspace(1e-18, 10.0, 40)])
+    direction = rng.normal(size=(distance.size, dim))
+    direction /= np.linalg.norm(direction, axis=1, keepdims=True)
+    u = centre + distance[:, None] * direction
+    if together:  # one stack: numpy to the end (3-D) or the floats for the last few (2-D)
+        foot, failure = _foot(q, p, u)
+    else:
+        pairs = [_foot(q, p, x[None]) for x in u]
+        foot = np.concatenate([f for f, _ in pairs])
+        failure = np.concatenate([f for _, f in pairs])
+    radii, radius_failure = curvature_radii(q, p, 1.0, 1.0, u)
+    settled = failure == 0
+    moved = u - centre
+    with np.errstate(invalid="ignore", divide="ignore"):
+        want = centre + radius * moved / np.linalg.norm(moved, axis=1, keepdims=True)
+        tol = 10 * np.finfo(float).eps * (np.abs(centre).sum() + radius) * (1 + radius / distance)
+    error = np.linalg.norm(foot - want, axis=1)
+    assert np.all(error[settled] <= tol[settled]), (distance[settled], error[settled])
+    assert failure[0] == 1 and np.all(settled[distance >= 1e-6 * radius])
+    # the curvature at the feet: the sphere's radius where settled, NaN where not
+    np.testing.assert_array_equal(radius_failure, failure)
+    np.testing.assert_allclose(radii[settled], radius, rtol=1e-9)
+    assert np.all(np.isnan(radii[~settled]))

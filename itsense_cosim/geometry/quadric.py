@@ -156,8 +156,10 @@ def _foot(q, p, u, c=-1.0):
         s = np.einsum("ki,ki->k", ut, gp) + ct
         gg = np.einsum("ki,ki->k", g, g)
         vanish = gg == 0.0
-        ut = ut - (s / (2.0 * np.where(vanish, 1.0, gg)))[:, None] * g  # g = 0: stays
+        # settled: the residual is round-off of the terms it sums, at the same point (a
+        # point beside a centre is flung far; its own terms there would excuse any residual)
         going = ~vanish & ~(np.abs(s) <= 1e-15 * (1.0 + np.abs(np.einsum("ki,ki->k", ut, gp))))
+        ut = ut - (s / (2.0 * np.where(vanish, 1.0, gg)))[:, None] * g  # g = 0: stays
         steps += 1
         if going.all():
             continue
@@ -187,13 +189,14 @@ def _settle(q, p, c, u, steps: int):
     for _ in range(steps):
         g0, g1 = q00 * u0 + q01 * u1 + p0, q10 * u0 + q11 * u1 + p1
         gp0, gp1 = g0 + p0, g1 + p1
-        s = u0 * gp0 + u1 * gp1 + c
+        terms = u0 * gp0 + u1 * gp1
+        s = terms + c
         gg = g0 * g0 + g1 * g1
         step = s / (2.0 * (gg or 1.0))  # g = 0: stays
         u0, u1 = u0 - step * g0, u1 - step * g1
         if gg == 0.0:
             return [u0, u1], 1
-        if abs(s) <= 1e-15 * (1.0 + abs(u0 * gp0 + u1 * gp1)):
+        if abs(s) <= 1e-15 * (1.0 + abs(terms)):
             return [u0, u1], 0
     return [u0, u1], 2 if abs(s) > 1e-9 else 0
 
