@@ -99,6 +99,13 @@ def test_ssd_and_ssv_are_valid_against_the_ssp_1_0_schemas(unpacked):
         ssv.assertValid(etree.parse(str(unpacked / ssv_name(comp))))
 
 
+def test_fmpy_validates_every_fmu_of_the_archive(unpacked):
+    from fmpy.validation import validate_fmu
+
+    for comp in COMPONENTS:
+        assert validate_fmu(str(unpacked / "resources" / f"{comp}.fmu")) == [], comp
+
+
 def test_connections_join_an_output_to_an_input_of_one_declared_unit(unpacked):
     root = ET.parse(unpacked / SSD_NAME).getroot()
     units = {u.get("name"): u.find("ssc:BaseUnit", NS).attrib
