@@ -7,6 +7,9 @@ output="sos")`` and ``scipy.signal.sosfiltfilt`` do, so that a run does not impo
 run's import time).
 """
 
+import functools
+from typing import NamedTuple
+
 import numpy as np
 
 from ..errors import ParameterError
@@ -110,50 +113,73 @@ def _cascade(sections: np.ndarray, x: np.ndarray) -> np.ndarray:
     """``x`` through the sections in turn, each from its steady state for ``x[0]`` (as
     ``scipy.signal.sosfilt`` with ``sosfilt_zi(sections) * x[0]``)."""
     scale = x[0]
-    for b0, b1, b2, _, a1, a2 in sections:
-        # Transposed direct form II, y = s_0 + b0 x, as state space s' = A s + B x.
-        a = np.array([[-a1, 1.0], [-a2, 0.0]])
-        b = np.array([b1 - a1 * b0, b2 - a2 * b0])
-        steady = np.linalg.solve(np.eye(2) - a, b)
-        x = _section(a, b, b0, x, scale * steady)
+    for b0, b1, b2, _, a1, a2 in sections.tolist():
+        block = _block_operators(b0, b1, b2, a1, a2)
+        x = _section(block, x, scale * block.steady)
         scale *= (b0 + b1 + b2) / (1.0 + a1 + a2)
     return x
 
 
-def _section(a: np.ndarray, b: np.ndarray, d: float, x: np.ndarray, s0: np.ndarray):
-    """``y[n] = s[n][0] + d x[n]``, ``s[n + 1] = a s[n] + b x[n]`` from ``s[0] = s0``.
+class _Block(NamedTuple):
+    """What a section does over :data:`_BLOCK` samples, whatever its input."""
+
+    steady: np.ndarray
+    """The state after a constant input of 1 for ever."""
+    observed: np.ndarray
+    """``C a^k``, k < _BLOCK: the outputs of a block's start state, shape (_BLOCK, 2)."""
+    toeplitz: np.ndarray
+    """The outputs of a block's inputs: its impulse response, lower-triangular."""
+    forcing: np.ndarray
+    """``a^(_BLOCK - 1 - j) b``: what input j adds to the next block's start state."""
+    jump: tuple
+    """``a^_BLOCK`` as ``(j00, j01, j10, j11)``: a block's start state to the next one's."""
+
+
+@functools.lru_cache(maxsize=16)
+def _block_operators(b0: float, b1: float, b2: float, a1: float, a2: float) -> _Block:
+    """A section's :class:`_Block`, computed once per design (a run's metrics and a sweep's
+    points use one)."""
+    # Transposed direct form II, y = s_0 + b0 x, as state space s' = a s + b x.
+    a = np.array([[-a1, 1.0], [-a2, 0.0]])
+    b = np.array([b1 - a1 * b0, b2 - a2 * b0])
+    size = _BLOCK
+    powers = [np.eye(2)]
+    for _ in range(size):
+        powers.append(a @ powers[-1])
+    powers = np.array(powers)
+    observed = powers[:size, 0, :]  # C a^k with C = [1, 0]
+    response = np.concatenate([[b0], observed[:-1] @ b])
+    lags = np.arange(size)[:, None] - np.arange(size)[None, :]
+    toeplitz = np.where(lags >= 0, response[np.maximum(lags, 0)], 0.0)
+    return _Block(np.linalg.solve(np.eye(2) - a, b), observed, toeplitz,
+                  powers[size - 1::-1] @ b, tuple(powers[size].ravel().tolist()))
+
+
+def _section(block: _Block, x: np.ndarray, s0: np.ndarray) -> np.ndarray:
+    """``y[n] = s[n][0] + b0 x[n]``, ``s[n + 1] = a s[n] + b x[n]`` from ``s[0] = s0``.
 
     The recursion advances :data:`_BLOCK` samples per step: a block's outputs are its start
     state through ``C a^k`` plus its inputs through the lower-triangular Toeplitz matrix of
-    the impulse response, so a signal of n samples takes n / 32 small products in Python
-    instead of n scalar steps.
+    the impulse response, so a signal of n samples takes n / 32 steps in Python instead of
+    n.
     """
     n, size = x.size, _BLOCK
     blocks = -(-n // size)
     inputs = np.zeros(blocks * size)
     inputs[:n] = x
     inputs = inputs.reshape(blocks, size)
-    powers = [np.eye(2)]
-    for _ in range(size):
-        powers.append(a @ powers[-1])
-    powers = np.array(powers)
-    observed = powers[:size, 0, :]  # C a^k with C = [1, 0]
-    response = np.concatenate([[d], observed[:-1] @ b])
-    lags = np.arange(size)[:, None] - np.arange(size)[None, :]
-    toeplitz = np.where(lags >= 0, response[np.maximum(lags, 0)], 0.0)
-    # What each block's inputs add to the next block's start state.
-    forced = np.einsum("bj,jk->bk", inputs, powers[size - 1::-1] @ b)
+    # einsum rather than matmul: a BLAS product this small can spend milliseconds starting
+    # threads on a loaded machine.
+    forced = np.einsum("bj,jk->bk", inputs, block.forcing)
     # The one sequential part, on Python floats: a numpy product of a 2 x 2 matrix costs
     # ten times as much as the arithmetic.
-    (j00, j01), (j10, j11) = powers[size].tolist()
+    j00, j01, j10, j11 = block.jump
     u, v = (float(s) for s in s0)
     starts = []
     for f0, f1 in forced.tolist():
         starts.append((u, v))
         u, v = j00 * u + j01 * v + f0, j10 * u + j11 * v + f1
     states = np.array(starts)
-    # einsum and broadcasting rather than matmul: a BLAS product this small can spend
-    # milliseconds starting threads on a loaded machine.
-    out = np.einsum("bj,ij->bi", inputs, toeplitz)
-    out += states[:, :1] * observed[:, 0] + states[:, 1:] * observed[:, 1]
+    out = np.einsum("bj,ij->bi", inputs, block.toeplitz)
+    out += states[:, :1] * block.observed[:, 0] + states[:, 1:] * block.observed[:, 1]
     return out.ravel()[:n]
