@@ -75,17 +75,18 @@ def test_missing_or_unknown_time_series_are_named(tmp_path):
         read_timeseries(tmp_path / "t.txt")
 
 
-@pytest.mark.parametrize(("plots", "unused"), [(False, ["matplotlib", "pandas", "scipy"]),
-                                               (True, ["pandas", "scipy"])])
+@pytest.mark.parametrize(("plots", "unused"), [
+    (False, {"matplotlib", "pandas", "scipy", "numpy.ma"}), (True, {"pandas", "scipy"})])
 def test_a_run_and_its_save_import_only_what_they_use(tmp_path, plots, unused):
-    """Without plots no pandas, scipy or matplotlib; with them matplotlib only."""
+    """Without plots no pandas, scipy, matplotlib or numpy.ma (np.median's first call
+    imports it); with them matplotlib only."""
     code = ("import json, sys; from itsense_cosim import simulate; "
             f"simulate('cylinder_38mm', duration=0.6, progress=False).save({str(tmp_path)!r}, "
-            f"plots={plots}); print(json.dumps(sorted({{m.split('.')[0] for m in "
-            "sys.modules} & {'pandas', 'matplotlib', 'scipy'})))")
+            f"plots={plots}); print(json.dumps(sorted(sys.modules)))")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True,
                          text=True).stdout
-    assert json.loads(out) == sorted({"matplotlib", "pandas", "scipy"} - set(unused))
+    imported = set(json.loads(out))
+    assert not unused & imported and ("matplotlib" in imported) == plots
     assert (tmp_path / "normal_force.png").exists() == plots
 
 

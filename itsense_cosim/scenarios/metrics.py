@@ -65,7 +65,7 @@ def summarise(ts: Mapping, normal_force: float,
     time = np.asarray(ts["time"])
     exploring = np.asarray(ts["phase"]) == 2
     sim_time = float(time[-1]) if len(time) else 0.0
-    period = float(np.median(np.diff(time))) if len(time) > 1 else 0.0
+    period = _median(np.diff(time)) if len(time) > 1 else 0.0
     summary = {
         "sim_time_s": sim_time,
         "wall_time_s": float(wall_time),
@@ -87,6 +87,14 @@ def summarise(ts: Mapping, normal_force: float,
     else:
         summary.update(stick_fraction=nan, slip_speed_mean_m_per_s=nan, slip_speed_cv=nan)
     return summary
+
+
+def _median(values: np.ndarray) -> float:
+    """``np.median(values)`` to the bit, without the import of numpy.ma its NaN check makes
+    on first use (0.02-0.08 s of a first run)."""
+    ordered = np.sort(values)
+    half = len(ordered) // 2
+    return float(ordered[half] if len(ordered) % 2 else (ordered[half - 1] + ordered[half]) / 2)
 
 
 def _force_errors(ts, time, normal_force: float, period: float) -> dict:
