@@ -21,11 +21,11 @@ import numpy as np
 
 from .._checks import finite_array
 from ..errors import ParameterError
-from ..geometry.quadric import tangent_bases
 from ._frame import Frame
 from ._layout import Layout, check_options
 from ._solve import guarded_solve
 from .estimate import QuadricEstimate
+from .front_end import checked_contacts
 
 __all__ = ["FIT_METHODS", "fit_quadric", "fit_quadrics"]
 
@@ -103,10 +103,6 @@ def fit_quadrics(points, normals, methods=FIT_METHODS, *, shape: str = "general"
     nrm = finite_array("normals", normals, (pts.shape[0], dim))
     if len(pts) == 0:
         raise ParameterError("points: expected at least one point")
-    size = np.sqrt(np.einsum("ij,ij->i", nrm, nrm))
-    if np.any(size < 1e-12):
-        raise ParameterError(f"normals: zero vector at rows {np.flatnonzero(size < 1e-12)}")
-    nrm = nrm / size[:, None]
     if length_scale is None:
         spread = pts - pts.mean(axis=0)
         length_scale = max(float(np.sqrt(np.einsum("ij,ij->", spread, spread) / len(pts))),
@@ -117,6 +113,9 @@ def fit_quadrics(points, normals, methods=FIT_METHODS, *, shape: str = "general"
     for method in methods:
         scale, point_noise, normal_noise = check_options(
             dim, method, FIT_METHODS, shape, length_scale, point_noise, normal_noise)
+    _, nrm, _, _, directed = checked_contacts(pts, nrm)
+    if not directed.all():
+        raise ParameterError(f"normals: zero vector at rows {np.flatnonzero(~directed)}")
     layout = Layout(dim, shape)
     frame = Frame.from_contact(pts[0], nrm[0], scale)
     rows = contact_rows(layout, frame.to_internal(pts), nrm)
@@ -161,7 +160,8 @@ def contact_rows(layout, u, normals):
     ``normals`` (shapes ``(N, dim)``): ``J(u)``, the point rows ``phi(u)``, the tangent
     bases and the tangent rows ``t_k^T J(u)``, for the least-squares and geometric fits."""
     jac = layout.gradient_map(u)
-    bases = tangent_bases(normals)
+    count, dim = normals.shape
+    bases = checked_contacts(u, normals)[2].reshape(count, dim, dim - 1)
     return jac, layout.point_row(u, jac), bases, np.einsum("nik,nij->nkj", bases, jac)
 
 
