@@ -83,6 +83,9 @@ def _build_parser() -> argparse.ArgumentParser:
     run.add_argument("--csv", action="store_true",
                      help="write the time series as timeseries.csv (a 'name [unit]' header) "
                      "instead of timeseries.parquet")
+    run.add_argument("--view", action="store_true",
+                     help="also write view.html, a standalone page that plays the run in 3-D "
+                     "in a browser, offline")
     run.add_argument("--export-bag", action="store_true",
                      help="also write the wrench the controller read, with the sensor pose it "
                      "placed the contacts with, as the ROS 2 bag wrench_bag/ (MCAP), which "
@@ -199,6 +202,8 @@ def _cmd_run(args) -> int:
         from .replay import export_wrench_csv
 
         export_wrench_csv(result, out / "wrench.csv")
+    if args.view:
+        result.view(out / "view.html")
     if args.export_bag:
         from .replay import export_wrench_bag
 

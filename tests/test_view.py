@@ -184,3 +184,18 @@ def test_view_refuses_what_is_not_a_result(tmp_path):
 
     with pytest.raises(ParameterError, match="expected a SimulationResult or a ReplayResult"):
         write_view(object(), tmp_path / "view.html")
+
+
+def test_run_view_and_the_results_view_write_the_same_page(planar, tmp_path):
+    """``itsense-cosim run --view`` writes view.html beside the run's files, and
+    ``SimulationResult.view`` writes the page of a result: frames at FPS of simulated time
+    plus the last instant, as the page builder itself counts them."""
+    from itsense_cosim.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", "cylinder_38mm", "--set", "duration=1.0", "--no-plots", "--view",
+                 "--quiet", "--out", str(out)]) == 0
+    from_cli = read_figure(out / "view.html")
+    from_result = read_figure(planar.view(tmp_path / "planar.html"))
+    assert len(from_cli["frames"]) == len(from_result["frames"]) == round(1.0 * FPS) + 1
+    assert [t["name"] for t in from_cli["data"]] == [t["name"] for t in from_result["data"]]

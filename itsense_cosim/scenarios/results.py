@@ -178,6 +178,27 @@ class SimulationResult:
             written[name] = path
         return written
 
+    def view(self, path="view.html"):
+        """Write a standalone HTML page that plays this run in 3-D in a browser, offline.
+
+        The finger's links and fingertip, the object, the IT contact points as they
+        accumulate, the online estimate as it converges and the sensed force
+        (:func:`itsense_cosim.view.write_view`).
+
+        Parameters
+        ----------
+        path : path-like
+            The HTML file to write (replaced atomically).
+
+        Returns
+        -------
+        pathlib.Path
+            The file written.
+        """
+        from ..view import write_view
+
+        return write_view(self, path)
+
     # -- plots -------------------------------------------------------------------------
     def plot_contacts(self, ax=None):
         """Contact centroids in the base frame, zoomed on the explored arc, over the true
