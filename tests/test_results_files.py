@@ -99,3 +99,14 @@ def test_run_csv_writes_the_csv_instead(tmp_path):
     assert not (tmp_path / "timeseries.parquet").exists()
     frame, units = read_timeseries(tmp_path / "timeseries.csv")
     assert len(frame) == 200 and units["true_normal_force"] == "N"
+
+
+def test_the_files_get_the_umasks_permissions(run, tmp_path):
+    """Written through an owner-only temporary file, renamed with what open() would give."""
+    import os
+
+    mask = os.umask(0o22)
+    os.umask(mask)
+    written = run.save(tmp_path, plots=False)
+    for path in written.values():
+        assert path.stat().st_mode & 0o777 == 0o666 & ~mask, path

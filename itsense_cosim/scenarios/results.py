@@ -25,14 +25,27 @@ TIMESERIES_FILES = {"parquet": "timeseries.parquet", "csv": "timeseries.csv"}
 ``run --csv``."""
 
 
+def _umask() -> int:
+    mask = os.umask(0o22)
+    os.umask(mask)
+    return mask
+
+
+_UMASK = _umask()
+
+
 def atomic_write(path: Path, write) -> None:
-    """Call ``write(tmp_path)`` and rename the file to ``path`` once it is complete."""
+    """Call ``write(tmp_path)`` and rename the file to ``path`` once it is complete.
+
+    The file gets the permissions a plain ``open`` would give it (the umask's), not the
+    temporary file's owner-only ones."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     os.close(fd)
     try:
         write(Path(tmp))
+        os.chmod(tmp, 0o666 & ~_UMASK)
         os.replace(tmp, path)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
