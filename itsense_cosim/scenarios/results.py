@@ -557,7 +557,10 @@ def _axes(ax):
         return ax.figure, ax
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(6.4, 4.4), layout="constrained")
+    # Fixed margins, room for a three-line title: the constrained layout measured every
+    # tick label twice per save, half of the four plots' time.
+    fig = Figure(figsize=(6.4, 4.4))
+    fig.subplots_adjust(left=0.11, right=0.975, bottom=0.105, top=0.845)
     return fig, fig.add_subplot()
 
 
