@@ -39,11 +39,6 @@ line length, which ruff holds indented summaries to as well)."""
 _OWNED = "owned by a concurrent change; to be documented"
 
 PENDING: dict[str, str] = {
-    "itsense_cosim.scenarios.loop": _OWNED,
-    "itsense_cosim.scenarios.loop.Loop.advance": _OWNED,
-    "itsense_cosim.scenarios.loop.Loop.advance_to_end": _OWNED,
-    "itsense_cosim.scenarios.loop.Loop.lanes": _OWNED,
-    "itsense_cosim.scenarios.loop.forget_structures": _OWNED,
     "itsense_cosim.scenarios.loop_parameters": _OWNED,
     "itsense_cosim.scenarios.loop_parameters.plant_overrides": _OWNED,
     "itsense_cosim.scenarios.loop_parameters.place_below_fingertip": _OWNED,

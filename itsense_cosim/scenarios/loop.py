@@ -1,12 +1,12 @@
-"""A scenario's closed loop, built: the plant, sensor and controller blocks composed into
-one period function, its parameters and initial state, and the columns a run records.
+"""A scenario's closed loop, built: its blocks composed into one control-period function.
 
-The plant, the force/torque sensor and the hybrid controller are native blocks composed
-into one CasADi Function per control period, the online estimators' per-contact steps after
-them (:mod:`~itsense_cosim.scenarios.loop_estimators`). Every number of a scenario is a
-run-time parameter (:mod:`~itsense_cosim.scenarios.loop_parameters`), so the blocks and
-their compiled chunks (:mod:`~itsense_cosim.compiled.lanes`) are built once per structure
-and shared by its loops. :mod:`~itsense_cosim.scenarios.runner` steps a built loop.
+A built loop holds that function, its parameter vector and initial state, and the columns a
+run records. The plant, the force/torque sensor and the hybrid controller are native blocks
+composed into one CasADi Function per control period, the online estimators' per-contact
+steps after them (:mod:`~itsense_cosim.scenarios.loop_estimators`). Every number of a
+scenario is a run-time parameter (:mod:`~itsense_cosim.scenarios.loop_parameters`), so the
+blocks and their compiled chunks (:mod:`~itsense_cosim.compiled.lanes`) are built once per
+structure and shared by its loops. :mod:`~itsense_cosim.scenarios.runner` steps a built loop.
 """
 
 import functools
@@ -75,8 +75,8 @@ class Loop:
         (:func:`~itsense_cosim.plant.integrators.integrator_states`).
     period : float
         Control period (s).
-    columns : list of (str, int, int, str)
-        Recorded column name, output index, component, unit.
+    columns : list of (str, int, str)
+        Recorded column name, row in the stacked outputs, unit (:func:`columns_for`).
     stage : EstimatorStage
         The scenario's online estimators as a block after the controller
         (:func:`~itsense_cosim.scenarios.loop_estimators.estimator_stage`); runs step the
@@ -120,15 +120,16 @@ class Loop:
         self.stage = built.stages[self._stage_key]
 
     def advance(self, x0, noise, p):
-        """``noise.shape[1]`` control periods from state ``x0`` with parameters ``p``, in one
-        compiled call (one lane of :meth:`lanes`).
+        """Run ``noise.shape[1]`` control periods in one compiled call (one lane of :meth:`lanes`).
 
         Parameters
         ----------
         x0 : numpy.ndarray, shape (nx,)
+            State at the start of the first period (SI units, the layout of :attr:`x0`).
         noise : numpy.ndarray, shape (6, periods)
-            Standardised sensor noise per period.
+            Standard-normal sensor noise samples, one column per period (the sensor scales them).
         p : numpy.ndarray, shape (np,)
+            Parameter vector (SI units, the layout of :attr:`p`).
 
         Returns
         -------
@@ -142,15 +143,28 @@ class Loop:
         return xs[:, :, 0].T, ys[:, :, 0].T
 
     def advance_to_end(self, x0, noise, p):
-        """As :meth:`advance`, keeping of the states the last only and whether each period's
-        was finite (:meth:`Lanes.final <itsense_cosim.compiled.lanes.Lanes.final>`): what a run
-        needs of them.
+        """Run the periods of :meth:`advance`, keeping only the last state and a finiteness flag.
+
+        What a run needs of the states: the last one, and whether each period's was finite
+        (:meth:`Lanes.final <itsense_cosim.compiled.lanes.Lanes.final>`).
+
+        Parameters
+        ----------
+        x0 : numpy.ndarray, shape (nx,)
+            State at the start of the first period (SI units, the layout of :attr:`x0`).
+        noise : numpy.ndarray, shape (6, periods)
+            Standard-normal sensor noise samples, one column per period.
+        p : numpy.ndarray, shape (np,)
+            Parameter vector (SI units, the layout of :attr:`p`).
 
         Returns
         -------
         x_end : numpy.ndarray, shape (nx,)
+            State after the last period.
         ys : numpy.ndarray, shape (ny, periods)
+            Outputs at the start of each period.
         finite : numpy.ndarray of bool, shape (periods,)
+            Whether each period's state is finite.
         """
         x_end, ys, finite = self.lanes(1).final(np.asarray(x0, dtype=float)[:, None],
                                                 np.asarray(noise, dtype=float).T[:, :, None],
@@ -158,10 +172,24 @@ class Loop:
         return x_end[:, 0], ys[:, :, 0].T, finite[:, 0]
 
     def lanes(self, count: int = LANES, estimators: bool = False) -> Lanes:
-        """The loop's control period for ``count`` loops of its structure at once
-        (compiled on first use and shared by every loop of the structure); with
-        ``estimators``, its blocks composed with the :attr:`stage`'s after them (state,
-        parameters and outputs extended by the stage's), as runs use it."""
+        """The loop's control period, compiled for ``count`` loops of its structure at once.
+
+        It is compiled on first use and shared by every loop of the structure. With
+        ``estimators``, the loop's blocks are composed with the :attr:`stage`'s after them
+        (state, parameters and outputs extended by the stage's), as runs use it.
+
+        Parameters
+        ----------
+        count : int
+            Number of loops stepped side by side (SIMD lanes).
+        estimators : bool
+            Whether the online estimators' stage runs after the controller.
+
+        Returns
+        -------
+        Lanes
+            The compiled period function for ``count`` lanes.
+        """
         key = (count, self._stage_key if estimators else None)
         if key not in self._lanes:
             step = self.block.info["step"]
@@ -215,8 +243,10 @@ def _structure(model, period, plant_step, scheme, max_latency) -> _Structure:
 
 
 def forget_structures() -> None:
-    """Drop the blocks and compiled chunks this process keeps for the loops it has built
-    (the compiled libraries stay in the cache folder): the next loop builds anew."""
+    """Drop the blocks and compiled chunks this process keeps for the loops it has built.
+
+    The compiled libraries stay in the cache folder; the next loop builds its blocks anew.
+    """
     _structure.cache_clear()
 
 
@@ -253,5 +283,5 @@ def columns_for(ports) -> list:
 
 
 def build_loop(scenario: Scenario) -> Loop:
-    """The closed loop of ``scenario`` (built once per scenario within a process)."""
+    """The closed loop of ``scenario`` (its blocks are built once per structure in a process)."""
     return Loop(scenario)
