@@ -18,9 +18,8 @@ and the public methods and properties of those classes. Each must follow these r
   Conversely every Parameters entry names a parameter of the signature, unless the function
   takes ``*args`` or ``**kwargs``.
 
-``PENDING`` lists the objects of modules that a concurrent change owns, which fail today;
-an entry that passes must leave the list, so it only shrinks. Run this file as a script to
-print every failure, pending or not.
+The rules hold for every object, with no exceptions. Run this file as a script to print
+every failure.
 """
 
 import importlib
@@ -35,40 +34,6 @@ import itsense_cosim
 SUMMARY_MAX = 97
 """Longest summary line: with the opening quotes, one 100-character line (the project's
 line length, which ruff holds indented summaries to as well)."""
-
-_OWNED = "owned by a concurrent change; to be documented"
-
-PENDING: dict[str, str] = {
-    "itsense_cosim.scenarios.loop_parameters": _OWNED,
-    "itsense_cosim.scenarios.loop_parameters.plant_overrides": _OWNED,
-    "itsense_cosim.scenarios.loop_parameters.place_below_fingertip": _OWNED,
-    "itsense_cosim.scenarios.loop_parameters.controller_vector": _OWNED,
-    "itsense_cosim.scenarios.loop_parameters.model_errors": _OWNED,
-    "itsense_cosim.scenarios.loop_parameters.sensor_from": _OWNED,
-    "itsense_cosim.scenarios.loop_parameters.controller_tip": _OWNED,
-    "itsense_cosim.scenarios.metrics.press_failure": _OWNED,
-    "itsense_cosim.scenarios.reconstruction.Reconstruction.for_loop": _OWNED,
-    "itsense_cosim.scenarios.reconstruction.Reconstruction.contacts": _OWNED,
-    "itsense_cosim.scenarios.reconstruction.Reconstruction.history": _OWNED,
-    "itsense_cosim.scenarios.reconstruction.Reconstruction.summary": _OWNED,
-    "itsense_cosim.scenarios.reconstruction.estimated_methods": _OWNED,
-    "itsense_cosim.scenarios.recording": _OWNED,
-    "itsense_cosim.scenarios.recording.progress_bar": _OWNED,
-    "itsense_cosim.scenarios.recording.result_from_frame": _OWNED,
-    "itsense_cosim.scenarios.results.SimulationResult.save": _OWNED,
-    "itsense_cosim.scenarios.results.SimulationResult.plot_contacts": _OWNED,
-    "itsense_cosim.scenarios.results.SimulationResult.plot_normal_force": _OWNED,
-    "itsense_cosim.scenarios.results.SimulationResult.plot_slip_speed": _OWNED,
-    "itsense_cosim.scenarios.results.SimulationResult.plot_estimates": _OWNED,
-    "itsense_cosim.scenarios.results.atomic_write": _OWNED,
-    "itsense_cosim.sweep.executors.run_points": _OWNED,
-    "itsense_cosim.sweep.executors.error_row": _OWNED,
-    "itsense_cosim.sweep.executors.batches": _OWNED,
-    "itsense_cosim.sweep.store.ResultStore.parts": _OWNED,
-    "itsense_cosim.sweep.store.ResultStore.read": _OWNED,
-    "itsense_cosim.sweep.store.read_results": _OWNED,
-}
-
 
 def _modules():
     """The package's modules that the test covers, imported, in walk order."""
@@ -183,32 +148,12 @@ def problems(obj) -> list:
 _CHECKED = checked_objects()
 
 
-@pytest.mark.parametrize("qualname, obj", [c for c in _CHECKED if c[0] not in PENDING],
-                         ids=[c[0] for c in _CHECKED if c[0] not in PENDING])
+@pytest.mark.parametrize("qualname, obj", _CHECKED, ids=[c[0] for c in _CHECKED])
 def test_docstring(qualname, obj):
     assert problems(obj) == [], qualname
-
-
-def test_pending_still_fails():
-    """A pending entry that now passes, or names nothing, must be taken off the list.
-
-    An entry of a module that does not exist here (a concurrent change's new module not yet
-    merged) is left alone.
-    """
-    found = dict(_CHECKED)
-    modules = {name for name, obj in _CHECKED if inspect.ismodule(obj)}
-
-    def gone(name):
-        parents = [name.rsplit(".", k)[0] for k in range(1, name.count("."))]
-        return any(parent in modules for parent in parents)
-
-    stale = [name for name in PENDING
-             if (name in found and not problems(found[name])) or (name not in found
-                                                                  and gone(name))]
-    assert stale == [], "documented now: remove from PENDING in tests/test_docstrings.py"
 
 
 if __name__ == "__main__":
     for name, obj in _CHECKED:
         if issue := problems(obj):
-            print(f"{name}{' (pending)' if name in PENDING else ''}: {'; '.join(issue)}")
+            print(f"{name}: {'; '.join(issue)}")

@@ -1,7 +1,9 @@
-"""The parameter values of a scenario's loop, from its tables: the plant's (``[plant]``,
-``[object]`` and where ``object.placement`` puts the object), the sensor model's
-(``[sensor]``) and the controller's (``[control]``, and its model of the finger with the
-``[model_error]`` table's errors)."""
+"""The parameter values of a scenario's loop, from the scenario's tables.
+
+They are the plant's (``[plant]``, ``[object]`` and where ``object.placement`` puts the
+object), the sensor model's (``[sensor]``) and the controller's (``[control]``, and its model
+of the finger with the ``[model_error]`` table's errors). Values are in SI units.
+"""
 
 import numpy as np
 
@@ -17,7 +19,17 @@ __all__ = ["plant_overrides", "place_below_fingertip", "controller_vector", "mod
 
 
 def plant_overrides(scenario: Scenario) -> dict:
-    """Plant parameter values the scenario sets: ``[plant]`` by name and ``[object]``."""
+    """Plant parameter values the ``scenario`` sets: ``[plant]`` by name and ``[object]``.
+
+    The ``[object]`` keys are spread over the plant parameters they stand for (``position``
+    over ``object_x``, ``object_y`` and ``object_z``, in m; angles in rad).
+
+    Returns
+    -------
+    dict
+        ``{plant parameter name: value}`` (SI units), to pass to
+        :meth:`~itsense_cosim.plant.finger.FingerModel.param_vector`.
+    """
     v = scenario.values
     out = dict(v["plant"])
     for key, names in OBJECT_KEYS.items():
@@ -29,9 +41,33 @@ def plant_overrides(scenario: Scenario) -> dict:
 
 
 def place_below_fingertip(model, p, q0, scenario: Scenario) -> np.ndarray:
-    """``p`` with the object moved so that its surface lies ``object.gap`` from the fingertip
-    along the approach direction, at the starting posture ``q0``: a cylinder's axis or a
-    sphere's centre one radius further on, a plane through that point facing the tip."""
+    """Move the object so that its surface lies ``object.gap`` from the fingertip.
+
+    The gap (m) is measured along ``control.approach_direction`` at the starting posture
+    ``q0``: a cylinder's axis or a sphere's centre lies one radius further on, a plane passes
+    through that point facing the tip.
+
+    Parameters
+    ----------
+    model : FingerModel
+        The plant's finger model.
+    p : numpy.ndarray
+        Plant parameter vector of ``model`` (SI units).
+    q0 : numpy.ndarray
+        Starting joint angles (rad).
+    scenario : Scenario
+        The scenario, for its ``[object]`` and ``[control]`` tables.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``p`` with ``object_x``, ``object_y`` and ``object_z`` (m) set.
+
+    Raises
+    ------
+    ScenarioError
+        If the object is not a cylinder, sphere or plane, or the approach direction is zero.
+    """
     v = scenario.values
     kind = v["object"]["kind"]
     where = f"{scenario.source}: object.placement"
@@ -56,9 +92,34 @@ def place_below_fingertip(model, p, q0, scenario: Scenario) -> np.ndarray:
 
 
 def controller_vector(scenario: Scenario, ctrl, model, p_plant) -> np.ndarray:
-    """The controller's parameter vector: the ``[control]`` table, and its model of the
-    finger (``model_*``): the plant's parameters ``p_plant`` of ``model`` with the
-    ``[model_error]`` table's errors (:func:`model_errors`)."""
+    """The controller's parameter vector, from the ``[control]`` and ``[model_error]`` tables.
+
+    It holds the ``[control]`` table's values, the tare steps (N, N m) from the ``[sensor]``
+    resolutions (zero without noise), the modelled sensor latency (s), and the controller's
+    model of the finger (``model_*``): the plant's parameters with the ``[model_error]``
+    table's errors (:func:`model_errors`).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario whose tables give the values.
+    ctrl : Block
+        The controller block; its ``parameters`` give the vector's order.
+    model : FingerModel
+        The plant's finger model.
+    p_plant : numpy.ndarray
+        Plant parameter vector of ``model`` (SI units).
+
+    Returns
+    -------
+    numpy.ndarray
+        One value per parameter of ``ctrl`` (SI units).
+
+    Raises
+    ------
+    ScenarioError
+        If a model error leaves a fingertip semi-axis <= 0 m or the modelled latency < 0 s.
+    """
     c = dict(scenario.values["control"])
     c.pop("rate")
     for key, names in CONTROL_KEYS.items():
@@ -76,9 +137,28 @@ def controller_vector(scenario: Scenario, ctrl, model, p_plant) -> np.ndarray:
 
 
 def model_errors(scenario: Scenario, values: dict) -> dict:
-    """The plant parameters ``values`` (by name) as the controller models them, with the
-    ``[model_error]`` table's errors: link lengths and joint stiffnesses scaled by one plus
-    their relative error, the fingertip radius (each semi-axis) moved by its error."""
+    """The plant parameters as the controller models them, with the ``[model_error]`` errors.
+
+    Link lengths and joint stiffnesses are scaled by one plus their relative error; the
+    fingertip radius (each semi-axis) is moved by its error (m).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario, for its ``[model_error]`` table.
+    values : dict
+        ``{plant parameter name: value}`` (SI units).
+
+    Returns
+    -------
+    dict
+        ``values`` with the errors applied.
+
+    Raises
+    ------
+    ScenarioError
+        If ``model_error.tip_radius`` leaves a modelled radius or semi-axis <= 0 m.
+    """
     err = scenario.values["model_error"]
     out = dict(values)
     for name, value in values.items():
@@ -108,8 +188,16 @@ def _modelled_latency(scenario: Scenario) -> float:
 
 
 def sensor_from(scenario: Scenario) -> ForceTorqueSensor:
-    """The sensor model of the ``[sensor]`` table (without noise and quantisation when
-    ``noise = false``; its bias, drift and calibration errors either way)."""
+    """The force/torque sensor model of the ``scenario``'s ``[sensor]`` table.
+
+    With ``noise = false`` the model has no noise and no quantisation; its bias, drift and
+    calibration errors are kept either way.
+
+    Returns
+    -------
+    ForceTorqueSensor
+        The sensor model (SI units: N, N m, Hz).
+    """
     s = scenario.values["sensor"]
     errors = dict(force_bias=s["bias_force"], torque_bias=s["bias_torque"],
                   force_drift=s["bias_drift"], scale_error=s["scale_error"],
@@ -123,6 +211,18 @@ def sensor_from(scenario: Scenario) -> ForceTorqueSensor:
 
 
 def controller_tip(model, p):
-    """The fingertip surface in the sensor frame, as the IT sensing assumes it, for the
-    plant parameters ``p``."""
+    """The fingertip surface in the sensor frame, as the IT sensing assumes it.
+
+    Parameters
+    ----------
+    model : FingerModel
+        The finger whose fingertip kind is used.
+    p : numpy.ndarray
+        Plant parameter vector of ``model`` (SI units) giving the tip's size and offset (m).
+
+    Returns
+    -------
+    Surface
+        The fingertip surface (:func:`~itsense_cosim.control.hybrid.sensor_frame_tip`).
+    """
     return sensor_frame_tip(model, model.parameter_set.as_dict(p).__getitem__)

@@ -90,8 +90,8 @@ def summarise(ts: Mapping, normal_force: float,
 
 
 def _median(values: np.ndarray) -> float:
-    """``np.median(values)`` to the bit, without the import of numpy.ma its NaN check makes
-    on first use (0.02-0.08 s of a first run)."""
+    """``np.median(values)`` to the bit, without the slow import of numpy.ma that its NaN
+    check makes on first use."""
     ordered = np.sort(values)
     half = len(ordered) // 2
     return float(ordered[half] if len(ordered) % 2 else (ordered[half - 1] + ordered[half]) / 2)
@@ -127,11 +127,29 @@ def press_failure(ts, normal_force: float, torque_limit: float, n_joints: int) -
     """Why a run never pressed, or ``""`` when it did.
 
     A run presses when its true normal force comes within :data:`PRESS_TOLERANCE` of the
-    desired ``normal_force`` (N) at some time in contact (pressing or exploring). A run is
-    too short to judge when it ended within :data:`SETTLE_AFTER_CONTACT` of its first
-    contact, or without contact before :data:`NO_CONTACT_AFTER`. The reason names what
-    stopped it: commanded torques at ``torque_limit`` (N m) on which of the ``n_joints``
-    joints, no contact at all, or a press phase that never ended.
+    desired normal force at some time in contact (pressing or exploring). A run is too short
+    to judge when it ended within :data:`SETTLE_AFTER_CONTACT` of its first contact, or
+    without contact before :data:`NO_CONTACT_AFTER`. The reason names what stopped it:
+    commanded torques at the torque limit on some joints, no contact at all, or a press
+    phase that never ended.
+
+    Parameters
+    ----------
+    ts : DataFrame or mapping
+        The run's time series (``time`` (s), ``phase``, ``true_normal_force`` (N) and the
+        commanded torques ``tau_1`` ... (N m)), or its columns by name as arrays.
+    normal_force : float
+        Desired normal force f_d (N).
+    torque_limit : float
+        The controller's joint torque limit (N m).
+    n_joints : int
+        Number of the finger's joints, whose torques ``tau_<i>`` are checked.
+
+    Returns
+    -------
+    str
+        The reason, naming the scenario keys to change, or ``""`` when the run pressed or is
+        too short to judge.
     """
     time = np.asarray(ts["time"])
     phase = np.asarray(ts["phase"])

@@ -30,8 +30,14 @@ CONVERGED_WITHIN = 1e-3
 
 
 def estimated_methods(scenario) -> tuple:
-    """The online methods a scenario runs: its ``estimator.method``, or all of them with
-    ``estimator.compare``."""
+    """The online estimation methods a ``scenario`` runs.
+
+    Returns
+    -------
+    tuple of str
+        Its ``estimator.method`` alone, or every method of
+        :data:`~itsense_cosim.estimation.methods.METHODS` with ``estimator.compare``.
+    """
     est = scenario.values["estimator"]
     return METHODS if est["compare"] else (est["method"],)
 
@@ -122,8 +128,22 @@ class Reconstruction:
 
     @classmethod
     def for_loop(cls, loop) -> "Reconstruction":
-        """The estimators of a built loop's scenario, with its plant's contact stiffness
-        as the estimators know it (times one plus ``model_error.contact_stiffness``)."""
+        """The estimators of a built ``loop``'s scenario, with the plant's contact stiffness.
+
+        The stiffness (N/m^1.5) is taken as the estimators know it: the plant's value times
+        one plus ``model_error.contact_stiffness``; the dimension is 2 for a planar finger.
+
+        Returns
+        -------
+        Reconstruction
+            The run's estimators, not yet fed.
+
+        Raises
+        ------
+        ScenarioError
+            If ``estimator.penetration_correction`` is set and the modelled stiffness is not
+            positive.
+        """
         values = loop.model.parameter_set.as_dict(loop.p_plant)
         error = loop.scenario.values["model_error"]["contact_stiffness"]
         return cls(loop.scenario, dim=2 if loop.model.chain.is_planar else 3,
@@ -193,8 +213,15 @@ class Reconstruction:
         self._fitted[done:self._count] = np.stack([points, normals], axis=1)
 
     def contacts(self, start: int = 0) -> tuple[np.ndarray, np.ndarray]:
-        """``(points, normals)`` the estimators have been given from update ``start`` on,
-        shapes ``(M, dim)``: the contacts as fitted (corrected, averaged)."""
+        """The contacts the estimators have been given from update ``start`` on.
+
+        They are the contacts as fitted: corrected and averaged.
+
+        Returns
+        -------
+        points, normals : numpy.ndarray
+            Contact points (m) and the object's outward unit normals, shapes ``(M, dim)``.
+        """
         fitted = self._fitted[:self._count][start:]
         return fitted[:, 0].copy(), fitted[:, 1].copy()
 
@@ -219,9 +246,14 @@ class Reconstruction:
                 "radius": radii.ravel()}
 
     def history(self):
-        """Estimated radius (m) against exploration step for each method: columns ``step``
-        (contacts fed), ``time`` (s), ``method`` and ``radius`` (m), one row per record and
-        method, the methods of a record together (a pandas DataFrame)."""
+        """Estimated radius (m) against exploration step for each method, as a table.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``step`` (contacts fed), ``time`` (s), ``method`` and ``radius`` (m); one
+            row per record and method, the methods of a record together.
+        """
         import pandas as pd  # here: a run saves its estimates from history_columns() alone
 
         columns = self.history_columns()
@@ -229,9 +261,17 @@ class Reconstruction:
         return pd.DataFrame(columns if self._records else None, columns=list(columns))
 
     def summary(self) -> dict:
-        """``estimated_radius_m`` and ``radius_error_m`` of the scenario's method, the time
-        it took to converge within :data:`CONVERGED_WITHIN` for good, and every method's and
-        batch fit's radius and error."""
+        """The reconstruction's scalar results, for the run's summary.
+
+        Returns
+        -------
+        dict
+            ``estimated_radius_m`` of the scenario's method and, for a cylinder or a sphere,
+            ``radius_error_m`` (m) and ``time_to_converge_1mm_s``, the time (s) after which
+            the error stays within :data:`CONVERGED_WITHIN`; every method's and batch fit's
+            radius (``radius_by_method_m``) and error; ``principal_radii_m`` in 3-D; the
+            method, shape and contact counts.
+        """
         out = {"estimator_method": self.primary, "estimator_shape": self.shape,
                "contacts_used": self._count, "contacts_averaged": self.average,
                "true_radius_m": self.true_radius}

@@ -1,7 +1,7 @@
-"""What a run records and returns: its SimulationResult from the recorded columns, the
-progress display over its periods, and why it failed.
+"""What a run records and returns: its result, its progress display, and why it failed.
 
-Shared by the native runs (:mod:`~itsense_cosim.scenarios.runner`) and the co-simulated one
+The SimulationResult is made from the recorded columns. The module is shared by the native
+runs (:mod:`~itsense_cosim.scenarios.runner`) and the co-simulated one
 (:mod:`~itsense_cosim.scenarios.cosim_run`), so that both give the same columns, summary and
 failures.
 """
@@ -22,11 +22,24 @@ MAX_PENETRATION = 2e-3
 
 
 def progress_bar(loop: Loop, n_periods: int, progress: bool | None):
-    """What shows the progress of ``loop``'s run over ``n_periods`` control periods.
+    """What shows the progress of a loop's run over its control periods.
 
-    By default (``progress`` None) a tqdm bar when standard error is a terminal, else a line
-    every few seconds (:class:`~itsense_cosim.scenarios.progress.ProgressLines`); a bar with
-    True, None with False.
+    Parameters
+    ----------
+    loop : Loop
+        The loop to run: its scenario's name labels the display, its period (s) scales it
+        to simulated time.
+    n_periods : int
+        Number of control periods the run takes.
+    progress : bool or None
+        None for a tqdm bar when standard error is a terminal, else a line every few seconds
+        (:class:`~itsense_cosim.scenarios.progress.ProgressLines`); True for a bar; False
+        for nothing.
+
+    Returns
+    -------
+    tqdm.tqdm or ProgressLines or None
+        The display, to be updated by periods done; None with ``progress`` False.
     """
     name = loop.scenario.name
     return progress_display(
@@ -62,6 +75,11 @@ def make_result(loop: Loop, data: np.ndarray, wall: float, tracker: Reconstructi
         Empty for a completed run, else when and why it stopped.
     **extra
         Further summary entries (e.g. how the plant was run).
+
+    Returns
+    -------
+    SimulationResult
+        The run's time series, units, summary and estimates.
     """
     frame = np.empty((len(loop.columns) + 2, len(data)))
     frame[1:-1] = data.T
@@ -70,10 +88,35 @@ def make_result(loop: Loop, data: np.ndarray, wall: float, tracker: Reconstructi
 
 def result_from_frame(loop: Loop, frame: np.ndarray, wall: float, tracker: Reconstruction,
                       failure: str, **extra) -> SimulationResult:
-    """:func:`make_result` of a run recorded column by column: ``frame`` has shape
-    ``(len(loop.columns) + 2, periods)``, the recorded columns in rows 1 to -2; this fills
-    row 0 with the time (s) and row -1 with the true slip speed (m/s), and the result holds
-    its rows as its columns, without a copy."""
+    """The SimulationResult of a run recorded column by column (:func:`make_result`'s core).
+
+    This fills ``frame``'s row 0 with the time (s) and row -1 with the true slip speed
+    (m/s); the result holds its rows as its columns, without a copy. The summary gets the
+    run's metrics (:func:`~itsense_cosim.scenarios.metrics.summarise`) and the estimators'
+    (:meth:`~itsense_cosim.scenarios.reconstruction.Reconstruction.summary`); a completed run
+    that never pressed fails (:func:`~itsense_cosim.scenarios.metrics.press_failure`).
+
+    Parameters
+    ----------
+    loop : Loop
+        The loop that was run.
+    frame : numpy.ndarray, shape (len(loop.columns) + 2, periods)
+        The recorded columns in rows 1 to -2, one per entry of ``loop.columns``; rows 0 and
+        -1 are overwritten.
+    wall : float
+        Wall-clock time of the run (s).
+    tracker : Reconstruction
+        The estimators, already fed with the run's contacts.
+    failure : str
+        Empty for a completed run, else when and why it stopped.
+    **extra
+        Further summary entries (e.g. how the plant was run).
+
+    Returns
+    -------
+    SimulationResult
+        The run's time series, units, summary and estimates.
+    """
     sc = loop.scenario
     names = [c[0] for c in loop.columns]
     frame[0] = np.arange(frame.shape[1]) * loop.period

@@ -37,8 +37,10 @@ _UMASK = _umask()
 def atomic_write(path: Path, write) -> None:
     """Call ``write(tmp_path)`` and rename the file to ``path`` once it is complete.
 
-    The file gets the permissions a plain ``open`` would give it (the umask's), not the
-    temporary file's owner-only ones."""
+    The temporary file lies in ``path``'s folder (made when missing), so the rename is
+    atomic; it is removed if ``write`` raises. The file gets the permissions a plain
+    ``open`` would give it (the umask's), not the temporary file's owner-only ones.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
@@ -150,8 +152,10 @@ class SimulationResult:
         return self.timeseries
 
     def save(self, out_dir, plots: bool = True, csv: bool = False) -> dict:
-        """Write the time series, ``summary.json``, ``estimates.csv`` (when there are
-        estimates) and, with ``plots``, the PNG plots to ``out_dir``.
+        """Write the run's files to ``out_dir``, each atomically.
+
+        They are the time series, ``summary.json``, ``estimates.csv`` (when there are
+        estimates) and, with ``plots``, the PNG plots.
 
         Parameters
         ----------
@@ -214,10 +218,23 @@ class SimulationResult:
 
     # -- plots -------------------------------------------------------------------------
     def plot_contacts(self, ax=None):
-        """Contact centroids in the base frame, zoomed on the explored arc, over the true
+        """Plot the contact centroids (mm, base frame) over the true and estimated surfaces.
+
+        For a planar finger the plot is zoomed on the explored arc, over the true
         cross-section, the online estimate and a batch fit of the circle or conic (paper
-        Fig. 5); a 3-D
-        view with the object's and the fitted quadric's surfaces for a spatial finger."""
+        Fig. 5); for a spatial finger it is a 3-D view with the object's and the fitted
+        quadric's surfaces.
+
+        Parameters
+        ----------
+        ax : matplotlib.axes.Axes, optional
+            The axes to draw on (3-D axes for a spatial finger); by default a new figure's.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure drawn on.
+        """
         valid = self.columns["contact_valid"] > 0.5
         if self.summary.get("finger_joints", 2) > 2:
             return self._plot_contacts_3d(valid, ax)
@@ -304,8 +321,20 @@ class SimulationResult:
         return fig
 
     def plot_normal_force(self, ax=None):
-        """Normal force against time, the IT-sensed value drawn over the true one and the
-        desired value dashed (paper Fig. 6)."""
+        """Plot the normal force (N) against time (s): IT-sensed, true and desired (paper Fig. 6).
+
+        The IT-sensed value is drawn over the true one, the desired value dashed.
+
+        Parameters
+        ----------
+        ax : matplotlib.axes.Axes, optional
+            The axes to draw on; by default a new figure's.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure drawn on.
+        """
         fig, ax = _axes(ax)
         cols = self.columns
         # The true force in a wide grey band under the thin sensed line, so both stay visible
@@ -320,9 +349,22 @@ class SimulationResult:
         return fig
 
     def plot_slip_speed(self, ax=None):
-        """The true material slip speed (the tip's material point against the object's
-        surface) against time, with the commanded speed of the contact point along the
-        surface: stick-slip shows as intervals at zero."""
+        """Plot the true material slip speed (mm/s) against time (s), with the commanded speed.
+
+        The slip speed is the tip's material point's against the object's surface; the
+        commanded speed is the contact point's along the surface. Stick-slip shows as
+        intervals at zero.
+
+        Parameters
+        ----------
+        ax : matplotlib.axes.Axes, optional
+            The axes to draw on; by default a new figure's.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure drawn on.
+        """
         fig, ax = _axes(ax)
         time, speed = self.columns["time"], self.columns["true_slip_speed"] * 1e3
         exploring = self.columns["phase"] == 2
@@ -344,8 +386,21 @@ class SimulationResult:
         return fig
 
     def plot_estimates(self, ax=None):
-        """Estimated radius against exploration step for each online method on a symlog
-        scale, with the batch fits of all the contacts as horizontal lines."""
+        """Plot each online method's estimated radius (mm) against the exploration step.
+
+        The radius axis is on a symlog scale; the batch fits of all the contacts are
+        horizontal lines.
+
+        Parameters
+        ----------
+        ax : matplotlib.axes.Axes, optional
+            The axes to draw on; by default a new figure's.
+
+        Returns
+        -------
+        matplotlib.figure.Figure
+            The figure drawn on, or None when the run recorded no estimates.
+        """
         est = {name: np.asarray(values) for name, values in self._estimate_columns.items()}
         if not len(est.get("radius", ())):
             return None

@@ -15,7 +15,7 @@ points share its batch, so a resumed sweep gives the rows an uninterrupted one g
 
 Worker processes are started with ``forkserver`` (``spawn`` where it is missing) rather
 than ``fork``: forking a process that has loaded CasADi and its compiled libraries is not
-safe, while a fresh interpreter per worker costs about a second once.
+safe, while a fresh interpreter costs each worker its start-up, once.
 """
 
 import json
@@ -51,15 +51,32 @@ _ONE_BATCH_AT_A_TIME = threading.Lock()
 
 
 def batches(points, workers: int) -> list:
-    """``points`` in consecutive batches of at most :data:`LANES`, at least one per worker
-    while there are points enough, so that a short sweep still fills every worker."""
+    """Split ``points`` into consecutive batches of at most :data:`LANES` points.
+
+    There is at least one batch per worker while there are points enough, so that a short
+    sweep still fills every worker.
+
+    Parameters
+    ----------
+    points : sequence of Point
+        The points, in order.
+    workers : int
+        Number of workers that will run the batches (values below 1 count as 1).
+
+    Returns
+    -------
+    list of sequence of Point
+        The batches, in the points' order, all of one size but the last.
+    """
     size = max(1, min(LANES, math.ceil(len(points) / max(workers, 1))))
     return [points[i:i + size] for i in range(0, len(points), size)]
 
 
 def run_points(scenario, points) -> list:
-    """Simulate a batch of points and return their rows, in order; never raises for a failed
-    simulation.
+    """Simulate a batch of points and return their rows, in order.
+
+    It never raises for a point: a failed simulation, a refused value or an unexpected
+    exception becomes that point's row.
 
     Parameters
     ----------
@@ -131,7 +148,16 @@ def _outcome_of(result):
 
 
 def error_row(point, reason: str) -> dict:
-    """The row of a point that could not be run at all (its worker was lost)."""
+    """The ``error`` row of a ``point`` that could not be run at all (its worker was lost).
+
+    ``reason`` (str) says why, in the row's ``reason`` column; its times are NaN and it
+    holds no metrics.
+
+    Returns
+    -------
+    dict
+        The row, with the columns of :func:`run_points`'s rows but the metrics.
+    """
     return _row(point, "error", reason, float("nan"), {}, float("nan"))
 
 
@@ -172,6 +198,19 @@ def execute(scenario, points, executor="local", scheduler=None, max_workers=None
     max_workers : int, optional
         Worker processes to start (default: the number of cores).
 
+    Yields
+    ------
+    iterator of (Point, dict)
+        Each point with its row (:func:`run_points`), as the points finish.
+
+    Raises
+    ------
+    ParameterError
+        If ``executor`` is unknown, ``scheduler`` is given without ``dask``, or
+        ``max_workers`` is not an integer >= 1.
+
+    Notes
+    -----
     Leaving the context early (an interruption) cancels the batches not started yet
     (:func:`batches`); an exception there (KeyboardInterrupt, the CLI's SIGTERM) also ends
     the local worker processes at once, losing the batches they were running.

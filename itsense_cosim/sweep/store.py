@@ -61,10 +61,28 @@ class ResultStore:
         return path
 
     def parts(self) -> list[Path]:
+        """The part files in ``DIR/points/``, in the order they were written.
+
+        Returns
+        -------
+        list of pathlib.Path
+            The part files' paths; their names sort by the time they were written.
+        """
         return sorted(self.points_dir.glob("part-*.parquet"))
 
     def read(self, columns=None) -> pd.DataFrame:
-        """Every stored row, one per point id (see :func:`read_results`)."""
+        """Every stored row, one per point id (see :func:`read_results`).
+
+        Parameters
+        ----------
+        columns : list of str, optional
+            The columns to read (they must include ``id`` and ``status``); all by default.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per point id; only ``id`` and ``status``, empty, without part files.
+        """
         parts = self.parts()
         if not parts:
             return pd.DataFrame(columns=["id", "status"])
@@ -103,6 +121,16 @@ def read_results(out_dir) -> pd.DataFrame:
 
     A point stored more than once keeps its latest ``ok`` or ``failed`` row, or its latest
     ``error`` row when it never finished.
+
+    Parameters
+    ----------
+    out_dir : str or Path
+        The sweep output folder (``DIR``); its ``points/`` folder is made when missing.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per point id, ordered by the points' ``index`` when the rows have one.
     """
     return ResultStore(out_dir).read()
 
