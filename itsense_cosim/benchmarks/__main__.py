@@ -149,8 +149,7 @@ def _estimating_chunks(run, lanes, s, c):
 
 def _compile_and_cache_hit(scheme, step, build):
     """(first compile s, cache-hit s) of ``build(loop)`` in a fresh cache folder, each loop
-    built anew in this process (the hit is the build, the code generation that gives the key
-    and the load)."""
+    made anew in this process (the hit loads the stored structures and the libraries)."""
     old = os.environ.get("ITSENSE_CACHE")
     with tempfile.TemporaryDirectory(prefix="itsense-bench-cache-") as tmp:
         os.environ["ITSENSE_CACHE"] = tmp

@@ -25,8 +25,8 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["compiled", "build_library", "function_key", "has_compiler", "cache_dir",
-           "BufferedCall"]
+__all__ = ["compiled", "compiled_from", "build_library", "function_key", "has_compiler",
+           "cache_dir", "BufferedCall"]
 
 # Hidden visibility lets GCC inline CasADi's small helpers (casadi_copy, casadi_sq), which
 # a shared library otherwise calls through the PLT: with -O3, 14 % off the closed loop when
@@ -67,14 +67,33 @@ def compiled(fn: ca.Function, flags=_FLAGS) -> ca.Function:
     flags : tuple of str
         Compiler flags.
     """
+    return compiled_from(fn.name(), function_key(fn, "casadi codegen"), lambda: fn, flags)
+
+
+def compiled_from(name: str, key: str, build, flags=_FLAGS) -> ca.Function:
+    """As :func:`compiled` of ``build()``, building the Function only on a cache miss.
+
+    With no C compiler, ``build()`` is returned as it is.
+
+    Parameters
+    ----------
+    name : str
+        The Function's name, as ``build()`` names it.
+    key : str
+        What the Function is made from, as :func:`function_key` of it with
+        ``"casadi codegen"`` among its parts: two Functions of one key must be the same.
+    build : callable
+        Of no arguments, returning the Function.
+    flags : tuple of str
+        Compiler flags.
+    """
     if not has_compiler():
         warnings.warn("no C compiler found: running CasADi's virtual machine, which is slower",
-                      RuntimeWarning, stacklevel=2)
-        return fn
+                      RuntimeWarning, stacklevel=3)
+        return build()
     with _BUILDING:
-        lib = _library(fn.name(), function_key(fn, "casadi codegen"),
-                       lambda: _casadi_source(fn), tuple(flags), ("-lm",))
-        return ca.external(fn.name(), str(lib))
+        lib = _library(name, key, lambda: _casadi_source(build()), tuple(flags), ("-lm",))
+        return ca.external(name, str(lib))
 
 
 def _casadi_source(fn: ca.Function) -> str:

@@ -8,11 +8,13 @@ the step must leave the state unchanged by.
 """
 
 import functools
+import hashlib
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from .codegen import BufferedCall, compiled
+from .codegen import BufferedCall, compiled_from, function_key
 
 __all__ = ["blank_blocks", "compiled_fold", "fold_states"]
 
@@ -23,6 +25,9 @@ costs less than the overhead of more calls."""
 _SHORT = 16
 """Blocks per compiled call for the last few of a stack (``QuadricEstimator.update`` gives
 one), so that a single contact is not padded to :data:`_FOLD`."""
+
+_BUILDER = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()
+"""A digest of this module, which builds the folds: part of their libraries' keys."""
 
 
 def fold_states(fold, state: np.ndarray, blocks: np.ndarray, constants,
@@ -95,9 +100,12 @@ def compiled_fold(step: ca.Function, blocks: int):
         one column each.
     """
     sizes = [step.numel_in(i) for i in range(1, step.n_in())]
+    # The folds of both widths share the step's digest, and a fold whose library is cached
+    # is neither built nor serialised: its C is a function of the step, the widths and
+    # this module, which builds it.
+    step_key = functools.cache(lambda: function_key(step, "casadi codegen", _BUILDER, blocks))
 
-    @functools.cache
-    def fold(width):
+    def build(width):
         state = ca.MX.sym("state", step.sparsity_in(0))
         stacked = ca.MX.sym("blocks", sum(sizes[:blocks]), width)
         constants = ca.MX.sym("constants", sum(sizes[blocks:]))
@@ -105,9 +113,12 @@ def compiled_fold(step: ca.Function, blocks: int):
         states = step.mapaccum(f"{step.name()}_each", width)(
             state, *ca.vertsplit(stacked, np.cumsum([0, *sizes[:blocks]]).tolist()),
             *(ca.repmat(constant, 1, width) for constant in each))
-        return BufferedCall(compiled(ca.Function(f"{step.name()}_fold{width}",
-                                                 [state, stacked, constants], [states])))
+        return ca.Function(f"{step.name()}_fold{width}", [state, stacked, constants], [states])
+
+    @functools.cache
+    def fold(width):
+        return BufferedCall(compiled_from(f"{step.name()}_fold{width}",
+                                          f"{step_key()} fold {width}",
+                                          functools.partial(build, width)))
 
     return fold
-
-

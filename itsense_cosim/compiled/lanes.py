@@ -35,7 +35,7 @@ import numpy as np
 from ..errors import ParameterError
 from .codegen import build_library, function_key, has_compiler
 
-__all__ = ["Lanes", "LANES", "lane_source"]
+__all__ = ["Lanes", "LANES", "StepOutline", "lane_source"]
 
 LANES = 8
 """Copies advanced together: one AVX-512 vector of doubles, two of AVX2."""
@@ -467,6 +467,39 @@ def _machine() -> str:
     return f"cpu {platform.machine()} {platform.processor()}"
 
 
+@dataclass(frozen=True)
+class StepOutline:
+    """What :class:`Lanes` needs of a step whose library is cached (:meth:`Lanes.outlined`).
+
+    It is small enough to keep on disk in place of the step.
+
+    Parameters
+    ----------
+    name : str
+        The step's name, which names its library.
+    sizes : tuple of int
+        ``(nx, nu, np, ny)``: its state, input, parameter and output lengths.
+    digest : str
+        :func:`~itsense_cosim.compiled.codegen.function_key` of the step.
+    """
+
+    name: str
+    sizes: tuple
+    digest: str
+
+    @classmethod
+    def of(cls, step: ca.Function) -> "StepOutline":
+        """The outline of ``step`` (it serialises the step once for the digest).
+
+        Parameters
+        ----------
+        step : casadi.Function
+            ``(x, u, p) -> (x_next, y)`` as :class:`Lanes` takes it.
+        """
+        sizes = (*(step.size1_in(i) for i in range(3)), step.size1_out(1))
+        return cls(step.name(), sizes, function_key(step))
+
+
 class Lanes:
     """``step`` advanced for :data:`LANES` independent copies at once, as compiled C.
 
@@ -487,27 +520,50 @@ class Lanes:
     """
 
     def __init__(self, step: ca.Function, lanes: int = LANES):
+        self._setup(StepOutline.of(step), lambda: step, lanes)
+
+    @classmethod
+    def outlined(cls, outline: StepOutline, build, lanes: int = LANES) -> "Lanes":
+        """As ``Lanes(build(), lanes)``, building the step only on a cache miss.
+
+        With no C compiler the step is always built.
+
+        Parameters
+        ----------
+        outline : StepOutline
+            The outline of the step ``build`` returns.
+        build : callable
+            Of no arguments, returning the step.
+        lanes : int
+            Copies advanced together.
+        """
+        made = cls.__new__(cls)
+        made._setup(outline, build, lanes)
+        return made
+
+    def _setup(self, outline: StepOutline, build, lanes: int):
         if isinstance(lanes, bool) or not isinstance(lanes, int) or lanes < 1:
             raise ParameterError(f"lanes: expected an integer >= 1, got {lanes!r}")
         self.lanes = lanes
-        self.nx, self.nu, self.np = (step.size1_in(i) for i in range(3))
-        self.ny = step.size1_out(1)
+        self.nx, self.nu, self.np, self.ny = outline.sizes
         if not has_compiler():
+            step = build()
             lane_source(step, lanes)  # a step with no C form is refused all the same
             warnings.warn("no C compiler found: lanes run one copy after another on CasADi's "
-                          "virtual machine, which is much slower", RuntimeWarning, stacklevel=2)
+                          "virtual machine, which is much slower", RuntimeWarning, stacklevel=3)
             self._run = _VirtualMachine(step, lanes)
             return
         # The C is a function of the step, the lanes, this module's emitter and the machine
         # (it names the processor's features), so the cache's key is made of those: a
-        # library built before is loaded without writing its C again.
-        key = function_key(step, lanes, _EMITTER, _machine())
-        source = functools.cache(lambda: lane_source(step, lanes))
+        # library built before is loaded without building the step or writing its C.
+        key = "\0".join((outline.digest, str(lanes), _EMITTER, _machine()))
+        source = functools.cache(lambda: lane_source(build(), lanes))
+        name = outline.name
         try:
             if lanes == 1:
-                lib = build_library(f"{step.name()}_lane", source, _SCALAR_FLAGS, key=key)
+                lib = build_library(f"{name}_lane", source, _SCALAR_FLAGS, key=key)
             else:
-                lib = build_library(f"{step.name()}_lanes", source, _FLAGS, ("-lmvec", "-lm"),
+                lib = build_library(f"{name}_lanes", source, _FLAGS, ("-lmvec", "-lm"),
                                     key=key)
         except RuntimeError:
             # No vector math library (not glibc) or no -march=native: the same C, scalar.
@@ -515,7 +571,7 @@ class Lanes:
                 return "\n".join(line for line in source().splitlines()
                                  if "declare simd" not in line)
 
-            lib = build_library(f"{step.name()}_lanes", scalar,
+            lib = build_library(f"{name}_lanes", scalar,
                                 ("-O2", "-fno-math-errno", "-ffp-contract=off", "-fPIC",
                                  "-shared"), key=key)
         self._run = ctypes.CDLL(str(lib)).lanes_run

@@ -42,6 +42,7 @@ import casadi as ca
 import numpy as np
 
 from .._checks import finite_array
+from ..compiled.structures import stored
 from ..errors import ParameterError
 from .chain import (
     NOMINAL_Q,
@@ -300,6 +301,7 @@ def build_finger(chain: Chain | None = None, tip: str = "sphere", obj: str = "cy
 
 
 @functools.lru_cache(maxsize=16)
+@stored("finger")
 def _build(chain, tip, obj, friction, quadric_sign) -> FingerModel:
     """The finger model of ``chain`` with fingertip ``tip`` against ``obj``.
 

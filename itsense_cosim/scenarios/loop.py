@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..compiled.lanes import LANES, Lanes
+from ..compiled.lanes import LANES, Lanes, StepOutline
+from ..compiled.structures import stored
 from ..control.hybrid import HybridController, build_hybrid_controller
 from ..cosim import Block, Connection, compose
 from ..errors import ParameterError, ScenarioError
@@ -96,9 +97,12 @@ class Loop:
         x0_plant = _initial_plant_state(self.model, q0, self.p_plant, scenario)
 
         check_motion(scenario, self.model.chain)
-        built = _structure(self.model, self.period, v["simulation"]["plant_step"],
-                           v["simulation"]["scheme"], v["sensor"]["max_latency"])
-        self.blocks, self.block, self.controller = built.blocks, built.block, built.controller
+        shape = (chain, v["finger"]["tip"], v["object"]["kind"], self.period,
+                 v["simulation"]["plant_step"], v["simulation"]["scheme"],
+                 v["sensor"]["max_latency"])
+        built = _structure(*shape)
+        self._shape, self._built = shape, built
+        self.blocks, self.controller = built.blocks, built.controller
         _, sensor, ctrl = self.blocks
         p_sensor = sensor_parameters(sensor, sensor_from(scenario), v["sensor"]["latency"])
         p_ctrl = controller_vector(scenario, ctrl, self.model, self.p_plant)
@@ -109,15 +113,20 @@ class Loop:
         rest = [sensor_initial_state(sensor, p_sensor), self.controller.x0(theta0, hold, p_ctrl)]
         self.x0 = np.concatenate([x0_plant, [s.start for s in memory], *rest])
         self.lane_x0 = np.concatenate([x0_plant, [s.lane_start for s in memory], *rest])
-        self.columns = columns_for(self.block.outputs)
+        self.columns = columns_for(built.outputs)
         self.noise_std = 1.0 if v["sensor"]["noise"] else 0.0
         self._lanes = built.lanes
         est = v["estimator"]
         self._stage_key = (2 if self.model.chain.is_planar else 3, est["shape"],
                            estimated_methods(scenario), est["penetration_correction"])
         if self._stage_key not in built.stages:
-            built.stages[self._stage_key] = estimator_stage(self.block, *self._stage_key)
+            built.stages[self._stage_key] = _stage(shape, self._stage_key)
         self.stage = built.stages[self._stage_key]
+
+    @property
+    def block(self) -> Block:
+        """Plant, sensor and controller composed (see the class's attributes)."""
+        return self._built.block
 
     def advance(self, x0, noise, p):
         """Run ``noise.shape[1]`` control periods in one compiled call (one lane of :meth:`lanes`).
@@ -190,15 +199,14 @@ class Loop:
         Lanes
             The compiled period function for ``count`` lanes.
         """
-        key = (count, self._stage_key if estimators else None)
-        if key not in self._lanes:
-            step = self.block.info["step"]
-            if estimators:
-                step = compose("loop", (*self.blocks, self.stage.block),
-                               CONNECTIONS + ESTIMATOR_CONNECTIONS,
-                               external=["sensor.noise"]).info["step"]
-            self._lanes[key] = Lanes(step, count)
-        return self._lanes[key]
+        stage = self._stage_key if estimators else None
+        if (count, stage) not in self._lanes:
+            # The step's outline is kept in the cache folder: with its library there too, a
+            # process loads the library without composing the step or serialising it.
+            self._lanes[count, stage] = Lanes.outlined(
+                _run_outline(self._shape, stage), functools.partial(_run_step, self._shape, stage),
+                count)
+        return self._lanes[count, stage]
 
 
 def _initial_plant_state(model, q0, p_plant, scenario: Scenario):
@@ -220,32 +228,98 @@ def _initial_plant_state(model, q0, p_plant, scenario: Scenario):
 @dataclass(frozen=True)
 class _Structure:
     """What a loop's numbers do not change: its blocks, their composition and the compiled
-    chunks, shared by every loop of the same structure in a process."""
+    chunks, shared by every loop of the same structure in a process.
 
+    ``shape`` is the arguments of :func:`_structure` and ``outputs`` the composition's
+    output ports, which is all a run needs of the composition when its library is cached:
+    :attr:`block` itself is loaded or composed on first use.
+    """
+
+    shape: tuple
     blocks: tuple
-    block: Block
     controller: HybridController
+    outputs: tuple
     lanes: dict = field(default_factory=dict)
     stages: dict = field(default_factory=dict)
+    steps: dict = field(default_factory=dict)
+
+    @functools.cached_property
+    def block(self) -> Block:
+        """The blocks composed; external input ``sensor.noise``."""
+        return _composed(self.shape)
+
+    def __getstate__(self):
+        """What the cache folder keeps: no composition (its Functions are most of the
+        structure's and kept apart, :func:`_composed`), nothing compiled in this process."""
+        state = {name: value for name, value in vars(self).items() if name != "block"}
+        state.update(lanes={}, stages={}, steps={})
+        return state
 
 
 @functools.lru_cache(maxsize=8)
-def _structure(model, period, plant_step, scheme, max_latency) -> _Structure:
+@stored("loop")
+def _structure(chain, tip, obj, period, plant_step, scheme, max_latency) -> _Structure:
     """The blocks of a loop; every number of a scenario (plant, sensor and controller
     parameters, the controller's model of the finger included) is a run-time parameter, so
-    a sweep builds and compiles this once per finger, object kind, rate and scheme."""
+    a sweep builds and compiles this once per finger, object kind, rate and scheme, and a
+    later process loads it from the cache folder (:mod:`~itsense_cosim.compiled.structures`)."""
+    model = build_finger(chain, tip=tip, obj=obj)
     plant = plant_block(model, period, plant_step, scheme)
     sensor = sensor_block(period, max_latency)
     controller = build_hybrid_controller(model, period)
     blocks = (plant, sensor, controller.block)
-    return _Structure(blocks, compose("loop", blocks, CONNECTIONS, external=["sensor.noise"]),
-                      controller)
+    block = _composition(blocks)
+    built = _Structure((chain, tip, obj, period, plant_step, scheme, max_latency), blocks,
+                       controller, block.outputs)
+    vars(built)["block"] = block  # composed already: the cached property keeps it
+    return built
+
+
+def _composition(blocks) -> Block:
+    """Plant, sensor and controller ``blocks`` composed into the loop."""
+    return compose("loop", blocks, CONNECTIONS, external=["sensor.noise"])
+
+
+@stored("loop_block")
+def _composed(shape) -> Block:
+    """The composition of the loop of ``shape`` (the arguments of :func:`_structure`)."""
+    return _composition(_structure(*shape).blocks)
+
+
+@stored("estimator_stage")
+def _stage(shape, stage_key):
+    """The estimator stage of key ``stage_key`` after the loop of ``shape`` (the arguments
+    of :func:`_structure`), kept in the cache folder as the loop is."""
+    return estimator_stage(_structure(*shape).block, *stage_key)
+
+
+def _run_step(shape, stage_key):
+    """The period step of the loop of ``shape`` (the arguments of :func:`_structure`), with
+    the estimator stage of ``stage_key`` after its blocks unless that is None."""
+    built = _structure(*shape)
+    if stage_key not in built.steps:
+        if stage_key is None:
+            built.steps[stage_key] = built.block.info["step"]
+        else:
+            stage = built.stages.get(stage_key) or _stage(shape, stage_key)
+            built.steps[stage_key] = compose(
+                "loop", (*built.blocks, stage.block), CONNECTIONS + ESTIMATOR_CONNECTIONS,
+                external=["sensor.noise"]).info["step"]
+    return built.steps[stage_key]
+
+
+@stored("run_outline")
+def _run_outline(shape, stage_key) -> StepOutline:
+    """The outline of :func:`_run_step` (what its compiled lanes need of it when cached)."""
+    return StepOutline.of(_run_step(shape, stage_key))
 
 
 def forget_structures() -> None:
     """Drop the blocks and compiled chunks this process keeps for the loops it has built.
 
-    The compiled libraries stay in the cache folder; the next loop builds its blocks anew.
+    The compiled libraries and the stored structures
+    (:mod:`~itsense_cosim.compiled.structures`) stay in the cache folder: the next loop loads
+    its blocks from there, or builds them when the folder does not hold them.
     """
     _structure.cache_clear()
 
