@@ -11,8 +11,14 @@ from ..control.hybrid import MODEL_PREFIX, sensor_frame_tip
 from ..errors import ScenarioError
 from ..sensing.sensor_model import ForceTorqueSensor
 from .scenario import Scenario
-from .spec import (CONTROL_KEYS, CONTROL_SWITCHES, MODELLED_LATENCY, MOTIONS, OBJECT_KEYS,
-                   SENSOR_DERIVED)
+from .spec import (
+    CONTROL_KEYS,
+    CONTROL_SWITCHES,
+    MODELLED_LATENCY,
+    MOTIONS,
+    OBJECT_KEYS,
+    SENSOR_DERIVED,
+)
 
 __all__ = ["plant_overrides", "place_below_fingertip", "controller_vector", "model_errors",
            "sensor_from", "controller_tip"]
