@@ -41,7 +41,8 @@ def _counting(name="test"):
 
 
 def _files(cache):
-    return sorted(p.name for p in cache.glob("structure_*"))
+    """Every file in the cache folder, temporary ones (dot-named) included."""
+    return sorted(p.name for p in cache.iterdir() if p.is_file())
 
 
 def test_a_second_call_loads_what_the_first_built(cache):
@@ -53,7 +54,7 @@ def test_a_second_call_loads_what_the_first_built(cache):
     arg = np.array([0.3, -1.2])
     assert np.array_equal(np.asarray(again["fn"](arg)), np.asarray(first["fn"](arg)))
     assert again["x"].shape == (2, 1)  # an SX expression comes back too
-    assert len(_files(cache)) == 1 and not list(cache.glob("*.tmp"))
+    assert len(_files(cache)) == 1
 
 
 def test_a_changed_argument_or_source_misses(cache, monkeypatch):
@@ -107,7 +108,7 @@ def test_a_value_that_cannot_be_pickled_warns_and_is_returned(cache):
 
     with pytest.warns(RuntimeWarning, match="structure cache"):
         value = build(2.0)
-    assert value() == 2.0 and _files(cache) == [] and not list(cache.glob("*.tmp"))
+    assert value() == 2.0 and _files(cache) == []
 
 
 def test_an_unwritable_folder_only_warns(cache, monkeypatch):

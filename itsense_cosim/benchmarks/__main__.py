@@ -24,11 +24,11 @@ import subprocess
 import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 
 from ..compiled.lanes import LANES
+from ..files import atomic_write
 from ..scenarios.loop import Loop, forget_structures
 from ..scenarios.loop_parameters import plant_overrides
 from ..scenarios.runner import _Run, run_loop
@@ -394,11 +394,7 @@ def _parser():
 
 
 def _write(out, path):
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    partial = path.with_suffix(f".{os.getpid()}.tmp")
-    partial.write_text(json.dumps(out, indent=2))
-    os.replace(partial, path)
+    atomic_write(path, lambda tmp: tmp.write_text(json.dumps(out, indent=2)))
 
 
 def main(argv=None) -> int:

@@ -7,22 +7,21 @@ instead of building it again. The key is made without building anything: the bui
 name and arguments, CasADi's and Python's versions and a digest of this package's source
 files, so an edited model (any change to the code that builds it) misses the cache.
 
-A file is written to a temporary name and renamed, so a reader never sees half of one; a
+A file is written whole or not at all (:func:`~itsense_cosim.files.atomic_write`); a
 file that cannot be read back (truncated, from another build of CasADi) is built anew and
 replaced. The cache trusts its folder as it trusts the libraries it loads from there.
 """
 
 import functools
 import hashlib
-import os
 import pickle
 import sys
-import threading
 import warnings
 from pathlib import Path
 
 import casadi as ca
 
+from ..files import atomic_write
 from .codegen import cache_dir
 
 __all__ = ["stored", "source_digest", "structure_key"]
@@ -116,15 +115,12 @@ def _load(path: Path):
 
 
 def _save(path: Path, value) -> None:
-    """``value`` pickled to ``path`` through a temporary file; a failure only warns, since
-    the value is built and the next process builds it again."""
-    partial = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
+    """``value`` pickled to ``path`` (:func:`~itsense_cosim.files.atomic_write`); a failure
+    only warns, since the value is built and the next process builds it again."""
     try:
         with ca.global_pickle_context():
             data = pickle.dumps(value, protocol=pickle.HIGHEST_PROTOCOL)
-        partial.write_bytes(data)
-        os.replace(partial, path)
+        atomic_write(path, lambda tmp: tmp.write_bytes(data))
     except Exception as exc:  # noqa: BLE001 -- pickle raises several kinds; none may stop a run
-        partial.unlink(missing_ok=True)
         warnings.warn(f"structure cache: {path.name} not written ({exc})", RuntimeWarning,
                       stacklevel=3)

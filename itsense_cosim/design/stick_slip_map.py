@@ -18,9 +18,7 @@ The map's 800 runs take a few minutes, so the scored grid is stored in
 
 import csv
 import math
-import os
 import sys
-import tempfile
 from dataclasses import dataclass, fields
 from pathlib import Path
 
@@ -28,6 +26,7 @@ import numpy as np
 
 from .._checks import finite_array
 from ..errors import ParameterError
+from ..files import atomic_write
 from ..plant.mass_spring import ideal_stick_slip
 from .stick_slip import simulate_drag, sliding_poles, sticks_again
 from .stick_slip_prediction import (
@@ -126,16 +125,18 @@ class StabilityMap:
         k, v = np.meshgrid(self.stiffness, self.velocity, indexing="ij")
         columns = {"stiffness": k, "velocity": v,
                    **{f.name: getattr(self, f.name) for f in fields(self)[2:]}}
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        with os.fdopen(fd, "w", newline="") as out:
-            out.write(f"# {__doc__.splitlines()[0]}\n# regenerate: .venv/bin/python -m "
-                      f"itsense_cosim.design.stick_slip_map {path}\n")
-            writer = csv.writer(out)
-            writer.writerow(columns)
-            for row in zip(*(np.ravel(c) for c in columns.values()), strict=True):
-                writer.writerow([int(x) if isinstance(x, np.bool_) else repr(float(x))
-                                 for x in row])
-        os.replace(tmp, path)
+
+        def write(tmp):
+            with open(tmp, "w", newline="") as out:
+                out.write(f"# {__doc__.splitlines()[0]}\n# regenerate: .venv/bin/python -m "
+                          f"itsense_cosim.design.stick_slip_map {path}\n")
+                writer = csv.writer(out)
+                writer.writerow(columns)
+                for row in zip(*(np.ravel(c) for c in columns.values()), strict=True):
+                    writer.writerow([int(x) if isinstance(x, np.bool_) else repr(float(x))
+                                     for x in row])
+
+        atomic_write(path, write)
 
     def plot(self, axes=None):
         """Draw the simulated and the predicted regimes side by side; returns the axes.

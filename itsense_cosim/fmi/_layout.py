@@ -13,7 +13,7 @@ from ..errors import ParameterError
 from .model import ExportableModel
 from .units import derivative_unit
 
-__all__ = ["FlatModel", "ScalarVariable", "flatten"]
+__all__ = ["FlatModel", "ScalarVariable", "element_names", "flatten"]
 
 
 @dataclass(frozen=True)
@@ -72,8 +72,21 @@ def _as_sx(name: str, f: ca.Function) -> ca.Function:
         ) from exc
 
 
-def _element_names(name: str, shape: tuple[int, int]) -> list[str]:
-    """Column-major element names, matching ``casadi.vec``; 1-based indices."""
+def element_names(name: str, shape: tuple[int, int]) -> list[str]:
+    """The FMI names of a variable's scalar elements, column-major as ``casadi.vec`` orders them.
+
+    Parameters
+    ----------
+    name : str
+        The variable's name.
+    shape : tuple of int
+        Its ``(rows, columns)``.
+
+    Returns
+    -------
+    list of str
+        ``name`` for a scalar, ``name[i]`` for a column, ``name[i,j]`` for a matrix; 1-based.
+    """
     rows, cols = shape
     if shape == (1, 1):
         return [name]
@@ -138,7 +151,7 @@ def flatten(model: ExportableModel) -> FlatModel:
             ))
     k = 0
     for meta, yi in zip(model.output_variables, ys, strict=True):
-        for element in _element_names(meta.name, yi.shape):
+        for element in element_names(meta.name, yi.shape):
             variables.append(ScalarVariable(
                 len(variables), element, "output", meta.unit, description=meta.description,
                 dependencies=y_deps[k],

@@ -17,7 +17,7 @@ import numpy as np
 
 from ..cosim.block import Block
 from ..errors import ParameterError
-from ._layout import _element_names
+from ._layout import element_names
 from .model import ExportableModel, Variable
 
 __all__ = ["block_exportable", "fmi_names", "STATE_PREFIX"]
@@ -30,7 +30,7 @@ def fmi_names(name: str, size: int) -> list[str]:
     """FMI names of the ``size`` components of port ``name``, as the exporter names them.
 
     ``name`` itself for a scalar, else ``name[1]`` .. ``name[size]`` (a column vector)."""
-    return _element_names(name, (size, 1))
+    return element_names(name, (size, 1))
 
 
 def _unit(unit: str) -> str:

@@ -5,7 +5,6 @@ sources to rebuild it elsewhere.
 """
 
 import hashlib
-import os
 import shutil
 import subprocess
 import tempfile
@@ -14,12 +13,13 @@ import zipfile
 from pathlib import Path
 
 from ..errors import ITSenseError, ParameterError
+from ..files import atomic_write
 from ._layout import flatten
 from .codegen import write_sources
 from .model import ExportableModel
 from .model_description import build_description, model_description
 
-__all__ = ["FMUExportError", "export_fmu"]
+__all__ = ["FMUExportError", "export_fmu", "write_archive"]
 
 # Folder names of the platform binary in the FMU (x86-64 Linux only, where gcc runs here).
 _PLATFORM = {2: "linux64", 3: "x86_64-linux"}
@@ -134,21 +134,28 @@ def export_fmu(model: ExportableModel, path, *, fmi_version: int = 2, stop_time:
         (root / "modelDescription.xml").write_text(
             model_description(flat, fmi_version, token, files, stop_time, step)
         )
-        return _write_archive(root, target)
+        return write_archive(root, target)
 
 
-def _write_archive(root: Path, target: Path) -> Path:
-    handle, partial = tempfile.mkstemp(prefix=f".{target.stem}-", suffix=".fmu.part",
-                                       dir=target.parent)
-    os.close(handle)
-    try:
-        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as archive:
+def write_archive(root: Path, target: Path) -> Path:
+    """Zip the folder ``root`` (deflated, sorted, relative paths) into ``target``, atomically.
+
+    Parameters
+    ----------
+    root : pathlib.Path
+        The archive's content: an FMU's or an SSP's unpacked tree.
+    target : pathlib.Path
+        The archive to write.
+
+    Returns
+    -------
+    pathlib.Path
+        ``target``.
+    """
+    def write(tmp):
+        with zipfile.ZipFile(tmp, "w", zipfile.ZIP_DEFLATED) as archive:
             for file in sorted(root.rglob("*")):
                 if file.is_file():
                     archive.write(file, file.relative_to(root).as_posix())
-        os.chmod(partial, 0o644)
-        os.replace(partial, target)
-    except BaseException:
-        os.unlink(partial)
-        raise
-    return target
+
+    return atomic_write(target, write)

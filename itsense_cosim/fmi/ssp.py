@@ -32,9 +32,9 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..scenarios.loop import CONNECTIONS, build_loop
-from ._layout import _element_names
+from ._layout import element_names
 from .block_fmu import block_exportable
-from .export import _write_archive, export_fmu  # one zip writer: temporary file, rename
+from .export import export_fmu, write_archive
 from .plant_fmu import plant_exportable
 from .units import base_unit_attributes
 
@@ -120,7 +120,7 @@ def _connectors(model, bound, units: dict):
 def _output_names(model) -> list[list[str]]:
     """FMI names of each output's elements, as the exporter names them."""
     f = model.outputs
-    return [_element_names(v.name, f.size_out(i))
+    return [element_names(v.name, f.size_out(i))
             for i, v in enumerate(model.output_variables)]
 
 
@@ -269,5 +269,5 @@ def export_ssp(scenario, path, fmi_version: int = 2) -> Path:
         (root / SSD_NAME).write_text(system_structure(
             name, components, CONNECTIONS, scenario.values["duration"],
             scenario.values.get("description", "")))
-        return _write_archive(root, target)
+        return write_archive(root, target)
 

@@ -10,12 +10,11 @@ arrays (plotly.js's typed-array form), a micrometre's precision at these sizes.
 import base64
 import html
 import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from ..files import atomic_write
 from .scene import FORCE_SCALE, Scene
 
 __all__ = ["scene_figure", "write_page", "FIGURE_ID"]
@@ -191,13 +190,4 @@ def write_page(figure, path, title: str) -> Path:
     data = json.dumps(figure, separators=(",", ":")).replace("</", "<\\/")
     text = _PAGE.format(title=html.escape(title), plotly=get_plotlyjs(), figure=data,
                         figure_id=FIGURE_ID)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as out:
-            out.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return path
+    return atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
