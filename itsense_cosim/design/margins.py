@@ -33,8 +33,8 @@ from .composed_loop import INJECTED, controller_frame, injection_block, noise_fr
 from .reduction import structural_states
 
 __all__ = ["BrokenLoop", "LoopMargins", "broken_loop", "margins_at", "run_states",
-           "least_damped", "return_ratios", "channel_directions", "CHANNELS",
-           "MODE_FLOOR_HZ"]
+           "least_damped", "return_ratios", "channel_directions", "gain_margins_both_ways",
+           "CHANNELS", "MODE_FLOOR_HZ"]
 
 CHANNELS = ("force", "position")
 """The directions the loop is broken in: ``J^T n`` (force law) and ``J^+ t`` (position law)."""
@@ -124,7 +124,9 @@ class LoopMargins:
     channel : str
         ``"force"`` or ``"position"`` (:data:`CHANNELS`).
     gain_margin_db, phase_margin_deg : float
-        Classical margins of ``L`` (dB, deg); ``inf`` where the response never crosses.
+        Classical margins of ``L`` (dB, deg) as python-control's ``stability_margins``
+        gives them (the gain margin the nearer of a rise and a fall, a fall negative);
+        ``inf`` where the response never crosses.
     phase_crossover_hz, gain_crossover_hz : float
         Where they are taken (Hz).
     disk_margin : float
@@ -136,6 +138,9 @@ class LoopMargins:
     mode_hz, mode_damping : float
         Frequency (Hz) and damping ratio of the closed loop's least damped mode above
         :data:`MODE_FLOOR_HZ` (:func:`least_damped`).
+    gain_rise_db, gain_fall_db : float
+        How far the loop gain may rise and fall (dB, both positive) before the loop turns
+        unstable (:func:`gain_margins_both_ways`).
     """
 
     channel: str
@@ -147,6 +152,8 @@ class LoopMargins:
     spectral_radius: float
     mode_hz: float
     mode_damping: float
+    gain_rise_db: float
+    gain_fall_db: float
 
     @property
     def disk_phase_deg(self) -> float:
@@ -212,7 +219,42 @@ def _channel_margins(channel, ret, omega, period, radius, mode) -> LoopMargins:
         phase_margin_deg=float(pm), phase_crossover_hz=float(wpc) / (2 * math.pi),
         gain_crossover_hz=float(wgc) / (2 * math.pi),
         disk_margin=float(1.0 / np.abs(1.0 / (1.0 + ret) - 0.5).max()),
-        spectral_radius=radius, mode_hz=mode[0], mode_damping=mode[1])
+        spectral_radius=radius, mode_hz=mode[0], mode_damping=mode[1],
+        **dict(zip(("gain_rise_db", "gain_fall_db"), gain_margins_both_ways(ret), strict=True)))
+
+
+def gain_margins_both_ways(ret) -> tuple[float, float]:
+    """How far the loop gain may rise and fall (dB) before a loop turns unstable.
+
+    They are read at the phase crossovers of the return ratio ``ret``: where ``|L| < 1``
+    the gain may rise by ``1 / |L|``, where ``|L| > 1`` fall by ``|L|``, the nearest
+    crossover of each kind counting.
+
+    Parameters
+    ----------
+    ret : array_like
+        Return ratio ``L`` (complex) on an increasing frequency grid ending at Nyquist, where
+        a sampled loop's ``L`` is real.
+
+    Returns
+    -------
+    rise_db, fall_db : float
+        Both positive (dB); ``inf`` where there is no crossover of that kind.
+    """
+    ret = np.asarray(ret, dtype=complex)
+    im = ret.imag
+    k = np.flatnonzero(np.sign(im[:-1]) * np.sign(im[1:]) < 0)
+    # The crossing of the real axis, interpolated linearly in Im L between grid points.
+    share = im[k] / (im[k] - im[k + 1])
+    crossing = ret.real[k] + share * (ret.real[k + 1] - ret.real[k])
+    magnitudes = -crossing[crossing < 0]
+    if ret[-1].real < 0 and abs(ret[-1].imag) <= 1e-9 * abs(ret[-1]):
+        magnitudes = np.append(magnitudes, -ret[-1].real)  # L is real at Nyquist
+    with np.errstate(divide="ignore"):
+        db = 20 * np.log10(magnitudes)
+    rise, fall = -db[db < 0], db[db > 0]
+    return (float(rise.min()) if rise.size else math.inf,
+            float(fall.min()) if fall.size else math.inf)
 
 
 def channel_directions(loop, x, p) -> np.ndarray:

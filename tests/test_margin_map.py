@@ -1,0 +1,96 @@
+"""The margin map (:mod:`itsense_cosim.design.margin_map`) and the two-way gain margins.
+
+The gain margins read from a frequency response are checked against the closed loop's own
+poles: the gain factors at which ``feedback(k L)`` turns unstable, found by bisection on
+the eigenvalues. The envelope rows are checked against python-control's
+``stability_margins``, which reports the nearer of the two gain margins.
+"""
+
+import math
+
+import control
+import numpy as np
+import pytest
+
+from itsense_cosim.design.margin_map import main, margin_rows, summary_lines, write_margin_map
+from itsense_cosim.design.envelope import envelope_points
+from itsense_cosim.design.margins import gain_margins_both_ways
+from itsense_cosim.errors import ParameterError
+
+PERIOD = 1e-3
+
+
+def _stable(loop, k) -> bool:
+    closed = control.feedback(k * loop, 1)
+    return bool(np.all(np.abs(np.linalg.eigvals(closed.A)) < 1))
+
+
+def _edge(loop, stable_k, unstable_k) -> float:
+    """The gain factor between a stable and an unstable one where the loop turns, by
+    bisection in log k on the closed-loop poles."""
+    lo, hi = math.log(stable_k), math.log(unstable_k)
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _stable(loop, math.exp(mid)) else (lo, mid)
+    return math.exp(0.5 * (lo + hi))
+
+
+def _response(loop, points=20000):
+    w = np.geomspace(0.1, math.pi / PERIOD, points)
+    return np.array([complex(loop(np.exp(1j * x * PERIOD))) for x in w])
+
+
+def test_both_gain_margins_are_where_the_closed_loop_poles_leave_the_unit_circle():
+    """A conditionally stable loop (a triple integrator with a double lead, sampled): it
+    goes unstable when its gain rises by about 5.4 and when it falls by about 17."""
+    s = control.tf("s")
+    loop = control.c2d(control.ss(30 * (s + 3) ** 2 / (s**3 * (0.01 * s + 1) ** 2)), PERIOD)
+    assert _stable(loop, 1.0)
+    rise, fall = gain_margins_both_ways(_response(loop))
+    want_rise = 20 * math.log10(_edge(loop, 1.0, 100.0))
+    want_fall = -20 * math.log10(_edge(loop, 1.0, 1e-4))
+    # Linear interpolation of Im L over a 20,000-point grid: far below 0.01 dB.
+    assert rise == pytest.approx(want_rise, abs=0.01)
+    assert fall == pytest.approx(want_fall, abs=0.01)
+
+
+def test_a_sampled_lag_crosses_only_at_nyquist():
+    """ZOH of ``2 / (s + 1)``: ``G(z) = 2 (1 - a) / (z - a)``, ``a = exp(-T)``, is real and
+    negative at ``z = -1`` only; the closed-loop pole ``a - 2 k (1 - a)`` reaches -1 at
+    ``k = (1 + a) / (2 (1 - a))``. No fall of the gain destabilises it."""
+    s = control.tf("s")
+    loop = control.c2d(control.ss(2 / (s + 1)), PERIOD)
+    a = math.exp(-PERIOD)
+    rise, fall = gain_margins_both_ways(_response(loop, 2000))
+    assert rise == pytest.approx(20 * math.log10((1 + a) / (2 * (1 - a))), abs=1e-6)
+    assert fall == math.inf
+
+
+@pytest.fixture(scope="module")
+def rows():
+    return margin_rows(envelope_points(200, 1)[1], 1, {}, times=(1.0, 3.0))
+
+
+def test_rows_of_an_envelope_point_agree_with_python_control(rows):
+    """Two states, two channels; python-control's gain margin is the nearer of ours."""
+    assert [(r["time"], r["channel"]) for r in rows] == [
+        (1.0, "force"), (1.0, "position"), (3.0, "force"), (3.0, "position")]
+    for r in rows:
+        assert r["point"] == 1 and r["object.radius"] == envelope_points(200, 1)[1][
+            "object.radius"]
+        nearer = min(r["gain_rise_db"], r["gain_fall_db"])
+        if math.isfinite(nearer):
+            # python-control interpolates its FRD differently: agree to a tenth of a dB.
+            assert abs(r["gain_margin_db"]) == pytest.approx(nearer, abs=0.1)
+        assert r["meets"] == (r["stable"] and r["phase_margin_deg"] >= 45
+                              and nearer >= 6)
+    assert len(summary_lines(rows)) == 2 + min(5, sum(r["stable"] for r in rows))
+
+
+def test_bad_point_counts_are_refused(tmp_path, capsys):
+    with pytest.raises(ParameterError, match="points"):
+        write_margin_map(tmp_path / "m.csv", points=0)
+    assert main([str(tmp_path / "m.csv"), "--points", "500"]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "points" in err
+    assert not (tmp_path / "m.csv").exists()
