@@ -62,6 +62,18 @@ def test_pid_step_by_hand():
     assert float(prev) == 0.5
 
 
+def test_pid_integrates_what_it_is_given_to_integrate():
+    """With ``integrated`` the integral accumulates it (a predicted error) while the
+    proportional and derivative terms read ``error``: 0.5 read, 0.3 integrated, gains 2, 10,
+    0.1 at 1 ms give an integral of 3e-4 and 2 * 0.5 + 10 * 3e-4 + 0.1 * 100 = 11.003."""
+    act, integ, prev, der = pid_update(ca.DM(0.5), 0.0, 0.0, 0.0, (2.0, 10.0, 0.1, 0.004),
+                                       1e-3, 100.0, 1.0, integrated=ca.DM(0.3))
+    assert float(integ) == pytest.approx(3e-4)
+    assert float(der) == pytest.approx(100.0)
+    assert float(act) == pytest.approx(11.003)
+    assert float(prev) == 0.5
+
+
 def test_pid_anti_windup_and_inactive():
     """The integral term is clamped at `limit` (torque units); an inactive loop outputs 0,
     resets its integral and derivative but keeps the error (no derivative kick later)."""

@@ -100,6 +100,22 @@ def test_the_joint_damping_grows_with_the_latency_the_controller_knows():
     assert all(a.ringing > 0.02 for a in unaware)
 
 
+def test_the_force_prediction_carries_the_jamming_slide_behind_latency():
+    """Envelope point 111, a compensated slide round an 18 mm cylinder behind 4.7 ms of
+    latency, jams as the contact turns round it; it meets the acceptance because the force
+    law's integral reads the force predicted ahead from the actuator rates, and without the
+    prediction (force_prediction = 0) its RMS error is above 5 % of f_d. Uncompensated, the
+    prediction is off: the run is the same with and without it."""
+    from itsense_cosim.design.robust import acceptance
+
+    point = envelope_points(200, 1)[111]
+    assert point["control.friction_compensation"] and point["sensor.latency"] > 0.0045
+    assert acceptance(point).ok
+    assert acceptance({**point, "control.force_prediction": 0.0}).rms > 0.05
+    plain = {**point, "control.friction_compensation": False}
+    assert acceptance(plain) == acceptance({**plain, "control.force_prediction": 0.0})
+
+
 def test_a_modelled_latency_below_zero_names_the_key():
     from itsense_cosim.errors import ScenarioError
 

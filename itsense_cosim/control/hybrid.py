@@ -126,6 +126,20 @@ def _gain_parameters() -> tuple:
           "cube root of the ratio, since the actuator rates it reads arrive without the "
           "sensor's delay and make up the phase the delayed force and position loops lose "
           "at the elastic finger's 20-90 Hz coupled modes", lower_inclusive=False),
+        P("force_prediction", "1", 1.4, 0.0, 10.0, "horizon of the force prediction per "
+          "second of model_sensor_latency beyond damping_latency: while exploring with "
+          "friction compensation, the force law integrates the measured normal force plus "
+          "the change the actuator rates bring to it over that horizon (the contact held "
+          "along n, the joints' springs in series), faded in as the friction stiffens the "
+          "contact (jamming_ratio_off, jamming_ratio_full); the proportional action reads "
+          "the measured force alone, since a predicted one there damps the stiff joints' "
+          "elastic modes the wrong way"),
+        P("jamming_ratio_off", "1", 0.8, -10.0, 10.0, "jamming ratio (the contact's normal "
+          "compliance through the joints' springs with the measured friction riding on the "
+          "normal force, over that without) at and above which the force prediction is off; "
+          "0 is the sprag, where moving the actuators no longer changes the force"),
+        P("jamming_ratio_full", "1", 0.3, -10.0, 10.0, "jamming ratio at and below which "
+          "the force prediction is fully on; below jamming_ratio_off"),
         P("model_sensor_latency", "s", 1e-3, 0.0, 1.0, "the sensor latency the controller "
           "knows: the scenario's sensor.latency plus model_error.sensor_latency"),
         P("integral_limit", "N m", 0.3, 0.0, 100.0, "clamp of each integral action "
@@ -430,12 +444,14 @@ def _period(model: _Model, force, torque, theta, sensing_options):
     point_s, normal, position, jac = _constraint_frame(model, contact, valid, theta, rot)
     phases = _phases(model, f_n, valid)
     position_law = _position_law(model, phases, normal, position, jac, jac_w, theta)
-    force_law = _force_law(model, phases, normal, jac, f_n)
     compensation = _compensation(model, phases, contact, valid, force_t, rot, normal, jac,
                                  jac_w)
     # Actuator rates by a filtered difference of the measured angles (encoders give angles).
     theta_rate = ((P["position_tf"] * X["theta_rate"] + theta - X["theta_prev"])
                   / (P["position_tf"] + model.period))
+    predicted = valid * (phases["next_phase"] >= 2) * _force_prediction(
+        model, normal, jac, theta_rate, compensation["friction_mean"], f_n)
+    force_law = _force_law(model, phases, normal, jac, f_n, predicted)
     tau_v = -_joint_damping(P) * theta_rate
     limit = P["torque_limit"]
     tau = ca.fmin(ca.fmax(position_law.pop("tau_q") + force_law.pop("tau_n")
@@ -571,11 +587,12 @@ def _roll_error(model: _Model, rolling, proj, tangent, normal, jac_w, theta):
                                 / ca.sqrt(ca.sumsqr(roll_error) + 1e-24))
 
 
-def _force_law(model: _Model, phases, normal, jac, f_n) -> dict:
+def _force_law(model: _Model, phases, normal, jac, f_n, predicted) -> dict:
     """Eqs. 1-2: the force law's torque ``tau_n`` (N m) with the PID's next states.
 
     That is the feed-forward ``f_d J^T n`` plus the PID action on ``J^T e_n``, in contact
-    only.
+    only. The integral accumulates the error of ``f_n + predicted`` (N), the measured normal
+    force and its predicted change (:func:`_force_prediction`).
     """
     P, X = model.P, model.X
     in_contact = phases["in_contact"]
@@ -583,9 +600,48 @@ def _force_law(model: _Model, phases, normal, jac, f_n) -> dict:
     pid_f, f_int, f_prev, f_der = pid_update(
         e_tau, X["force_int"], X["force_prev"], X["force_der"],
         (P["force_kp"], P["force_ki"], P["force_kd"], P["force_tf"]),
-        model.period, P["integral_limit"], in_contact)
+        model.period, P["integral_limit"], in_contact,
+        integrated=e_tau - predicted * ca.mtimes(jac.T, normal))
     tau_n = in_contact * normal_force_torque(jac, normal, P["normal_force"], pid_f)
     return dict(tau_n=tau_n, force_int=f_int, force_prev=f_prev, force_der=f_der)
+
+
+def _force_prediction(model: _Model, normal, jac, theta_rate, friction, f_n):
+    """The change (N) of the normal force the latency beyond ``damping_latency`` hides.
+
+    With the contact held along ``n`` and the joints' springs ``K`` in series, the
+    actuator rates move the force at ``J^T n . dtheta/dt / (n^T J K^-1 J^T n)``;
+    ``force_prediction`` times the latency beyond ``damping_latency`` of that, with friction
+    compensation only, faded in by :func:`_jamming_ratio` of the measured ``friction`` (N,
+    base frame) and normal force ``f_n`` (N) between ``jamming_ratio_off`` and
+    ``jamming_ratio_full``. ``theta_rate`` is the filtered actuator rates (rad/s).
+    """
+    P = model.P
+    horizon = P["force_prediction"] * ca.fmax(
+        0.0, P["model_sensor_latency"] - P["damping_latency"])
+    along = ca.mtimes(jac.T, normal)
+    compliance = ca.fmax(ca.dot(along, along / model.stiffness), 1e-300)
+    ratio = _jamming_ratio(model, normal, jac, friction, f_n)
+    fade = ca.fmin(1.0, ca.fmax(0.0, (P["jamming_ratio_off"] - ratio)
+                                / (P["jamming_ratio_off"] - P["jamming_ratio_full"])))
+    return (P["friction_compensation"] * fade * horizon * ca.dot(along, theta_rate)
+            / compliance)
+
+
+def _jamming_ratio(model: _Model, normal, jac, friction, f_n):
+    """``n^T C w / n^T C n``: the friction's share in the contact's normal compliance.
+
+    ``C = J K^-1 J^T`` is the compliance the joints' springs give the contact point (m/N)
+    and ``w = n - friction / f_n`` the direction the finger pushes the object in, the
+    measured ``friction`` (N, base frame) riding on the normal force ``f_n`` (N, floored at
+    ``contact_threshold``). Below 1 the friction stiffens the normal direction (the actuators
+    change the force faster), at 0 the finger jams (sprag), below it the force runs away.
+    """
+    P = model.P
+    along = ca.mtimes(jac.T, normal)
+    push = ca.mtimes(jac.T, normal - friction / ca.fmax(f_n, P["contact_threshold"]))
+    return (ca.dot(along, push / model.stiffness)
+            / ca.fmax(ca.dot(along, along / model.stiffness), 1e-300))
 
 
 def _joint_damping(P):

@@ -127,7 +127,8 @@ def spin_compensation_torque(J_w, q, n):
     return ca.mtimes(J_w.T, -q * n)
 
 
-def pid_update(error, state_int, state_prev, state_der, gains, period, limit, active):
+def pid_update(error, state_int, state_prev, state_der, gains, period, limit, active,
+               integrated=None):
     """One step of a discrete PID with filtered derivative and integrator clamping.
 
     Eq. 4 applies it to the joint errors ``delta_q``; the force loop (eq. 2) applies it to
@@ -148,6 +149,9 @@ def pid_update(error, state_int, state_prev, state_der, gains, period, limit, ac
         Integrator clamp (anti-windup), in the units of ``ki * integral``.
     active : SX
         1 while the loop runs, 0 to hold it at rest (integral and derivative reset).
+    integrated : SX, optional
+        The error the integral accumulates, in the units of ``error``; ``error`` if None
+        (the force law integrates the error of a predicted force).
 
     Returns
     -------
@@ -156,7 +160,7 @@ def pid_update(error, state_int, state_prev, state_der, gains, period, limit, ac
         ``d_k = (tf d_{k-1} + e_k - e_{k-1}) / (tf + T)``.
     """
     kp, ki, kd, tf = gains
-    integral = state_int + period * error
+    integral = state_int + period * (error if integrated is None else integrated)
     # Clamping the integral term (not the state) keeps the bound in torque units.
     bound = limit / ca.fmax(ki, 1e-12)
     integral = ca.fmin(ca.fmax(integral, -bound), bound)
