@@ -4,7 +4,8 @@ matplotlib without plots.
 
 The reference is the result in memory: both writers store each double so that it reads
 back bit for bit (Parquet as raw IEEE doubles, Arrow's CSV as the shortest decimal that
-round-trips), so the comparisons are exact.
+round-trips), so the comparisons are exact. The Parquet writer is our own and the reader
+pyarrow's (tests/test_parquet.py tests the writer on its own).
 """
 
 import json
@@ -76,10 +77,11 @@ def test_missing_or_unknown_time_series_are_named(tmp_path):
 
 
 @pytest.mark.parametrize(("plots", "unused"), [
-    (False, {"matplotlib", "pandas", "scipy", "numpy.ma"}), (True, {"pandas", "scipy"})])
+    (False, {"matplotlib", "pandas", "pyarrow", "scipy", "numpy.ma"}),
+    (True, {"pandas", "pyarrow", "scipy"})])
 def test_a_run_and_its_save_import_only_what_they_use(tmp_path, plots, unused):
-    """Without plots no pandas, scipy, matplotlib or numpy.ma (np.median's first call
-    imports it); with them matplotlib only."""
+    """Without plots no pandas, pyarrow (the Parquet file has a writer of its own), scipy,
+    matplotlib or numpy.ma (np.median's first call imports it); with them matplotlib only."""
     code = ("import json, sys; from itsense_cosim import simulate; "
             f"simulate('cylinder_38mm', duration=0.6, progress=False).save({str(tmp_path)!r}, "
             f"plots={plots}); print(json.dumps(sorted(sys.modules)))")

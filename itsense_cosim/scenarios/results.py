@@ -1,10 +1,10 @@
 """The result of a scenario run: time series, summary, plots, and how they are saved.
 
 Files are written to a temporary name in the output folder and renamed, so an interrupted
-run never leaves a half-written file behind. The time series is written with pyarrow
-straight from its numpy columns, and pandas and matplotlib are imported only when a
-DataFrame or a plot is asked for: a run that saves its time series and summary needs
-neither.
+run never leaves a half-written file behind. The time series is written straight from its
+numpy columns, as Parquet by :mod:`.parquet` (pyarrow only reads it back) or as CSV by
+pyarrow, and pandas and matplotlib are imported only when a DataFrame or a plot is asked
+for: a run that saves its time series and summary needs none of them.
 """
 
 import json
@@ -625,7 +625,14 @@ def _close(fig):
 
 def _write_timeseries(path: Path, columns: dict, units: dict, csv: bool) -> None:
     """The columns as Parquet, or as CSV with ``name [unit]`` headers, at ``path``."""
+    if not csv:
+        # Our own writer: pyarrow's import alone would add 67 MB to the run's peak memory.
+        from .parquet import write_parquet
+
+        write_parquet(path, columns, units)
+        return
     import pyarrow as pa
+    from pyarrow import csv as pa_csv
 
     arrays, fields = [], []
     for name, values in columns.items():
@@ -633,20 +640,10 @@ def _write_timeseries(path: Path, columns: dict, units: dict, csv: bool) -> None
         # From the numpy buffer itself: pa.array() would import pandas to inspect it.
         arrays.append(pa.Array.from_buffers(pa.float64(), len(data),
                                             [None, pa.py_buffer(data)]))
-        unit = units.get(name, "1")
-        fields.append(pa.field(f"{name} [{unit}]" if csv else name, pa.float64(),
-                               metadata={"unit": unit}))
+        fields.append(pa.field(f"{name} [{units.get(name, '1')}]", pa.float64()))
     table = pa.Table.from_arrays(arrays, schema=pa.schema(fields))
-    if csv:
-        from pyarrow import csv as pa_csv
-
-        # Arrow writes each double's shortest representation that reads back exactly.
-        pa_csv.write_csv(table, path, pa_csv.WriteOptions(quoting_style="needed"))
-    else:
-        from pyarrow import parquet
-
-        # Snappy: twice as fast as zstd on a run's columns, for files 10 % larger.
-        parquet.write_table(table, path, compression="snappy", use_dictionary=False)
+    # Arrow writes each double's shortest representation that reads back exactly.
+    pa_csv.write_csv(table, path, pa_csv.WriteOptions(quoting_style="needed"))
 
 
 def _write_table(path: Path, columns: dict) -> None:
