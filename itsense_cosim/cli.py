@@ -180,19 +180,34 @@ def _add_export_parser(sub) -> None:
 
 def _run_one(scenario, out: Path | None, overrides, plots: bool = True, quiet: bool = False,
              csv: bool = False):
-    from .scenarios import load_scenario, simulate
+    from contextlib import nullcontext
 
-    sc = load_scenario(scenario, overrides)
-    out = out or Path("runs") / sc.name
-    try:
-        result = simulate(sc, progress=False if quiet else None)
-    except SimulationError as exc:
-        if exc.partial is not None:
-            exc.partial.save(out, plots=plots, csv=csv)
-            print(f"partial results written to {out}", file=sys.stderr)
-        raise
-    result.save(out, plots=plots, csv=csv)
+    from .scenarios import load_scenario, simulate
+    from .scenarios.plot_process import PlotProcess
+
+    # Started before the run, so that matplotlib's import overlaps it.
+    with PlotProcess() if plots else nullcontext() as plotter:
+        sc = load_scenario(scenario, overrides)
+        out = out or Path("runs") / sc.name
+        try:
+            result = simulate(sc, progress=False if quiet else None)
+        except SimulationError as exc:
+            if exc.partial is not None:
+                _save(exc.partial, out, plotter, csv)
+                print(f"partial results written to {out}", file=sys.stderr)
+            raise
+        _save(result, out, plotter, csv)
     return result, out
+
+
+def _save(result, out: Path, plotter, csv: bool) -> None:
+    """Write ``result``'s files to ``out``, the plots by ``plotter`` (None: no plots), or here
+    when it cannot."""
+    # Sent first: the process draws while the time series is written here.
+    sent = plotter is not None and plotter.send(result, out)
+    result.save(out, plots=False, csv=csv)
+    if plotter is not None and (not sent or plotter.collect() is None):
+        result.save_plots(out)
 
 
 def _cmd_run(args) -> int:

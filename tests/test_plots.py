@@ -86,6 +86,9 @@ def test_estimates_on_symlog_with_batch_fits(run):
     labels = ax.get_legend_handles_labels()[1]
     assert {"paper", "gradient", "lsq"} <= set(labels)
     assert "batch_lsq (one fit of all contacts)" in labels
+    # Each tick labelled with its value as a plain number (no mathtext to parse).
+    ticks = [(label.get_position()[1], label.get_text()) for label in ax.get_yticklabels()]
+    assert len(ticks) >= 3 and all(float(text) == value for value, text in ticks), ticks
     # Every estimate lies inside the axis: none hidden off scale.
     radius = run.estimates["radius"].dropna() * 1e3
     low, high = ax.get_ylim()

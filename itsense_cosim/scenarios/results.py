@@ -18,7 +18,10 @@ import numpy as np
 from ..errors import ParameterError
 
 __all__ = ["SimulationResult", "atomic_write", "read_timeseries", "scenario_overrides",
-           "write_summary", "TIMESERIES_FILES"]
+           "write_summary", "PLOTS", "TIMESERIES_FILES"]
+
+PLOTS = ("contacts", "normal_force", "slip_speed", "estimates")
+"""The plots a run's folder holds, each as ``<name>.png`` drawn by ``plot_<name>``."""
 
 TIMESERIES_FILES = {"parquet": "timeseries.parquet", "csv": "timeseries.csv"}
 """The time series' file name in a run's folder by format: Parquet by default, CSV with
@@ -182,14 +185,32 @@ class SimulationResult:
             path = out / "estimates.csv"
             atomic_write(path, lambda p: _write_table(p, self._estimate_columns))
             written["estimates"] = path
-        for name, plot in () if not plots else (("contacts", self.plot_contacts),
-                           ("normal_force", self.plot_normal_force),
-                           ("slip_speed", self.plot_slip_speed),
-                           ("estimates", self.plot_estimates)):
-            fig = plot()
+        if plots:
+            written.update(self.save_plots(out))
+        return written
+
+    def save_plots(self, out_dir, names=PLOTS) -> dict:
+        """Draw the plots ``names`` (of :data:`PLOTS`) as ``<name>.png`` in ``out_dir``.
+
+        Parameters
+        ----------
+        out_dir : path-like
+            The run's folder, made when missing.
+        names : sequence of str
+            The plots to draw, in order: ``contacts`` (:meth:`plot_contacts`),
+            ``normal_force``, ``slip_speed`` and ``estimates``.
+
+        Returns
+        -------
+        dict
+            Plot name -> PNG path written; a plot with nothing to show is left out.
+        """
+        written = {}
+        for name in names:
+            fig = getattr(self, f"plot_{name}")()
             if fig is None:
                 continue
-            path = out / f"{name}.png"
+            path = Path(out_dir) / f"{name}.png"
             atomic_write(path, lambda p, fig=fig: fig.savefig(p, dpi=110, format="png"))
             _close(fig)
             written[name] = path
@@ -419,6 +440,9 @@ class SimulationResult:
         # Radii span millimetres to metres (the paper's constant gain starts metres off), so
         # a symlog scale keeps every method on the plot, linear within 1 mm of zero.
         ax.set_yscale("symlog", linthresh=1.0)
+        # Plain numbers (1, 10, 100) rather than powers of ten: mathtext's parser took a
+        # third of this plot's drawing time.
+        ax.yaxis.set_major_formatter("{x:g}")
         radii = est["radius"].astype(float)
         if (radii[~np.isnan(radii)] >= 0).all():
             ax.set_ylim(bottom=0.0)
