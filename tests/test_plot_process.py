@@ -58,6 +58,25 @@ def test_a_failed_grandchild_is_made_up_by_the_child(run, reference, tmp_path, m
         _drawn(_draw(plotter, run, tmp_path), tmp_path, reference)
 
 
+def test_a_failed_fork_leaves_the_plots_to_the_level_above(run, reference, tmp_path,
+                                                           monkeypatch):
+    """No grandchild: the child draws every plot; no child: the caller is told."""
+    forks = []
+    real = os.fork
+
+    def fork_once():
+        if forks:
+            raise BlockingIOError("Resource temporarily unavailable")
+        forks.append(1)
+        return real()
+
+    monkeypatch.setattr(os, "fork", fork_once)
+    with PlotProcess() as plotter:
+        _drawn(_draw(plotter, run, tmp_path), tmp_path, reference)
+    with PlotProcess() as plotter:
+        assert plotter._pid is None and not plotter.send(run, tmp_path)
+
+
 def test_a_failed_child_leaves_the_plots_to_the_caller(run, tmp_path, monkeypatch):
     def fail(result, out):
         raise RuntimeError("child fails")

@@ -17,6 +17,7 @@ import json
 import os
 import pickle
 import sys
+import warnings
 from pathlib import Path
 
 from .results import PLOTS
@@ -42,16 +43,17 @@ class PlotProcess:
             return
         job_read, job_write = os.pipe()
         reply_read, reply_write = os.pipe()
-        # Unflushed output would be printed by both processes.
-        sys.stdout.flush()
-        sys.stderr.flush()
-        pid = os.fork()
+        pid = _fork()
         if pid == 0:
             os.close(job_write)
             os.close(reply_read)
             _child(lambda: _serve(job_read, reply_write))
         os.close(job_read)
         os.close(reply_write)
+        if pid is None:
+            os.close(job_write)
+            os.close(reply_read)
+            return
         self._pid, self._job, self._reply = pid, job_write, reply_read
 
     def send(self, result, out_dir) -> bool:
@@ -130,6 +132,21 @@ def _usable_cpus() -> int:
     return os.cpu_count() or 1
 
 
+def _fork() -> int | None:
+    """``os.fork()``, None when it fails (out of processes or memory)."""
+    # Unflushed output would be printed by both processes.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    with warnings.catch_warnings():
+        # Python 3.12+ warns of forking with threads: the only other one is numpy's
+        # OpenBLAS worker, idle, which OpenBLAS shuts down before a fork (pthread_atfork).
+        warnings.simplefilter("ignore", DeprecationWarning)
+        try:
+            return os.fork()
+        except OSError:
+            return None
+
+
 def _child(work) -> None:
     """Run ``work()`` in a forked process and leave: exit code 0 if it returned, else 1.
 
@@ -175,7 +192,7 @@ def _draw_halves(result, out: Path) -> dict:
     """Draw the first half of the plots here and the second in a forked grandchild, or
     here too when the grandchild fails."""
     read, write = os.pipe()
-    pid = os.fork()
+    pid = _fork()
     if pid == 0:
         os.close(read)
         _child(lambda: _send(write, result.save_plots(out, _HALVES[1])))
@@ -183,7 +200,7 @@ def _draw_halves(result, out: Path) -> dict:
     written = result.save_plots(out, _HALVES[0])
     with os.fdopen(read, "rb") as reply:
         second = reply.read()
-    if os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]) == 0 and second:
+    if pid is not None and os.waitstatus_to_exitcode(os.waitpid(pid, 0)[1]) == 0 and second:
         written.update({name: Path(path) for name, path in json.loads(second).items()})
     else:
         written.update(result.save_plots(out, _HALVES[1]))
