@@ -112,3 +112,14 @@ def test_the_files_get_the_umasks_permissions(run, tmp_path):
     written = run.save(tmp_path, plots=False)
     for path in written.values():
         assert path.stat().st_mode & 0o777 == 0o666 & ~mask, path
+
+
+def test_save_plots_draws_the_plots_named(run, tmp_path):
+    """Only those, in the order given; an unknown name is named before anything is drawn."""
+    assert run.save_plots(tmp_path, ["slip_speed", "contacts"]) == {
+        "slip_speed": tmp_path / "slip_speed.png", "contacts": tmp_path / "contacts.png"}
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["contacts.png", "slip_speed.png"]
+    with pytest.raises(ParameterError, match="unknown plot 'force'; expected one of "
+                                             "contacts, normal_force, slip_speed, estimates"):
+        run.save_plots(tmp_path / "other", ["contacts", "force"])
+    assert not (tmp_path / "other").exists()

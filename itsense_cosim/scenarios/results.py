@@ -204,7 +204,16 @@ class SimulationResult:
         -------
         dict
             Plot name -> PNG path written; a plot with nothing to show is left out.
+
+        Raises
+        ------
+        ParameterError
+            For a name not in :data:`PLOTS`.
         """
+        unknown = [name for name in names if name not in PLOTS]
+        if unknown:
+            raise ParameterError(f"unknown plot {unknown[0]!r}; expected one of "
+                                 f"{', '.join(PLOTS)}")
         written = {}
         for name in names:
             fig = getattr(self, f"plot_{name}")()
