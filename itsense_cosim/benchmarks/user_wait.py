@@ -43,7 +43,7 @@ GOALS = {"cli_no_plots": 1.0, "cli_plots": 1.5, "warm_simulate": 8.0, "first_sim
 ours (at least), first over warm ``simulate()`` (at most), seconds for 10,000 sweep points
 and MB of the CLI's peak memory (at most)."""
 
-UNUSED_ON_RUN = ("matplotlib", "control", "dask", "fmpy", "scipy", "pandas", "pyarrow.csv",
+UNUSED_ON_RUN = ("matplotlib", "control", "dask", "fmpy", "scipy", "pandas", "pyarrow",
                  "itsense_cosim.fmi",
                  "itsense_cosim.cosim.fmu_unit", "itsense_cosim.scenarios.cosim_run",
                  "itsense_cosim.design", "itsense_cosim.sweep", "itsense_cosim.replay")

@@ -176,7 +176,7 @@ def _cmd_sense(args) -> int:
 def _cmd_calibrate(args) -> int:
     """Fit the calibration of ``args.kind`` and write or print it."""
     from ..errors import ParameterError
-    from ..scenarios.results import atomic_write
+    from ..files import atomic_write
 
     if args.kind == "gravity":
         from .gravity import calibrate_gravity

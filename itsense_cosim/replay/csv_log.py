@@ -20,7 +20,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import ParameterError
-from ..scenarios.results import atomic_write
+from ..files import atomic_write
 from ..units import parse_unit
 from .wrench_log import WrenchLog, quaternion_from_rotation, rotation_from_quaternion
 

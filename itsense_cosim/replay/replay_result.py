@@ -8,7 +8,8 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..scenarios.results import atomic_write, write_summary
+from ..files import atomic_write
+from ..scenarios.results import write_summary
 
 __all__ = ["ReplayResult"]
 

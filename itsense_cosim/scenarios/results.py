@@ -9,15 +9,14 @@ for: a run that saves its time series and summary needs none of them.
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import ParameterError
+from ..files import atomic_write
 
-__all__ = ["SimulationResult", "atomic_write", "read_timeseries", "scenario_overrides",
+__all__ = ["SimulationResult", "read_timeseries", "scenario_overrides",
            "write_summary", "PLOTS", "TIMESERIES_FILES"]
 
 PLOTS = ("contacts", "normal_force", "slip_speed", "estimates")
@@ -26,35 +25,6 @@ PLOTS = ("contacts", "normal_force", "slip_speed", "estimates")
 TIMESERIES_FILES = {"parquet": "timeseries.parquet", "csv": "timeseries.csv"}
 """The time series' file name in a run's folder by format: Parquet by default, CSV with
 ``run --csv``."""
-
-
-def _umask() -> int:
-    mask = os.umask(0o22)
-    os.umask(mask)
-    return mask
-
-
-_UMASK = _umask()
-
-
-def atomic_write(path: Path, write) -> None:
-    """Call ``write(tmp_path)`` and rename the file to ``path`` once it is complete.
-
-    The temporary file lies in ``path``'s folder (made when missing), so the rename is
-    atomic; it is removed if ``write`` raises. The file gets the permissions a plain
-    ``open`` would give it (the umask's), not the temporary file's owner-only ones.
-    """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        os.chmod(tmp, 0o666 & ~_UMASK)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 # The summary metrics a result's repr shows: force tracking, stick-slip and reconstruction.

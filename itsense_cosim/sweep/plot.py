@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import ScenarioError
-from ..scenarios.results import atomic_write
+from ..files import atomic_write
 
 __all__ = ["sweep_figure", "save_sweep_plot", "map_figure", "save_sweep_map"]
 

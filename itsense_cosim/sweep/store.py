@@ -17,7 +17,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..scenarios.results import atomic_write
+from ..files import atomic_write
 
 __all__ = ["ResultStore", "read_results", "STATUSES", "FINISHED"]
 
