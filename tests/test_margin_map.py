@@ -12,8 +12,8 @@ import control
 import numpy as np
 import pytest
 
-from itsense_cosim.design.margin_map import main, margin_rows, summary_lines, write_margin_map
 from itsense_cosim.design.envelope import envelope_points
+from itsense_cosim.design.margin_map import main, margin_rows, summary_lines, write_margin_map
 from itsense_cosim.design.margins import gain_margins_both_ways
 from itsense_cosim.errors import ParameterError
 
