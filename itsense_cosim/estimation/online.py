@@ -25,6 +25,11 @@ from .methods import METHOD_TABLE, METHODS
 
 __all__ = ["METHODS", "QuadricEstimator", "UpdateStatus", "update_together"]
 
+_FIRST_TRIES = 4
+"""Contacts solved first when looking for the one from which the data determine every
+parameter (:meth:`QuadricEstimator._mark_undetermined`); each further run is four times as
+long."""
+
 
 def update_together(estimators, points, normals, *, record_at=(), states=None) -> list:
     """:meth:`QuadricEstimator.update_many` of several estimators on the same measurements.
@@ -242,16 +247,28 @@ class QuadricEstimator:
         prefix, self._prefix = self._prefix, None
         if not ok.any():
             return
-        within, sums, ends, counts = prefix
         at = taken[ok]
+        first, start, size = len(at), 0, _FIRST_TRIES
+        # The data usually determine the parameters within a few contacts of the start: the
+        # contacts are solved in growing runs until one reaches it, not all of the batch.
+        while start < len(at):
+            reached = self._excitation_at(prefix, at[start:start + size]) >= self.min_excitation
+            if reached.any():
+                first = start + int(np.argmax(reached))
+                break
+            start, size = start + size, 4 * size
+        codes[use[ok][:first]] = code(UpdateStatus.UNDERDETERMINED)
+        self._determined_once = first < len(at)
+
+    def _excitation_at(self, prefix, at):
+        """:attr:`excitation` of the sums up to each of the candidates ``at`` of the batch
+        whose ``prefix`` :meth:`_accept` kept."""
+        within, sums, ends, counts = prefix
         totals = within[at].copy()
         totals[:, -self.layout.n_params:] *= self._w_point  # as _running_sums scales them
         totals += sums[np.searchsorted(ends, at, side="right")]
         info, rhs, _, noise = self._split(totals, counts[at])
-        reached = self._solve(info, rhs, counts[at], noise)[1] >= self.min_excitation
-        first = int(np.argmax(reached)) if reached.any() else len(at)
-        codes[use[ok][:first]] = code(UpdateStatus.UNDERDETERMINED)
-        self._determined_once = first < len(at)
+        return self._solve(info, rhs, counts[at], noise)[1]
 
     def _accept(self, batch, given=None):
         """The candidates of ``batch`` in order, recording the estimate after the first ``k``
