@@ -291,12 +291,41 @@ class QuadricEstimator:
         # contacts are nearly singular, and summing in another order moved the radii
         # recorded from them by 1e-9 relative.
         ends = batch.ends
-        # From which candidate on the parameters are stepped.
+        stepped, start, after = self._states(batch, given)
+        dim, size = self.dim, self._sums.size
+        kept = after[:, dim] > 0.5
+        total = np.cumsum(kept)
+        sums = self._running_sums(after[np.asarray(ends) - 1, dim + 1:dim + 1 + size])
+        if not self._determined_once:  # what _mark_undetermined reads
+            self._prefix = (after[:, dim + 1:dim + 1 + size], sums, np.asarray(ends),
+                            self.n_samples + total)
+        # The records' states, as rows of a small array of their own (a cut at 0: the start).
+        at = after[np.maximum(np.asarray(cuts, dtype=int), 1) - 1]
+        at[:bisect.bisect_right(cuts, 0)] = start
+        for k, cut in enumerate(cuts):
+            read = cut >= stepped
+            self._records.append(self._entry(
+                None if read else reading, at[k, dim + 1 + size:] if read else None,
+                sums[bisect.bisect_right(ends, cut)],
+                self.n_samples + (int(total[cut - 1]) if cut else 0), at[k, :dim]))
+        if stepped <= count:
+            self._set_stepped(after[-1, dim + 1 + size:].copy())
+        self._sums = sums[-1]
+        self.n_samples += int(total[-1])
+        self._last = after[-1, :dim].copy()
+        self._cache = {}
+        return kept
+
+    def _states(self, batch, given):
+        """``(stepped, start, after)`` of :meth:`_accept`: from which candidate of ``batch``
+        on the parameters are stepped (one more than its size when none), the fold's state
+        before it and after each of its candidates (``given`` when not None), shapes
+        ``(size,)`` and ``(N, size)``."""
+        count, ends = len(batch.points), batch.ends
         stepped = count + 1 if self._method.step is None else 0
         if given is not None:
-            states = np.empty((given.shape[1], count + 1))
-            states[:, 0], states[:, 1:] = self._fold_start(), given.T
-        elif self._waiting:
+            return stepped, self._fold_start(), given
+        if self._waiting:
             # Not started: the sums alone, up to the contact from which on it can be (on a
             # copy: the other estimators of the batch read the blocks as built).
             blocks = batch.blocks.copy()
@@ -306,28 +335,7 @@ class QuadricEstimator:
             states = self._fold(blocks, count)
         else:
             states = self._fold(batch.blocks, count)
-        dim, size = self.dim, self._sums.size
-        kept = states[dim, 1:] > 0.5
-        total = np.cumsum(kept)
-        sums = self._running_sums(states[dim + 1:dim + 1 + size, ends].T)
-        if not self._determined_once:  # what _mark_undetermined reads
-            self._prefix = (states[dim + 1:dim + 1 + size, 1:].T, sums, np.asarray(ends),
-                            self.n_samples + total)
-        # The records' states, as rows of a small array of their own.
-        at = states[:, cuts].T
-        for k, cut in enumerate(cuts):
-            read = cut >= stepped
-            self._records.append(self._entry(
-                None if read else reading, at[k, dim + 1 + size:] if read else None,
-                sums[bisect.bisect_right(ends, cut)],
-                self.n_samples + (int(total[cut - 1]) if cut else 0), at[k, :dim]))
-        if stepped <= count:
-            self._set_stepped(states[dim + 1 + size:, -1].copy())
-        self._sums = sums[-1]
-        self.n_samples += int(total[-1])
-        self._last = states[:dim, -1].copy()
-        self._cache = {}
-        return kept
+        return stepped, states[:, 0], states[:, 1:].T
 
     def _fold(self, blocks, count, state=None):
         """The states of :func:`~.contacts.contact_fold` over the first ``count`` of padded
