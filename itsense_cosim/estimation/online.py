@@ -31,7 +31,8 @@ parameter (:meth:`QuadricEstimator._mark_undetermined`); each further run is fou
 long."""
 
 
-def update_together(estimators, points, normals, *, record_at=(), states=None) -> list:
+def update_together(estimators, points, normals, *, record_at=(), states=None,
+                    rows=None) -> list:
     """:meth:`QuadricEstimator.update_many` of several estimators on the same measurements.
 
     Each is updated as if alone; the batch is checked and its blocks built once.
@@ -49,6 +50,10 @@ def update_together(estimators, points, normals, *, record_at=(), states=None) -
         shape ``(N, size)``, computed elsewhere from its
         :meth:`~QuadricEstimator.loop_start` (inside a compiled loop): it takes them
         instead of folding the batch itself.
+    rows : numpy.ndarray of int, optional
+        With ``states``: the row of ``states`` after each measurement, shape ``(N,)``
+        (default row ``k`` after the ``k``-th), so that the states of every control period
+        of a chunk can be given as they are, without picking the contacts' rows.
 
     Returns
     -------
@@ -66,8 +71,9 @@ def update_together(estimators, points, normals, *, record_at=(), states=None) -
     if len(states) != len(estimators):
         raise ParameterError(f"states: expected one array per estimator "
                              f"({len(estimators)}), got {len(states)}")
-    every = len(use) == len(codes)
-    return [est._update(codes.copy(), use, batch, given if every else given[use])
+    index = np.arange(len(codes)) if rows is None else np.asarray(rows, dtype=int)
+    index = index if len(use) == len(codes) else index[use]
+    return [est._update(codes.copy(), use, batch, (given, index))
             for est, given in zip(estimators, states, strict=True)]
 
 
@@ -221,7 +227,7 @@ class QuadricEstimator:
     def _update(self, codes, use, batch, given=None) -> list:
         """The statuses of a checked batch (:func:`update_together`): ``codes`` the checks'
         (changed here), ``use`` where they are ``OK``, ``batch`` the candidates, ``given``
-        the fold's states after each candidate when computed elsewhere."""
+        the fold's states computed elsewhere and the row of them after each candidate."""
         # Until dim * n_samples reaches the parameter count the data cannot determine them.
         short = max(0, -(-self.layout.n_params // self.dim) - 1 - self.n_samples)
         kept = self._accept(batch, given)
@@ -263,8 +269,8 @@ class QuadricEstimator:
     def _excitation_at(self, prefix, at):
         """:attr:`excitation` of the sums up to each of the candidates ``at`` of the batch
         whose ``prefix`` :meth:`_accept` kept."""
-        within, sums, ends, counts = prefix
-        totals = within[at].copy()
+        within, rows, sums, ends, counts = prefix
+        totals = within[rows[at]]
         totals[:, -self.layout.n_params:] *= self._w_point  # as _running_sums scales them
         totals += sums[np.searchsorted(ends, at, side="right")]
         info, rhs, _, noise = self._split(totals, counts[at])
@@ -273,8 +279,9 @@ class QuadricEstimator:
     def _accept(self, batch, given=None):
         """The candidates of ``batch`` in order, recording the estimate after the first ``k``
         of them for each ``k`` of its cuts; which the spacing rule kept, shape ``(N,)``.
-        ``given``: the fold's states after each candidate, shape ``(N, size)``, computed
-        from :meth:`loop_start`; not read when that had nothing to start from."""
+        ``given``: ``(states, rows)``, the fold's states computed from :meth:`loop_start`
+        and the row of them after each candidate, shape ``(N,)``; not read when that had
+        nothing to start from."""
         c, n, cuts = batch.points, batch.normals, batch.cuts
         count = len(c)
         if not count:
@@ -291,16 +298,16 @@ class QuadricEstimator:
         # contacts are nearly singular, and summing in another order moved the radii
         # recorded from them by 1e-9 relative.
         ends = batch.ends
-        stepped, start, after = self._states(batch, given)
+        stepped, start, (after, rows) = self._states(batch, given)
         dim, size = self.dim, self._sums.size
-        kept = after[:, dim] > 0.5
+        kept = after[rows, dim] > 0.5
         total = np.cumsum(kept)
-        sums = self._running_sums(after[np.asarray(ends) - 1, dim + 1:dim + 1 + size])
+        sums = self._running_sums(after[rows[np.asarray(ends) - 1], dim + 1:dim + 1 + size])
         if not self._determined_once:  # what _mark_undetermined reads
-            self._prefix = (after[:, dim + 1:dim + 1 + size], sums, np.asarray(ends),
+            self._prefix = (after[:, dim + 1:dim + 1 + size], rows, sums, np.asarray(ends),
                             self.n_samples + total)
         # The records' states, as rows of a small array of their own (a cut at 0: the start).
-        at = after[np.maximum(np.asarray(cuts, dtype=int), 1) - 1]
+        at = after[rows[np.maximum(np.asarray(cuts, dtype=int), 1) - 1]]
         at[:bisect.bisect_right(cuts, 0)] = start
         for k, cut in enumerate(cuts):
             read = cut >= stepped
@@ -308,19 +315,20 @@ class QuadricEstimator:
                 None if read else reading, at[k, dim + 1 + size:] if read else None,
                 sums[bisect.bisect_right(ends, cut)],
                 self.n_samples + (int(total[cut - 1]) if cut else 0), at[k, :dim]))
+        last = after[rows[-1]]
         if stepped <= count:
-            self._set_stepped(after[-1, dim + 1 + size:].copy())
+            self._set_stepped(last[dim + 1 + size:].copy())
         self._sums = sums[-1]
         self.n_samples += int(total[-1])
-        self._last = after[-1, :dim].copy()
+        self._last = last[:dim].copy()
         self._cache = {}
         return kept
 
     def _states(self, batch, given):
-        """``(stepped, start, after)`` of :meth:`_accept`: from which candidate of ``batch``
-        on the parameters are stepped (one more than its size when none), the fold's state
-        before it and after each of its candidates (``given`` when not None), shapes
-        ``(size,)`` and ``(N, size)``."""
+        """``(stepped, start, (after, rows))`` of :meth:`_accept`: from which candidate of
+        ``batch`` on the parameters are stepped (one more than its size when none), the
+        fold's state before it, and ``given`` or the fold's states with, per candidate, the
+        row of them after it."""
         count, ends = len(batch.points), batch.ends
         stepped = count + 1 if self._method.step is None else 0
         if given is not None:
@@ -335,7 +343,7 @@ class QuadricEstimator:
             states = self._fold(blocks, count)
         else:
             states = self._fold(batch.blocks, count)
-        return stepped, states[:, 0], states[:, 1:].T
+        return stepped, states[:, 0], (states[:, 1:].T, np.arange(count))
 
     def _fold(self, blocks, count, state=None):
         """The states of :func:`~.contacts.contact_fold` over the first ``count`` of padded

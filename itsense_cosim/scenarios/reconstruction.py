@@ -199,11 +199,11 @@ class Reconstruction:
         ends = times[at]
         done = self._count
         if states is not None:
-            picked = states[at]
+            # Each reads its few rows itself (those of the cuts and the last contact).
             cut = np.cumsum([0, *(est.fold_size for est in self.estimators.values())])
-            states = [picked[:, a:b] for a, b in zip(cut[:-1], cut[1:], strict=True)]
+            states = [states[:, a:b] for a, b in zip(cut[:-1], cut[1:], strict=True)]
         update_together(self.estimators.values(), points, normals, record_at=cuts,
-                        states=states)
+                        states=states, rows=at)
         self._records.extend((done + stop, ends[stop - 1]) for stop in cuts)
         self._count += len(points)
         if self._count > len(self._fitted):
