@@ -6,8 +6,6 @@ reads its estimate as the method's table says (:mod:`~.methods`: ``"paper"``,
 ``"gradient"``, ``"rls"``, ``"lsq"``, ``"bias_compensated"``).
 """
 
-import bisect
-
 import numpy as np
 
 from .._checks import positive
@@ -24,6 +22,9 @@ from .inputs import UpdateStatus, check_batch, code, statuses
 from .methods import METHOD_TABLE, METHODS
 
 __all__ = ["METHODS", "QuadricEstimator", "UpdateStatus", "update_together"]
+
+_READINGS = (None, False, True)
+"""The readings of a state (``QuadricEstimator._reading``), by their codes in records."""
 
 _FIRST_TRIES = 4
 """Contacts solved first when looking for the one from which the data determine every
@@ -172,7 +173,7 @@ class QuadricEstimator:
         self._determined_once = False
         self._prefix = None
         self._records = []
-        self._recorded = np.empty(0)
+        self._recorded, self._solved = np.empty(0), 0
 
     # -- data ---------------------------------------------------------------------------
 
@@ -298,7 +299,7 @@ class QuadricEstimator:
         # contacts are nearly singular, and summing in another order moved the radii
         # recorded from them by 1e-9 relative.
         ends = batch.ends
-        stepped, start, (after, rows) = self._states(batch, given)
+        stepped, start, (after, rows) = self._states(batch, given, cuts)
         dim, size = self.dim, self._sums.size
         kept = after[rows, dim] > 0.5
         total = np.cumsum(kept)
@@ -306,15 +307,9 @@ class QuadricEstimator:
         if not self._determined_once:  # what _mark_undetermined reads
             self._prefix = (after[:, dim + 1:dim + 1 + size], rows, sums, np.asarray(ends),
                             self.n_samples + total)
-        # The records' states, as rows of a small array of their own (a cut at 0: the start).
-        at = after[rows[np.maximum(np.asarray(cuts, dtype=int), 1) - 1]]
-        at[:bisect.bisect_right(cuts, 0)] = start
-        for k, cut in enumerate(cuts):
-            read = cut >= stepped
-            self._records.append(self._entry(
-                None if read else reading, at[k, dim + 1 + size:] if read else None,
-                sums[bisect.bisect_right(ends, cut)],
-                self.n_samples + (int(total[cut - 1]) if cut else 0), at[k, :dim]))
+        if cuts:
+            self._records.append(self._block_of(cuts, stepped, reading, start, after, rows,
+                                                sums, ends, total))
         last = after[rows[-1]]
         if stepped <= count:
             self._set_stepped(last[dim + 1 + size:].copy())
@@ -324,15 +319,33 @@ class QuadricEstimator:
         self._cache = {}
         return kept
 
-    def _states(self, batch, given):
+    def _block_of(self, cuts, stepped, reading, start, after, rows, sums, ends, total):
+        """The block of records (:meth:`_snapshot`) at the ``cuts`` of a batch that
+        :meth:`_accept` folded: parameters stepped from candidate ``stepped`` on, else read
+        as ``reading``; the fold's states ``start`` and, at ``rows``, ``after`` each
+        candidate; the running sums ``sums`` after the runs ending at ``ends``; the
+        cumulative count of kept candidates ``total``."""
+        dim, size, n = self.dim, self._sums.size, self.layout.n_params
+        cuts = np.asarray(cuts, dtype=int)
+        # The records' states, as rows of a small array of their own (a cut at 0: the start).
+        at = after[rows[np.maximum(cuts, 1) - 1]]
+        if not cuts[0]:
+            at[:np.searchsorted(cuts, 0, side="right")] = start
+        stepped_theta = (at[:, dim + 1 + size:dim + 1 + size + n]
+                         if self._method.step is not None else np.zeros((len(cuts), n)))
+        return (np.where(cuts >= stepped, 0, _READINGS.index(reading)), stepped_theta,
+                sums[np.searchsorted(ends, cuts, side="right")],
+                self.n_samples + np.where(cuts > 0, total[cuts - 1], 0), at[:, :dim])
+
+    def _states(self, batch, given, cuts):
         """``(stepped, start, (after, rows))`` of :meth:`_accept`: from which candidate of
         ``batch`` on the parameters are stepped (one more than its size when none), the
-        fold's state before it, and ``given`` or the fold's states with, per candidate, the
-        row of them after it."""
+        fold's state before it (None when no cut of ``cuts`` is at 0, which reads it), and
+        ``given`` or the fold's states with, per candidate, the row of them after it."""
         count, ends = len(batch.points), batch.ends
         stepped = count + 1 if self._method.step is None else 0
         if given is not None:
-            return stepped, self._fold_start(), given
+            return stepped, self._fold_start() if cuts and not cuts[0] else None, given
         if self._waiting:
             # Not started: the sums alone, up to the contact from which on it can be (on a
             # copy: the other estimators of the batch read the blocks as built).
@@ -616,19 +629,16 @@ class QuadricEstimator:
         self._records.append(self._snapshot())
 
     def _snapshot(self):
-        """The record of the current state (see :meth:`_entry`)."""
-        return self._entry(self._reading(), self._theta, self._sums, self.n_samples,
-                           self._last)
+        """A block of records of the current state alone.
 
-    def _entry(self, reading, theta, sums, count, last):
-        """A record: None before the first measurement, else ``(reading, parameters,
-        sums, count, last)``, of the state whose :meth:`_reading` is ``reading``, stepped
-        parameters ``theta`` (kept only when ``reading`` is None, as they are read then),
-        running sums ``sums`` of ``count`` contacts, and last accepted point ``last``."""
-        if not count:
-            return None
-        return (reading, theta[:self.layout.n_params] if reading is None else None, sums,
-                count, last)
+        A block holds records as arrays, one row each: the code of their :meth:`_reading`
+        (the index in :data:`_READINGS`), the stepped parameters (read where that is None),
+        the running sums, the count of contacts they sum (0: no radius) and the last
+        accepted point."""
+        last = np.zeros(self.dim) if self._last is None else self._last
+        return (np.array([_READINGS.index(self._reading())]),
+                self._theta[None, :self.layout.n_params], self._sums[None],
+                np.array([self.n_samples]), last[None])
 
     def recorded_radii(self) -> np.ndarray:
         """Equivalent radius (m) of the estimate at each :meth:`record`.
@@ -641,28 +651,31 @@ class QuadricEstimator:
         there. Records not solved by
         an earlier call are solved together.
         """
-        pending = self._records[len(self._recorded):]
+        pending = self._records[self._solved:]
         if pending:
             self._recorded = np.concatenate([self._recorded, self._radii(pending)])
+            self._solved = len(self._records)
         return self._recorded.copy()
 
-    def _radii(self, records) -> np.ndarray:
-        """The radii of :meth:`recorded_radii` for ``records``, solved as stacks."""
-        radii = np.full(len(records), np.nan)
-        kept = [k for k, r in enumerate(records) if r is not None]
-        if not kept:
+    def _radii(self, blocks) -> np.ndarray:
+        """The radii of :meth:`recorded_radii` for the records of ``blocks``
+        (:meth:`_snapshot`), solved as stacks."""
+        readings, stepped, sums, counts, last = (np.concatenate(parts)
+                                                 for parts in zip(*blocks, strict=True))
+        radii = np.full(len(counts), np.nan)
+        kept = np.flatnonzero(counts)
+        if not len(kept):
             return radii
-        readings = [records[k][0] for k in kept]
-        count = np.array([records[k][3] for k in kept])
-        info, rhs, orient, noise = self._split(np.array([records[k][2] for k in kept]), count)
-        anchor = np.array([records[k][4] for k in kept])
+        readings, count = readings[kept], counts[kept]
+        info, rhs, orient, noise = self._split(sums[kept], count)
+        anchor = last[kept]
         theta = np.empty((len(kept), self.layout.n_params))
-        for reading in (None, False, True):
-            rows = [i for i, value in enumerate(readings) if value is reading]
-            if not rows:
+        for index, reading in enumerate(_READINGS):
+            rows = np.flatnonzero(readings == index)
+            if not len(rows):
                 continue
             if reading is None:
-                theta[rows] = [records[kept[i]][1] for i in rows]
+                theta[rows] = stepped[kept[rows]]
                 continue
             theta[rows] = self._solve(info[rows], rhs[rows], count[rows],
                                       tuple(a[rows] for a in noise) if reading else None)[0]
