@@ -170,18 +170,25 @@ def contact_front_end(dim: int, corrected: bool) -> ca.Function:
                        outputs, ["s", *_INPUTS, "c"], list(_OUTPUTS))
 
 
+def _read_size(dim: int) -> int:
+    """Entries of a period that the numpy path reads: ``mean_point``, ``mean_normal``,
+    ``given``, ``record``, ``contact`` (point, unit normal, tangents) and ``candidate``."""
+    return 2 * dim + 2 + 2 * dim + dim * (dim - 1) + 1
+
+
 @functools.cache
 def _front_fold(dim: int, corrected: bool):
     """:func:`contact_front_end` folded over periods and compiled, its state extended by
-    what the numpy path reads of a period (``point``, ``normal``, ``given``, ``record``)."""
+    what the numpy path reads of a period (:func:`_read_size`)."""
     front = contact_front_end(dim, corrected)
     size = front_size(dim)
-    state = ca.SX.sym("state", size + 2 * dim + 2)
+    state = ca.SX.sym("state", size + _read_size(dim))
     signals = ca.SX.sym("signals", 2 * dim + 3)
     c = ca.SX.sym("c", front.numel_in(len(_INPUTS) + 1))
     parts = ca.vertsplit(signals, np.cumsum([0, 1, 1, dim, dim, 1]).tolist())
     out = front(state[:size], *parts, c)
-    step = ca.Function(f"{front.name()}_step", [state, signals, c], [ca.vertcat(*out[:5])])
+    step = ca.Function(f"{front.name()}_step", [state, signals, c],
+                       [ca.vertcat(*out[:6], out[7])])
     return compiled_fold(step, 1)
 
 
@@ -238,16 +245,39 @@ class FrontEnd:
         cuts : list of int
             Positions from 1 to ``M`` after which a record is due.
         """
+        return self.feed_checked(signals)[:4]
+
+    def feed_checked(self, signals: np.ndarray) -> tuple:
+        """:meth:`feed`, with the checks of the contacts handed on, made in the same pass.
+
+        Parameters
+        ----------
+        signals : numpy.ndarray
+            As :meth:`feed`.
+
+        Returns
+        -------
+        at, points, normals, cuts
+            As :meth:`feed`.
+        checked : tuple of numpy.ndarray or None
+            The contacts' unit normals and tangent bases (:func:`contact_check`), shapes
+            ``(M, dim)`` and ``(M, dim * (dim - 1))``, for
+            :func:`~.online.update_together`; None when some contact fails the checks.
+        """
         dim, size = self.dim, front_size(self.dim)
-        start = np.zeros(size + 2 * dim + 2)
+        start = np.zeros(size + _read_size(dim))
         start[:size] = self.state
         states = fold_states(_front_fold(dim, self.corrected), start,
                              np.asarray(signals, dtype=float), self.constants)[:, 1:]
         self._state = states[:size, -1].copy() if states.shape[1] else self._state
         at = np.flatnonzero(states[size + 2 * dim] > 0.5)
-        given = states[size:size + 2 * dim, at].T
-        record = np.flatnonzero(states[-1, at] > 0.5)
-        return at, given[:, :dim].copy(), given[:, dim:].copy(), (record + 1).tolist()
+        read = states[size:, at].T
+        given, contact = read[:, :2 * dim], read[:, 2 * dim + 2:-1]
+        record = np.flatnonzero(read[:, 2 * dim + 1] > 0.5)
+        checked = ((contact[:, dim:2 * dim].copy(), contact[:, 2 * dim:].copy())
+                   if np.all(read[:, -1] > 0.5) else None)
+        return (at, given[:, :dim].copy(), given[:, dim:].copy(), (record + 1).tolist(),
+                checked)
 
 
 @functools.cache

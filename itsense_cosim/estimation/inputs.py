@@ -70,7 +70,8 @@ def _checked(dim, points, normals):
     return c, units, bases, codes
 
 
-def check_batch(dim: int, points, normals, record_at=()) -> tuple[np.ndarray, np.ndarray, Batch]:
+def check_batch(dim: int, points, normals, record_at=(),
+                checked=None) -> tuple[np.ndarray, np.ndarray, Batch]:
     """Check a batch of measurements and keep its candidates.
 
     Parameters
@@ -81,6 +82,10 @@ def check_batch(dim: int, points, normals, record_at=()) -> tuple[np.ndarray, np
         Shapes ``(N, dim)``: contact points (m) and outward normals.
     record_at : sequence of int
         Ascending positions from 0 to ``N`` after which the estimate is recorded.
+    checked : tuple of numpy.ndarray, optional
+        The unit normals and tangent bases of the measurements as the checks make them
+        (:meth:`~.front_end.FrontEnd.feed_checked`), when every one passed them: the
+        batch is then not checked again.
 
     Returns
     -------
@@ -98,7 +103,11 @@ def check_batch(dim: int, points, normals, record_at=()) -> tuple[np.ndarray, np
         When the arrays are not numbers of shape ``(N, dim)`` or ``record_at`` is not
         ascending within the batch.
     """
-    c, n, bases, codes = _checked(dim, points, normals)
+    if checked is None:
+        c, n, bases, codes = _checked(dim, points, normals)
+    else:
+        (n, bases), c = checked, np.asarray(points, dtype=float)
+        codes = np.full(len(c), _CODE[UpdateStatus.OK])
     if codes is None:
         raise ParameterError(f"points, normals: expected two arrays of shape (N, {dim}), "
                              f"got {np.shape(points)} and {np.shape(normals)}")

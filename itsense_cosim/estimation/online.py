@@ -33,7 +33,7 @@ long."""
 
 
 def update_together(estimators, points, normals, *, record_at=(), states=None,
-                    rows=None) -> list:
+                    rows=None, checked=None) -> list:
     """:meth:`QuadricEstimator.update_many` of several estimators on the same measurements.
 
     Each is updated as if alone; the batch is checked and its blocks built once.
@@ -55,6 +55,10 @@ def update_together(estimators, points, normals, *, record_at=(), states=None,
         With ``states``: the row of ``states`` after each measurement, shape ``(N,)``
         (default row ``k`` after the ``k``-th), so that the states of every control period
         of a chunk can be given as they are, without picking the contacts' rows.
+    checked : tuple of numpy.ndarray, optional
+        The measurements' unit normals and tangent bases when they have passed the checks
+        already (:meth:`~.front_end.FrontEnd.feed_checked`), as in
+        :func:`~.inputs.check_batch`.
 
     Returns
     -------
@@ -66,7 +70,7 @@ def update_together(estimators, points, normals, *, record_at=(), states=None,
     if len(dims) > 1:
         raise ParameterError(f"estimators: expected one dimension, got {dims}")
     dim = dims[0] if dims else np.shape(points)[-1]
-    codes, use, batch = check_batch(dim, points, normals, record_at)
+    codes, use, batch = check_batch(dim, points, normals, record_at, checked)
     if states is None:
         return [est._update(codes.copy(), use, batch) for est in estimators]
     if len(states) != len(estimators):

@@ -193,7 +193,8 @@ class Reconstruction:
             the estimators then read them at their contacts instead of folding the
             contacts themselves.
         """
-        at, points, normals, cuts = self.front.feed(rows[:, self._columns(columns)])
+        at, points, normals, cuts, checked = self.front.feed_checked(
+            rows[:, self._columns(columns)])
         if not len(points):
             return
         ends = times[at]
@@ -203,7 +204,7 @@ class Reconstruction:
             cut = np.cumsum([0, *(est.fold_size for est in self.estimators.values())])
             states = [states[:, a:b] for a, b in zip(cut[:-1], cut[1:], strict=True)]
         update_together(self.estimators.values(), points, normals, record_at=cuts,
-                        states=states, rows=at)
+                        states=states, rows=at, checked=checked)
         self._records.extend((done + stop, ends[stop - 1]) for stop in cuts)
         self._count += len(points)
         if self._count > len(self._fitted):
