@@ -11,9 +11,15 @@ equivalent radius.
 
 from .batch import FIT_METHODS, fit_quadric, fit_quadrics
 from .estimate import QuadricEstimate, QuadricShape
-from .online import METHODS, QuadricEstimator, UpdateStatus, update_together
+from .online import (
+    METHODS,
+    QuadricEstimator,
+    UpdateStatus,
+    recorded_radii_together,
+    update_together,
+)
 from .steps import projection_step, rls_step
 
 __all__ = ["QuadricEstimator", "UpdateStatus", "METHODS", "fit_quadric", "fit_quadrics",
            "FIT_METHODS", "QuadricEstimate", "QuadricShape", "projection_step", "rls_step",
-           "update_together"]
+           "recorded_radii_together", "update_together"]

@@ -21,7 +21,8 @@ from .estimate import QuadricEstimate, at_centre
 from .inputs import UpdateStatus, check_batch, code, statuses
 from .methods import METHOD_TABLE, METHODS
 
-__all__ = ["METHODS", "QuadricEstimator", "UpdateStatus", "update_together"]
+__all__ = ["METHODS", "QuadricEstimator", "UpdateStatus", "recorded_radii_together",
+           "update_together"]
 
 _READINGS = (None, False, True)
 """The readings of a state (``QuadricEstimator._reading``), by their codes in records."""
@@ -655,24 +656,23 @@ class QuadricEstimator:
         there. Records not solved by
         an earlier call are solved together.
         """
-        pending = self._records[self._solved:]
-        if pending:
-            self._recorded = np.concatenate([self._recorded, self._radii(pending)])
-            self._solved = len(self._records)
-        return self._recorded.copy()
+        return recorded_radii_together([self])[0]
 
-    def _radii(self, blocks) -> np.ndarray:
-        """The radii of :meth:`recorded_radii` for the records of ``blocks``
-        (:meth:`_snapshot`), solved as stacks."""
+    def _pending_forms(self):
+        """``(count, kept, (q, p, orientation, u))`` of the records not yet read by
+        :meth:`recorded_radii`: how many, which have contacts (their indices) and, for
+        those, the estimates' forms, orientations and last points, in the estimation frame
+        (solved as stacks); None when there are none."""
+        blocks = self._records[self._solved:]
+        if not blocks:
+            return None
         readings, stepped, sums, counts, last = (np.concatenate(parts)
                                                  for parts in zip(*blocks, strict=True))
-        radii = np.full(len(counts), np.nan)
         kept = np.flatnonzero(counts)
         if not len(kept):
-            return radii
+            return len(counts), kept, None
         readings, count = readings[kept], counts[kept]
         info, rhs, orient, noise = self._split(sums[kept], count)
-        anchor = last[kept]
         theta = np.empty((len(kept), self.layout.n_params))
         for index, reading in enumerate(_READINGS):
             rows = np.flatnonzero(readings == index)
@@ -684,10 +684,48 @@ class QuadricEstimator:
             theta[rows] = self._solve(info[rows], rhs[rows], count[rows],
                                       tuple(a[rows] for a in noise) if reading else None)[0]
         orientation = np.where(np.einsum("kp,kp->k", orient, theta) >= 0, 1.0, -1.0)
-        q, p = self.layout.unpack(theta)
-        u = self._frame.to_internal(anchor)
-        found = curvature_radii(q, p, orientation, self._frame.scale, u)[0][:, 0]
+        return len(counts), kept, (*self.layout.unpack(theta), orientation,
+                                   self._frame.to_internal(last[kept]))
+
+
+def recorded_radii_together(estimators) -> list:
+    """:meth:`QuadricEstimator.recorded_radii` of several estimators.
+
+    The records not yet read are projected and their curvatures taken in one stack for
+    every estimator of one dimension and length scale (one pass instead of one each; the
+    points are independent of each other in it).
+
+    Parameters
+    ----------
+    estimators : iterable of QuadricEstimator
+        Any estimators.
+
+    Returns
+    -------
+    list of numpy.ndarray
+        Per estimator, in order, its :meth:`~QuadricEstimator.recorded_radii`.
+    """
+    estimators = list(estimators)
+    pending = [est._pending_forms() for est in estimators]
+    groups = {}
+    for k, (est, forms) in enumerate(zip(estimators, pending, strict=True)):
+        if forms is not None and forms[2] is not None:
+            groups.setdefault((est.dim, est._frame.scale), []).append(k)
+    found = {}
+    for (_, scale), members in groups.items():
+        q, p, orientation, u = (np.concatenate([pending[k][2][i] for k in members])
+                                for i in range(4))
+        radii = curvature_radii(q, p, orientation, scale, u)[0][:, 0]
         # at a centre, as QuadricEstimate.principal_radii refuses it
-        found[at_centre(q, p, u)] = np.nan
-        radii[kept] = np.where(np.isfinite(found), np.abs(found), np.nan)
-        return radii
+        radii[at_centre(q, p, u)] = np.nan
+        cuts = np.cumsum([len(pending[k][1]) for k in members])[:-1]
+        found.update(zip(members, np.split(radii, cuts), strict=True))
+    for k, (est, forms) in enumerate(zip(estimators, pending, strict=True)):
+        if forms is None:
+            continue
+        radii = np.full(forms[0], np.nan)
+        if k in found:
+            radii[forms[1]] = np.where(np.isfinite(found[k]), np.abs(found[k]), np.nan)
+        est._recorded = np.concatenate([est._recorded, radii])
+        est._solved = len(est._records)
+    return [est._recorded.copy() for est in estimators]

@@ -20,7 +20,13 @@ import math
 import numpy as np
 
 from ..errors import ITSenseError, ScenarioError
-from ..estimation import METHODS, QuadricEstimator, fit_quadrics, update_together
+from ..estimation import (
+    METHODS,
+    QuadricEstimator,
+    fit_quadrics,
+    recorded_radii_together,
+    update_together,
+)
 from ..estimation.front_end import FrontEnd
 
 __all__ = ["Reconstruction", "ContactMeans", "CONVERGED_WITHIN", "estimated_methods"]
@@ -238,7 +244,7 @@ class Reconstruction:
         if not self._records:
             return {"step": np.empty(0, dtype=np.int64), "time": np.empty(0),
                     "method": np.empty(0, dtype=object), "radius": np.empty(0)}
-        radii = np.stack([est.recorded_radii() for est in self.estimators.values()], axis=-1)
+        radii = np.stack(recorded_radii_together(self.estimators.values()), axis=-1)
         steps, times = zip(*self._records, strict=True)
         methods = len(self.estimators)
         return {"step": np.repeat(np.array(steps, dtype=np.int64), methods),
@@ -302,7 +308,9 @@ class Reconstruction:
         return estimator.estimate().homogeneous()
 
     def _converged_time(self):
-        radius = self.estimators[self.primary].recorded_radii()
+        # All the methods' records are read in one pass: the history reads them next.
+        radius = recorded_radii_together(self.estimators.values())[
+            list(self.estimators).index(self.primary)]
         if not radius.size:
             return math.nan
         bad = ~(np.abs(radius - self.true_radius) <= CONVERGED_WITHIN)  # NaN counts as bad
