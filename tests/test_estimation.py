@@ -8,11 +8,14 @@ from conditioning import assert_paths_agree
 from itsense_cosim.errors import ITSenseError, ParameterError
 from itsense_cosim.estimation import (
     METHODS,
+    QuadricEstimate,
     QuadricEstimator,
     UpdateStatus,
+    equivalent_radii,
     fit_quadric,
     fit_quadrics,
     projection_step,
+    recorded_radii_together,
     rls_step,
     update_together,
 )
@@ -518,6 +521,85 @@ def test_recorded_radii_equal_the_radius_read_at_each_record(method, name, shape
     for bad in ([3, 2], [-1], [len(pts) + 1]):
         with pytest.raises(ParameterError, match="record_at"):
             est.update_many(pts, nrm, record_at=bad)
+
+
+def _fed_methods(name, shape, stop, cuts, noise_seed=6):
+    """The five methods of the case ``name`` fed its first ``stop`` noisy contacts in two
+    batches with records at ``cuts`` of each (and one before any measurement)."""
+    _, pts, nrm, dim = _case(name, n=120)
+    pts = pts + np.random.default_rng(noise_seed).normal(scale=1e-4, size=pts.shape)
+    estimators = [QuadricEstimator(dim, m, shape=shape) for m in METHODS]
+    for est in estimators:
+        est.record()
+    for start, end in ((0, stop // 2), (stop // 2, stop)):
+        update_together(estimators, pts[start:end], nrm[start:end], record_at=cuts)
+    return estimators, (pts, nrm)
+
+
+def test_recorded_radii_read_together_equal_each_estimators_own():
+    """Against each estimator's recorded_radii() read alone, bit for bit (a point's
+    projection and curvatures do not depend on the others of its stack): the five methods
+    of a circle and of an ellipsoid read in one call (two dimensions, so two stacks), with
+    a record before any measurement and records while the data are too few, read twice
+    (the second time only the new records are solved), and an estimator never fed."""
+    cases = [("circle", "sphere"), ("ellipsoid", "general")]
+    together = [_fed_methods(name, shape, 40, [0, 2, 7, 20])[0] for name, shape in cases]
+    alone = [_fed_methods(name, shape, 40, [0, 2, 7, 20])[0] for name, shape in cases]
+    idle = QuadricEstimator(3)
+    idle.record()
+    got = recorded_radii_together([*together[0], idle, *together[1]])
+    want = [est.recorded_radii() for est in [*alone[0], idle, *alone[1]]]
+    assert len(got) == 11 and np.isnan(got[5]).all() and got[5].size == 1
+    assert all(np.isfinite(radii[-1]) for radii in got[:5] + got[6:])
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g, w)
+    for est in [*together[0], *alone[0]]:
+        est.update_many(*(a[40:60] for a in _case("circle", n=120)[1:3]), record_at=[10, 20])
+    got = recorded_radii_together(together[0])
+    for g, est in zip(got, alone[0], strict=True):
+        assert g.size == 2 + 1 + 4 * 2
+        np.testing.assert_array_equal(g, est.recorded_radii())
+
+
+def test_equivalent_radii_equal_each_estimates_own():
+    """Against equivalent_radius() of each estimate alone, NaN where it raises or is not
+    finite, bit for bit: in one call the five methods of a circle and an ellipsoid (two
+    dimensions), their batch fits (another frame scale), estimates the data do not
+    determine yet, one whose point is the centre of its quadric and one whose point has
+    no surface near it (Newton's steps wander)."""
+    from itsense_cosim.estimation._frame import Frame
+    from itsense_cosim.estimation._layout import Layout
+
+    estimates = []
+    for name, shape in (("circle", "sphere"), ("ellipsoid", "general")):
+        for stop in (2, 60):
+            estimators, (pts, nrm) = _fed_methods(name, shape, stop, [stop // 2])
+            estimates += [est.estimate() for est in estimators]
+        estimates += list(fit_quadrics(pts[:60], nrm[:60], shape=shape).values())
+    layout, frame = Layout(2, "general"), Frame(np.array([0.01, 0.02]), 0.02)
+    centre = QuadricEstimate(layout, frame, layout.pack(np.eye(2), np.zeros(2)), 1.0,
+                             excitation=1.0, determined=True, n_samples=9,
+                             anchor=frame.center)
+    # -1.0103 I: the 2-D estimate that wandered in a cylinder run (see the geometry tests).
+    wander = QuadricEstimate(layout, frame, layout.pack(-1.01030757 * np.eye(2),
+                                                        np.array([0.09204853, -1.00085016])),
+                             1.0, excitation=1.0, determined=True, n_samples=9,
+                             anchor=frame.center + 0.02 * np.array([0.09176328, -0.99124839]))
+    estimates += [centre, wander]
+
+    def alone(estimate):
+        try:
+            radius = estimate.equivalent_radius()
+        except (ITSenseError, ArithmeticError, ValueError):
+            return np.nan
+        return radius if np.isfinite(radius) else np.nan
+
+    want = np.array([alone(est) for est in estimates])
+    got = equivalent_radii(estimates)
+    undetermined = [not est.determined for est in estimates]
+    assert any(undetermined) and np.isnan(want[undetermined]).all()
+    assert np.isnan(want[-2:]).all() and np.isfinite(want).sum() >= 20
+    np.testing.assert_array_equal(got, want)
 
 
 @pytest.mark.parametrize("name,shape", [("ellipse", "general"), ("circle", "sphere"),

@@ -108,3 +108,42 @@ def test_error_message_names_shape_and_first_bad_entry():
     with pytest.raises(ParameterError) as err:
         finite_array("points", [[1.0, "x"]] * 400)
     assert len(str(err.value)) < 200
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_front_end_checks_equal_the_batch_checks(dim):
+    """The unit normals and tangent bases FrontEnd.feed_checked hands on against
+    checked_contacts of the contacts it hands on, bit for bit (averaged runs of 3 noisy
+    sphere contacts, some periods not fed); None when a run's mean normal is zero; and the
+    estimators given them (update_together's checked=) against those checking the batch
+    themselves: the same statuses, sums, parameters and records."""
+    from itsense_cosim.estimation import METHODS, update_together
+    from itsense_cosim.estimation.front_end import FrontEnd, checked_contacts
+
+    pts, nrm = _sphere(90, seed=dim)
+    pts, nrm = pts[:, :dim] + 1e-4 * nrm[:, :dim], nrm[:, :dim] * 1.3
+    fed = np.ones(90)
+    fed[[4, 40]] = 0.0
+    signals = np.hstack([fed[:, None], np.ones((90, 1)), pts, -nrm, np.zeros((90, 1))])
+    at, points, normals, cuts, checked = FrontEnd(dim, 7, 3).feed_checked(signals)
+    _, units, bases, finite, directed = checked_contacts(points, normals)
+    assert finite.all() and directed.all() and len(at) == 29 and cuts
+    np.testing.assert_array_equal(checked[0], units)
+    np.testing.assert_array_equal(checked[1], bases)
+    signals[13:16, -1 - dim:-1] = 0.0  # the normals of a whole run of 3
+    assert FrontEnd(dim, 7, 3).feed_checked(signals)[-1] is None
+    given = [QuadricEstimator(dim, m, shape="general") for m in METHODS]
+    own = [QuadricEstimator(dim, m, shape="general") for m in METHODS]
+    for start, stop in ((0, 12), (12, 29)):
+        part = [c for c in cuts if start < c <= stop]
+        want = update_together(own, points[start:stop], normals[start:stop],
+                               record_at=[c - start for c in part])
+        got = update_together(given, points[start:stop], normals[start:stop],
+                              record_at=[c - start for c in part],
+                              checked=tuple(a[start:stop] for a in checked))
+        assert got == want
+    for a, b in zip(given, own, strict=True):
+        assert a.counts == b.counts
+        np.testing.assert_array_equal(a._sums, b._sums)
+        np.testing.assert_array_equal(a._theta, b._theta)
+        np.testing.assert_array_equal(a.recorded_radii(), b.recorded_radii())

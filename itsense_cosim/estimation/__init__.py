@@ -10,7 +10,7 @@ equivalent radius.
 """
 
 from .batch import FIT_METHODS, fit_quadric, fit_quadrics
-from .estimate import QuadricEstimate, QuadricShape
+from .estimate import QuadricEstimate, QuadricShape, equivalent_radii
 from .online import (
     METHODS,
     QuadricEstimator,
@@ -22,4 +22,4 @@ from .steps import projection_step, rls_step
 
 __all__ = ["QuadricEstimator", "UpdateStatus", "METHODS", "fit_quadric", "fit_quadrics",
            "FIT_METHODS", "QuadricEstimate", "QuadricShape", "projection_step", "rls_step",
-           "recorded_radii_together", "update_together"]
+           "equivalent_radii", "recorded_radii_together", "update_together"]

@@ -11,7 +11,7 @@ from ..geometry.quadric import QuadricShape, curvature_radii, project_on, quadri
 from ._frame import Frame
 from ._layout import Layout
 
-__all__ = ["QuadricEstimate", "QuadricShape"]
+__all__ = ["QuadricEstimate", "QuadricShape", "equivalent_radii"]
 
 
 class QuadricEstimate:
@@ -188,3 +188,64 @@ def at_centre(q, p, u):
 _FAILURES = {1: "point: the gradient of the estimate vanishes there (a centre of the quadric), "
                 "no surface nearby",
              2: "point: too far from the estimated surface to project on it"}
+
+
+def equivalent_radii(estimates) -> np.ndarray:
+    """:meth:`QuadricEstimate.equivalent_radius` of several estimates at their anchors.
+
+    The estimates of one dimension and frame scale are projected and their curvatures taken
+    in one stack (their points are independent of each other in it), not one by one.
+
+    Parameters
+    ----------
+    estimates : sequence of QuadricEstimate
+        Any estimates.
+
+    Returns
+    -------
+    numpy.ndarray
+        One radius (m) per estimate; NaN where :meth:`~QuadricEstimate.equivalent_radius`
+        raises (the data do not determine the estimate, a centre, a point that does not
+        project) or is not finite.
+    """
+    estimates = list(estimates)
+    radii = np.full(len(estimates), np.nan)
+    groups = {}
+    for k, est in enumerate(estimates):
+        if est.determined and np.all(np.isfinite(est.anchor)):
+            groups.setdefault((est.dim, est._frame.scale), []).append(k)
+    for (_, scale), members in groups.items():
+        try:
+            radii[members] = _stacked_radii([estimates[k] for k in members], scale)
+        except (ArithmeticError, ValueError, np.linalg.LinAlgError):
+            # as one by one, where only the estimates that raise have no radius
+            radii[members] = [_radius_or_nan(estimates[k]) for k in members]
+    return radii
+
+
+def _stacked_radii(estimates, scale) -> np.ndarray:
+    """:func:`equivalent_radii` of determined ``estimates`` with finite anchors whose frames
+    have the scale ``scale`` (m), in one stack."""
+    q, p = np.array([e._q for e in estimates]), np.array([e._p for e in estimates])
+    u = np.array([e._frame.to_internal(e.anchor) for e in estimates])
+    ok = np.flatnonzero(~at_centre(q, p, u))
+    q, p, u = q[ok], p[ok], u[ok]
+    found, failure = curvature_radii(q, p, np.array([estimates[k]._orientation for k in ok]),
+                                     scale, u)
+    # as principal_radii's limit, each with the norm of its own point
+    limit = _MAX_MOVE * (1.0 + np.array([np.linalg.norm(point) for point in u]))
+    moved = np.linalg.norm(project_on((q, p, -1.0), u) - u, axis=-1)  # NaN: not projected
+    radius = np.where((failure <= 0) & (moved <= limit), np.abs(found[:, 0]), np.nan)
+    radii = np.full(len(estimates), np.nan)
+    radii[ok] = np.where(np.isfinite(radius), radius, np.nan)
+    return radii
+
+
+def _radius_or_nan(estimate) -> float:
+    """:meth:`QuadricEstimate.equivalent_radius` of ``estimate``, NaN where it raises or is
+    not finite."""
+    try:
+        radius = estimate.equivalent_radius()
+    except (ITSenseError, ArithmeticError, ValueError, np.linalg.LinAlgError):
+        return np.nan
+    return radius if np.isfinite(radius) else np.nan

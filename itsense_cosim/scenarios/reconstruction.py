@@ -23,6 +23,7 @@ from ..errors import ITSenseError, ScenarioError
 from ..estimation import (
     METHODS,
     QuadricEstimator,
+    equivalent_radii,
     fit_quadrics,
     recorded_radii_together,
     update_together,
@@ -282,11 +283,7 @@ class Reconstruction:
         out = {"estimator_method": self.primary, "estimator_shape": self.shape,
                "contacts_used": self._count, "contacts_averaged": self.average,
                "true_radius_m": self.true_radius}
-        radii = {m: _radius(est) for m, est in self.estimators.items()}
-        if self._count >= 3:
-            for method, fit in fit_quadrics(*self.contacts(), ("lsq", "geometric"),
-                                            shape=self.shape).items():
-                radii[f"batch_{method}"] = _radius(fit) if fit.determined else math.nan
+        radii = self._radii()
         out["estimated_radius_m"] = radii.get(self.primary, math.nan)
         if self.dim == 3:
             out["principal_radii_m"] = _principal_radii(self.estimators[self.primary])
@@ -297,6 +294,24 @@ class Reconstruction:
                                                for m, r in radii.items()}
             out["time_to_converge_1mm_s"] = self._converged_time()
         return out
+
+    def _radii(self) -> dict:
+        """Every method's and batch fit's radius (m) at the latest point, NaN while
+        undetermined, read in one pass (:func:`~itsense_cosim.estimation.equivalent_radii`)."""
+        estimates, names = {}, list(self.estimators)
+        for method, estimator in self.estimators.items():
+            try:
+                estimates[method] = estimator.estimate()
+            except (ITSenseError, ArithmeticError, ValueError, np.linalg.LinAlgError):
+                continue  # no measurement yet: no radius
+        if self._count >= 3:
+            for method, fit in fit_quadrics(*self.contacts(), ("lsq", "geometric"),
+                                            shape=self.shape).items():
+                estimates[f"batch_{method}"] = fit
+                names.append(f"batch_{method}")
+        radii = dict.fromkeys(names, math.nan)
+        radii.update(zip(estimates, equivalent_radii(estimates.values()).tolist(), strict=True))
+        return radii
 
     def estimated_form(self):
         """The scenario's method's surface ``(A, b, c)`` (r in m, base frame), or None.
@@ -328,12 +343,3 @@ def _principal_radii(estimate) -> list:
         return [float(r) for r in estimate.principal_radii()]
     except (ITSenseError, ArithmeticError, ValueError, np.linalg.LinAlgError):
         return [math.nan, math.nan]
-
-
-def _radius(estimate) -> float:
-    """The estimate's radius of curvature at the latest point, NaN while undetermined."""
-    try:
-        radius = float(estimate.equivalent_radius())
-    except (ITSenseError, ArithmeticError, ValueError, np.linalg.LinAlgError):
-        return math.nan
-    return radius if math.isfinite(radius) else math.nan
