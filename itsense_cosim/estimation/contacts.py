@@ -22,8 +22,11 @@ from .steps import step_function
 __all__ = ["Batch", "contact_fold", "contact_step", "sum_plan"]
 
 
+@functools.cache
 def sum_plan(p: int, noise: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """How the running sums of ``p`` parameters are built.
+
+    Made once per ``(p, noise)``: every estimator of a run shares the (read-only) arrays.
 
     Each sum is the sum, over the rows of the contacts, of the product of two entries of a
     row extended to ``[w, a, 1, g]``, with ``w`` the weighted row, ``a = n^T J(u)`` and 1
@@ -48,7 +51,10 @@ def sum_plan(p: int, noise: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     first = [offset + upper[0] for offset, _ in groups] + [p + np.arange(p), np.arange(p)]
     second = ([offset + upper[1] for _, offset in groups] + [np.full(p, one)] * 2)
     full = np.array([k * size + index for k in range(len(groups))])
-    return np.concatenate(first), np.concatenate(second), full
+    plan = np.concatenate(first), np.concatenate(second), full
+    for array in plan:
+        array.flags.writeable = False
+    return plan
 
 
 @functools.cache
