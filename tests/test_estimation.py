@@ -412,7 +412,7 @@ def test_estimators_updated_together_equal_each_updated_alone(name, shape):
     five methods fed by update_together() (NaN, a zero normal and a repeated point among
     the measurements, records within the batches, rls started within one) return the same
     statuses and leave the same counts, estimates and records; estimators of two
-    dimensions are refused."""
+    dimensions are refused, and rows of states without states or of another length."""
     _, pts, nrm, dim = _case(name, n=120)
     pts = pts + np.random.default_rng(5).normal(scale=1e-4, size=pts.shape)
     pts[5] = np.nan
@@ -436,6 +436,11 @@ def test_estimators_updated_together_equal_each_updated_alone(name, shape):
         np.testing.assert_array_equal(a.recorded_radii(), b.recorded_radii())
     with pytest.raises(ParameterError, match="estimators: expected one dimension"):
         update_together([QuadricEstimator(2), QuadricEstimator(3)], pts, nrm)
+    with pytest.raises(ParameterError, match="rows: given without states"):
+        update_together([QuadricEstimator(dim)], pts, nrm, rows=np.arange(len(pts)))
+    with pytest.raises(ParameterError, match="rows: expected one row per measurement"):
+        update_together([QuadricEstimator(dim)], pts[:3], nrm[:3],
+                        states=[np.zeros((3, 1))], rows=[0, 1])
 
 
 def test_repeated_points_settled_as_one_at_a_time():

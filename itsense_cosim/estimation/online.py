@@ -73,11 +73,16 @@ def update_together(estimators, points, normals, *, record_at=(), states=None,
     dim = dims[0] if dims else np.shape(points)[-1]
     codes, use, batch = check_batch(dim, points, normals, record_at, checked)
     if states is None:
+        if rows is not None:
+            raise ParameterError("rows: given without states, whose rows they are")
         return [est._update(codes.copy(), use, batch) for est in estimators]
     if len(states) != len(estimators):
         raise ParameterError(f"states: expected one array per estimator "
                              f"({len(estimators)}), got {len(states)}")
     index = np.arange(len(codes)) if rows is None else np.asarray(rows, dtype=int)
+    if index.shape != codes.shape:
+        raise ParameterError(f"rows: expected one row per measurement ({len(codes)}), got "
+                             f"shape {index.shape}")
     index = index if len(use) == len(codes) else index[use]
     return [est._update(codes.copy(), use, batch, (given, index))
             for est, given in zip(estimators, states, strict=True)]

@@ -211,7 +211,7 @@ class Reconstruction:
             cut = np.cumsum([0, *(est.fold_size for est in self.estimators.values())])
             states = [states[:, a:b] for a, b in zip(cut[:-1], cut[1:], strict=True)]
         update_together(self.estimators.values(), points, normals, record_at=cuts,
-                        states=states, rows=at, checked=checked)
+                        states=states, rows=None if states is None else at, checked=checked)
         self._records.extend((done + stop, ends[stop - 1]) for stop in cuts)
         self._count += len(points)
         if self._count > len(self._fitted):
