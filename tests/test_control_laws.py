@@ -84,3 +84,47 @@ def test_pid_anti_windup_and_inactive():
                                        1e-3, 1.0, 0.0)
     assert float(act) == 0.0 and float(integ) == 0.0 and float(der) == 0.0
     assert float(prev) == 1.0
+
+
+def test_compensation_fades_out_over_the_hold():
+    """Once a slide holds, the friction compensation falls linearly to 0 over hold_fade:
+    with a steady measured friction of 0.3 N the k-th period of the hold commands
+    (1 - k T / hold_fade) of the explored value 0.9 J^T (-0.3, 0, 0), T = 1 ms, worked out
+    by hand from eq. 5; a slide that never holds keeps it whole."""
+    from itsense_cosim.scenarios import build_loop, load_scenario
+
+    loop = build_loop(load_scenario("cylinder_38mm"))
+    block = loop.controller.block
+    names = [q.name for q in block.parameters]
+    p = loop.p[-len(names):].copy()
+    # 0.2 s of slide (the 14 ms friction filter settles), then 0.1 s of fade.
+    for name, value in dict(tare=0.0, press_dwell=0.0, friction_compensation=1.0,
+                            compensation_gain=0.9, explore_length=0.002,
+                            tangential_speed=0.01, hold_fade=0.1).items():
+        p[names.index(name)] = value
+    theta = loop.x0[2 * loop.model.n_joints:3 * loop.model.n_joints]
+    # The contact at the bottom of the tip: the object pushes up (+y), drags along +x.
+    def at(point):
+        return np.asarray(loop.model.point_jacobian(theta, point, loop.p_plant)[0]).ravel()
+
+    rot = np.column_stack([at(e) - at(np.zeros(3)) for e in np.eye(3)])
+    values = loop.model.parameter_set.as_dict(loop.p_plant)
+    c = (np.array([values["tip_offset"], 0.0, 0.0])
+         + rot.T @ np.array([0.0, -values["tip_radius"], 0.0]))
+    f = rot.T @ np.array([0.3, 1.0, 0.0])
+    args = dict(force=f, torque=np.cross(c, f), theta=theta)
+    x, phases, torques = loop.x0[-block.nx:], [], []
+    for _ in range(450):
+        out = block.test_output(x, p, **args)
+        phases.append(float(out["phase"]))
+        torques.append(np.asarray(out["friction_torque"], dtype=float).ravel())
+        x = block.test_update(x, p, **args)
+    _, jac = loop.model.point_jacobian(theta, c, loop.p_plant)
+    full = 0.9 * np.asarray(jac).T @ np.array([-0.3, 0.0, 0.0])
+    first = phases.index(3.0)
+    assert 150 < first < 300 and phases[first - 1] == 2.0
+    np.testing.assert_allclose(torques[first - 1], full, rtol=1e-6)
+    for k in (0, 25, 50, 99):
+        np.testing.assert_allclose(torques[first + k], (1 - k * 1e-3 / 0.1) * full,
+                                   rtol=1e-6, atol=1e-12)
+    assert np.all(np.concatenate(torques[first + 100:]) == 0.0)

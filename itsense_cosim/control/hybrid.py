@@ -197,6 +197,14 @@ def _sensing_parameters() -> tuple:
           "compensated: while the tip sticks the measured friction is the reaction to the "
           "applied force, so compensation is positive feedback of this gain, which must stay "
           "below 1 (and below the inverse resonance peak of the elastic finger)"),
+        P("hold_compensation_gain", "1", 0.0, 0.0, 1.0, "compensation_gain once a slide "
+          "holds (phase hold), where lower: the held tip sticks, so the compensation is only "
+          "the positive feedback of the friction the servo itself applies, which leaves the "
+          "loop about 1 / compensation_gain of gain margin, and there is no breakaway left to "
+          "speed up"),
+        P("hold_fade", "s", 0.3, 0.0, 10.0, "time over which the compensation gain falls to "
+          "hold_compensation_gain on entering hold, so the tangential load falls without a "
+          "jolt", lower_inclusive=False),
         P("compensation_filter", "s", 0.014, 0.0, 1.0, "time constant of the low-pass on the "
           "measured friction before it is compensated: fed back unfiltered, the friction's own "
           "damping (bristle and viscous terms) is cancelled with it and the elastic modes "
@@ -507,14 +515,16 @@ def _phases(model: _Model, f_n, valid) -> dict:
     """The experiment's sequence (section 4): approach, press, explore, hold.
 
     Approach -> press on contact; press -> explore once the force has stayed near f_d for
-    ``press_dwell``; explore -> hold once a slide has covered ``explore_length``.
+    ``press_dwell``; explore -> hold once a slide has covered ``explore_length``. The dwell
+    (s) is the time spent near f_d while pressing, then the time spent holding.
     """
     P, X, period = model.P, model.X, model.period
     phase = X["phase"]
     force_mean = (P["press_filter"] * X["force_mean"] + period * f_n) / (P["press_filter"]
                                                                          + period)
     near = ca.fabs(force_mean - P["normal_force"]) <= P["press_tolerance"] * P["normal_force"]
-    dwell = ca.if_else((phase == 1) * near, X["dwell"] + period, 0.0)
+    # The dwell also times the hold, over which the compensation fades (_compensation).
+    dwell = ca.if_else((phase == 1) * near + (phase == 3), X["dwell"] + period, 0.0)
     next_phase = ca.if_else(phase == 0, ca.if_else(valid, 1, 0),
                             ca.if_else(phase == 1, ca.if_else(dwell >= P["press_dwell"], 2, 1),
                                        ca.if_else(X["explored"] >= P["explore_length"], 3, 2)))
@@ -661,20 +671,24 @@ def _compensation(model: _Model, phases, contact, valid, force_t, rot, normal, j
 
     They are ``tau_f = J^T f_f`` and ``J_w^T (-q n)`` of the measured friction and spin
     torque, low-passed over ``compensation_filter`` and scaled by ``compensation_gain``,
-    from the exploration on.
+    from the exploration on; holding, the gain falls to ``hold_compensation_gain`` over
+    ``hold_fade``.
     """
     P, X, period = model.P, model.X, model.period
     exploring = phases["next_phase"] >= 2
+    gain = P["compensation_gain"] - (phases["next_phase"] == 3) * ca.fmin(
+        1.0, phases["dwell"] / P["hold_fade"]) * ca.fmax(
+        0.0, P["compensation_gain"] - P["hold_compensation_gain"])
     f_tip_world = ca.mtimes(rot, force_t)
     friction_now = valid * (f_tip_world - ca.dot(f_tip_world, normal) * normal)
     friction_mean = ((P["compensation_filter"] * X["friction_mean"] + period * friction_now)
                      / (P["compensation_filter"] + period))
-    tau_f = (P["friction_compensation"] * P["compensation_gain"] * exploring
+    tau_f = (P["friction_compensation"] * gain * exploring
              * friction_compensation_torque(jac, friction_mean, normal))
     spin_now = valid * contact["spin_torque"]
     spin_mean = ((P["compensation_filter"] * X["spin_mean"] + period * spin_now)
                  / (P["compensation_filter"] + period))
-    tau_s = (P["spin_compensation"] * P["compensation_gain"] * exploring
+    tau_s = (P["spin_compensation"] * gain * exploring
              * spin_compensation_torque(jac_w, spin_mean, normal))
     return dict(friction_torque=tau_f, spin_compensation_torque=tau_s,
                 sensed_spin_torque=spin_now, friction_mean=friction_mean,
