@@ -122,3 +122,21 @@ def test_a_modelled_latency_below_zero_names_the_key():
     with pytest.raises(ScenarioError, match=r"model_error\.sensor_latency: expected an error "
                        r"leaving the modelled latency >= 0 s"):
         simulate("cylinder_38mm", progress=False, **{"model_error.sensor_latency": -0.002})
+
+
+def test_a_held_compensated_slide_meets_the_margins_once_the_compensation_fades():
+    """Held (envelope point 7 at 6 s: 15 mm explored in 3.2 s), the tip sticks and the
+    compensation is a positive feedback of the friction the servo applies, of gain g: kept
+    at g = 0.9, the position loop's gain may rise only about 1/g, between 20 log10(1/0.9) =
+    0.9 dB and 20 log10(1/0.8) = 1.9 dB (the servo's own stiffness adds a little); faded
+    out (the default), the state meets PM 45 deg and GM 6 dB both ways in both channels."""
+    from itsense_cosim.design.margin_map import margin_rows
+
+    point = envelope_points(200, 1)[7]
+    assert point["control.friction_compensation"]
+    kept = margin_rows({**point, "control.hold_compensation_gain": 0.9}, 7, {}, times=(6.0,))
+    faded = margin_rows(point, 7, {}, times=(6.0,))
+    assert {r["phase"] for r in kept + faded} == {3}
+    rise = next(r["gain_rise_db"] for r in kept if r["channel"] == "position")
+    assert 20 * np.log10(1 / 0.9) < rise < 20 * np.log10(1 / 0.8)
+    assert all(r["meets"] for r in faded)
