@@ -7,9 +7,11 @@ the eigenvalues. The envelope rows are checked against python-control's
 """
 
 import math
+from pathlib import Path
 
 import control
 import numpy as np
+import pandas as pd
 import pytest
 
 from itsense_cosim.design.envelope import envelope_points
@@ -94,3 +96,20 @@ def test_bad_point_counts_are_refused(tmp_path, capsys):
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "points" in err
     assert not (tmp_path / "m.csv").exists()
+
+
+def test_the_shipped_margin_map_is_the_present_design():
+    """design/margin_map.csv against margin_rows recomputed at two of its states: a changed
+    controller or plant must regenerate it. The tolerance is far above what another CPU's
+    rounding moves a 1 s state by, far below what a design change moves a margin by. The
+    points: a cylinder without compensation, a sphere with compensation behind 4.9 ms."""
+    shipped = pd.read_csv(Path(__file__).resolve().parents[1] / "design" / "margin_map.csv")
+    brokens = {}
+    for index in (0, 6):
+        for row in margin_rows(envelope_points(200, 1)[index], index, brokens, times=(1.0,)):
+            (mine,) = shipped[(shipped["point"] == index) & (shipped["time"] == 1.0)
+                              & (shipped["channel"] == row["channel"])].to_dict("records")
+            assert mine["stable"] == row["stable"] and mine["meets"] == row["meets"]
+            for key in ("phase_margin_deg", "gain_rise_db", "gain_fall_db", "mode_hz"):
+                assert mine[key] == pytest.approx(row[key], abs=1e-3), (index, key)
+            assert mine["disk_margin"] == pytest.approx(row["disk_margin"], rel=1e-4)
