@@ -88,8 +88,8 @@ from .reduction import hsv_tolerance, reduced_model
 
 __all__ = ["DESIGN_SCENARIO", "FORCE_PHASE_MARGIN", "FORCE_GAIN_MARGIN_DB", "FORCE_INPUT",
            "FORCE_OUTPUT", "POSITION_PHASE_MARGIN", "POSITION_GAIN_MARGIN_DB",
-           "PressedEquilibrium", "design_loop", "pressed_equilibrium", "force_loop_plant",
-           "force_step_response", "PositionLoopPoint", "position_operating_point",
+           "PressedEquilibrium", "design_loop", "step_at", "pressed_equilibrium",
+           "force_loop_plant", "force_step_response", "PositionLoopPoint", "position_operating_point",
            "position_loop_plant", "position_step_response", "pidtune_fixed_filter"]
 
 DESIGN_SCENARIO = "stick_slip_compensated"
@@ -165,7 +165,23 @@ def design_loop(scenario: str = DESIGN_SCENARIO, overrides: dict | None = None):
     return build_loop(load_scenario(scenario, {**(overrides or {}), "sensor.noise": False}))
 
 
-def _step_residual(loop, x, p):
+def step_at(loop, x, p):
+    """One noise-free period of ``loop`` from state ``x`` with parameters ``p``.
+
+    Parameters
+    ----------
+    loop : itsense_cosim.scenarios.loop.Loop
+        The built scenario loop.
+    x, p : numpy.ndarray
+        Its state and parameter vectors (SI units).
+
+    Returns
+    -------
+    residual : float
+        The largest change of a state over the period (in its unit).
+    y : numpy.ndarray
+        The loop's outputs at ``x`` (SI units, indexed as ``loop.columns`` say).
+    """
     x_next, y = loop.block.info["step"](x, np.zeros(loop.block.inputs[0].size), p)
     y = np.asarray(y, dtype=float).ravel()
     return float(np.max(np.abs(np.asarray(x_next, dtype=float).ravel() - x))), y
@@ -234,7 +250,7 @@ def pressed_equilibrium(loop, settle: float = 4.0, max_time: float = 5.0,
     x[states["controller_force_der"]] = 0.0
     for name in _PI_GAINS:
         p[parameter_index(loop, name)] = 0.0
-    residual, y = _step_residual(loop, x, p)
+    residual, y = step_at(loop, x, p)
     if residual > tolerance:
         raise SimulationError(f"the loop is not at rest after settling (max |step(x) - x| = "
                               f"{residual:.3g} > {tolerance:g}); settle longer",
@@ -423,7 +439,7 @@ def position_operating_point(loop, equilibrium: PressedEquilibrium | None = None
     # What the opened loop no longer commands at the equilibrium (the position integral's
     # torque, the compensation's if opened, the force PI's on its 1e-5 N residual error).
     tau = port_offsets(loop.block.outputs)["controller_tau"]
-    hold = _step_residual(loop, eq.x, eq.p)[1][tau] - _step_residual(loop, eq.x, p)[1][tau]
+    hold = step_at(loop, eq.x, eq.p)[1][tau] - step_at(loop, eq.x, p)[1][tau]
     tangent, phi, _ = controller_frame(loop, eq.x, p)
     # The controller remembers its own command (for the reported contact's deflection), now
     # short of the held torque.

@@ -23,8 +23,9 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..files import atomic_write
+from .composed_loop import noise_free
 from .envelope import BASE_SCENARIO, envelope_points
-from .loop_design import design_loop
+from .loop_design import design_loop, step_at
 from .margins import CHANNELS, broken_loop, margins_at, run_states
 
 __all__ = ["PHASE_MARGIN_DEG", "GAIN_MARGIN_DB", "GROWTH_LIMIT", "TIMES", "margin_rows",
@@ -46,9 +47,9 @@ GROWTH_LIMIT = 0.1
 
 
 def _state(loop, x) -> dict:
-    """The phase and the true slip speed (m/s) in ``loop``'s outputs at state ``x``."""
-    y = np.asarray(loop.block.info["step"](x, np.zeros(loop.block.inputs[0].size),
-                                           loop.p)[1], dtype=float).ravel()
+    """The phase and the true slip speed (m/s) in ``loop``'s outputs at state ``x``, with
+    the parameters the margins are taken at."""
+    y = step_at(loop, x, noise_free(loop))[1]
     index = {name: i for name, i, _ in loop.columns}
     slip = np.linalg.norm([y[index[f"true_slip_velocity_{axis}"]] for axis in "xyz"])
     return {"phase": int(round(y[index["phase"]])), "slip_speed": float(slip)}
