@@ -114,11 +114,11 @@ def _gain_parameters() -> tuple:
           f"{_ROBUST}"),
         P("position_kd", "N m s/rad", 0.0017, 0.0, 100.0, "derivative gain of the position "
           f"loop; {_ROBUST}"),
-        P("position_tf", "s", 0.0005, 0.0, 1.0, "time constant of the filters of the "
+        P("position_tf", "s", 0.0002, 0.0, 1.0, "time constant of the filters of the "
           "position loop's derivative and of the actuator rates the joint damping reads: "
           "slower, their lag turns the damping into negative damping of the elastic modes "
           f"near 90 Hz; {_ROBUST}"),
-        P("joint_damping", "N m s/rad", 0.021, 0.0, 10.0, "damping injected from the measured "
+        P("joint_damping", "N m s/rad", 0.019, 0.0, 10.0, "damping injected from the measured "
           "actuator rates, which damps the elastic modes the force loop would ring on; "
           f"{_ROBUST}"),
         P("damping_latency", "s", 1.4e-3, 0.0, 1.0, "the sensor latency joint_damping is "
