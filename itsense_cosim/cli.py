@@ -130,6 +130,10 @@ def _build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--allow-failures", action="store_true",
                        help="exit 0 even when points failed (they are recorded in the table "
                        "with their reason)")
+    sweep.add_argument("--set", dest="overrides", action="append", default=[],
+                       metavar="KEY=VALUE", help="override a scenario key at every point, "
+                       "one the design does not vary (repeatable), e.g. "
+                       "model_error.link_lengths=0.02")
     _add_quiet(sweep)
     sweep.set_defaults(handler=_cmd_sweep)
 
@@ -371,14 +375,18 @@ def _raise_terminated(signum, frame):
 
 
 def _cmd_sweep(args) -> int:
-    from .sweep import run_sweep
+    from .scenarios.scenario import parse_override
+    from .sweep import load_sweep, run_sweep
     from .sweep.store import ResultStore
 
+    spec = load_sweep(args.sweep_file)
+    if args.overrides:
+        spec = spec.with_fixed(dict(parse_override(text) for text in args.overrides))
     out = args.out or Path("runs") / "sweeps" / Path(args.sweep_file).stem
     executor = args.executor or ("dask" if args.scheduler else "local")
     previous = signal.signal(signal.SIGTERM, _raise_terminated)
     try:
-        frame = run_sweep(args.sweep_file, out, executor=executor, scheduler=args.scheduler,
+        frame = run_sweep(spec, out, executor=executor, scheduler=args.scheduler,
                           max_workers=args.workers, progress=False if args.quiet else None)
     except (KeyboardInterrupt, _Terminated) as exc:
         what, code = ("terminated", _SIGTERM_EXIT) if isinstance(exc, _Terminated) \

@@ -259,6 +259,33 @@ def test_a_sweep_with_a_failed_point_exits_1_unless_failures_are_allowed(tmp_pat
     assert pd.read_csv(out / "results.csv")["status"].tolist() == ["ok", "failed"]
 
 
+def test_sweep_set_adds_to_every_point_what_fixed_would(tmp_path):
+    """``sweep --set`` gives the rows of the same sweep with the key in its [fixed] table;
+    a key the design varies is refused with one line naming it (exit 2, nothing run)."""
+    body = '[grid]\n"control.normal_force" = [0.8, 1.2]\n'
+    plain = tmp_path / "plain.toml"
+    plain.write_text(f'scenario = "cylinder_38mm"\n[fixed]\nduration = 0.7\n{body}')
+    fixed = tmp_path / "fixed.toml"
+    fixed.write_text('scenario = "cylinder_38mm"\n[fixed]\nduration = 0.7\n'
+                     f'"model_error.link_lengths" = 0.02\n{body}')
+    args = ("--executor", "serial", "--quiet")
+    assert _run("sweep", str(plain), "--set", "model_error.link_lengths=0.02",
+                "--out", str(tmp_path / "a"), *args).returncode == 0
+    assert _run("sweep", str(fixed), "--out", str(tmp_path / "b"), *args).returncode == 0
+    a, b = (pd.read_csv(tmp_path / name / "results.csv") for name in "ab")
+    clock = ("elapsed_s", "worker", "finished_at", "wall_time_s", "real_time_factor")
+    columns = [c for c in a.columns if c not in clock]
+    pd.testing.assert_frame_equal(a[columns], b[columns])
+    assert (a["status"] == "ok").all()
+    refused = _run("sweep", str(plain), "--set", "control.normal_force=2",
+                   "--out", str(tmp_path / "c"), *args)
+    assert refused.returncode == 2
+    assert refused.stderr.strip().splitlines() == [
+        f"itsense-cosim: --set control.normal_force: varied by the [grid] of {plain}; only "
+        "keys it does not vary can be set"]
+    assert not (tmp_path / "c").exists()
+
+
 def test_run_exports_the_wrench_that_sense_replays(tmp_path):
     """``run --export-bag --export-wrench-csv`` then ``sense`` of each: the replay finds the
     run's valid IT contacts (the same count), the bag and the CSV give the same contacts

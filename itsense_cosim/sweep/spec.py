@@ -21,7 +21,8 @@ or, instead of ``[grid]``::
     "estimator.method" = { choices = ["gradient", "rls"] }
 
 Keys are the scenario keys of ``--set``; quoted dotted keys and nested tables
-(``[grid.plant]``) are the same thing. Every point is validated against the scenario before
+(``[grid.plant]``) are the same thing. ``itsense-cosim sweep --set KEY=VALUE`` adds to
+``[fixed]`` (:meth:`SweepSpec.with_fixed`), e.g. the envelope under a model error. Every point is validated against the scenario before
 anything runs, and gets an id hashed from the base scenario and its overrides, so a resumed
 sweep recognises the points it has already run.
 """
@@ -31,7 +32,7 @@ import itertools
 import json
 import math
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -128,6 +129,27 @@ class SweepSpec:
         """
         return tuple(k for design_key in (self.grid or self.random)
                      for k in design_key.split(LINK))
+
+    def with_fixed(self, overrides: dict) -> "SweepSpec":
+        """This sweep with ``overrides`` added to its ``[fixed]`` table (``--set``).
+
+        Parameters
+        ----------
+        overrides : dict
+            Dotted scenario key -> value (SI units), applied to every point; a key set in
+            ``[fixed]`` takes the new value.
+
+        Raises
+        ------
+        ScenarioError
+            A key is varied by the design: the message names it and the sweep file.
+        """
+        varied = sorted(overrides.keys() & set(self.varied_keys))
+        if varied:
+            raise ScenarioError("\n".join(f"--set {key}: varied by the [{self.kind}] of "
+                                          f"{self.source}; only keys it does not vary can "
+                                          "be set" for key in varied))
+        return replace(self, fixed={**self.fixed, **overrides})
 
     def variations(self) -> list[dict]:
         """The varied overrides of each point, in design order."""
