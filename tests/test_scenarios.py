@@ -288,9 +288,10 @@ def test_a_changed_radius_keeps_the_surface_under_the_fingertip_in_the_library()
 
 
 def test_a_radius_override_validates_the_scenario_once(monkeypatch):
-    """One schema, one validation and one look at the file's folder per load; the moved
-    scenario equals the reference of the file loaded with that position given explicitly
-    (validated as any override, nothing moved)."""
+    """One validation per load, and at most one schema and one look at the file's folder
+    (none once a schema of that finger is kept); the moved scenario equals the reference of
+    the file loaded with that position given explicitly (validated as any override, nothing
+    moved)."""
     import itsense_cosim.scenarios.scenario as scenario
 
     calls = {"validate": 0, "scenario_folder": 0}
@@ -307,7 +308,7 @@ def test_a_radius_override_validates_the_scenario_once(monkeypatch):
         counted(name)
     with pytest.warns(scenario.ScenarioNote):
         moved = load_scenario("cylinder_38mm", {"object.radius": 0.025})
-    assert calls == {"validate": 1, "scenario_folder": 1}
+    assert calls["validate"] == 1 and calls["scenario_folder"] <= 1
     monkeypatch.undo()
     with warnings.catch_warnings():
         warnings.simplefilter("error")
@@ -315,6 +316,23 @@ def test_a_radius_override_validates_the_scenario_once(monkeypatch):
                                                 "object.position": moved.raw["object"]["position"]})
     assert moved.values == given.values
     assert moved.raw == given.raw
+
+
+def test_a_kept_scenario_file_is_read_again_once_changed(tmp_path):
+    """A file is parsed once while its time and size stay, and again once they change; what
+    a load's overrides or its user change is not kept for the next load (compared with the
+    values the file states)."""
+    path = tmp_path / "short.toml"
+    path.write_text('name = "short"\nduration = 0.5\n', encoding="utf-8")
+    first = load_scenario(path, {"duration": 0.25})
+    first.raw["duration"] = 7.0
+    first.values["object"]["radius"] = 1.0
+    again = load_scenario(path)
+    assert (first.get("duration"), again.get("duration")) == (0.25, 0.5)
+    assert again.raw == {"name": "short", "duration": 0.5}
+    assert again.get("object.radius") != 1.0
+    path.write_text('name = "short"\nduration = 0.75\n', encoding="utf-8")
+    assert load_scenario(path).get("duration") == 0.75
 
 
 def test_the_default_radius_leaves_the_scenario_as_it_was():

@@ -9,10 +9,11 @@ structure together, in the SIMD lanes of one compiled call
 (:mod:`~itsense_cosim.compiled.lanes`), as a sweep does.
 """
 
+import sys
 import time
 
 import numpy as np
-from threadpoolctl import threadpool_limits
+from threadpoolctl import ThreadpoolController
 
 from ..compiled.lanes import Lanes
 from ..errors import ParameterError, SimulationError
@@ -26,12 +27,20 @@ from .stepping import sensor_noise
 __all__ = ["run_loop", "run_lanes"]
 
 
+_CONTROLLER = [None, 0]
+"""The BLAS libraries' controller and the count of modules loaded when it found them."""
+
+
 def _one_blas_thread():
     """The estimators' and batch fits' products on one BLAS thread.
 
     Their matrices are tall and thin (contacts by a few parameters): split over the cores
-    they gain nothing, and while another process holds a core the waiting threads spin."""
-    return threadpool_limits(limits=1, user_api="blas")
+    they gain nothing, and while another process holds a core the waiting threads spin.
+    Finding the loaded libraries takes a millisecond, so it is done again only once more
+    modules (which may have brought another BLAS) are loaded."""
+    if _CONTROLLER[0] is None or _CONTROLLER[1] != len(sys.modules):
+        _CONTROLLER[:] = ThreadpoolController(), len(sys.modules)
+    return _CONTROLLER[0].limit(limits=1, user_api="blas")
 
 
 def run_loop(loop: Loop, progress: bool | None = None) -> SimulationResult:

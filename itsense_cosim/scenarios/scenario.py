@@ -116,7 +116,7 @@ def _build(raw: dict, source: str, overrides) -> Scenario:
         items, origin = [parse_override(text) for text in overrides], "--set"
     changed = _applied(raw, items, origin)
     try:
-        schema = scenario_schema(changed, scenario_folder(source))
+        schema = _schema(changed, source)
     except ParameterError as exc:  # only a URDF finger can fail to build here
         raise ScenarioError(f"{source}: finger.urdf: {exc}") from None
     values = validate(changed, schema, source, _origins(items, origin))
@@ -128,6 +128,28 @@ def _build(raw: dict, source: str, overrides) -> Scenario:
         values["object"]["position"] = tuple(moved)
     return Scenario(name=values["name"] or Path(source).stem, source=source, raw=changed,
                     values=values)
+
+
+_SCHEMAS = {}
+"""The schemas of built-in fingers by what decides them (see :func:`_schema`)."""
+
+
+def _schema(raw: dict, source: str):
+    """:func:`~.spec.scenario_schema` of ``raw``, kept per finger, tip, object and scheme.
+
+    Building it builds the finger model's parameter set, a large share of a warm run's
+    setup; a schema is never changed, and its defaults are immutable. A URDF finger's
+    depends on its file, and is built each time.
+    """
+    tables = [raw.get(t) if isinstance(raw.get(t), dict) else {}
+              for t in ("object", "finger", "simulation")]
+    key = (tables[0].get("kind"), tables[1].get("chain"), tables[1].get("tip"),
+           tables[2].get("scheme"))
+    if "urdf" in tables[1] or not all(k is None or isinstance(k, str) for k in key):
+        return scenario_schema(raw, scenario_folder(source))
+    if key not in _SCHEMAS:
+        _SCHEMAS[key] = scenario_schema(raw, scenario_folder(source))
+    return _SCHEMAS[key]
 
 
 def _applied(raw: dict, items, origin: str) -> dict:
@@ -238,7 +260,26 @@ def load_scenario(path, overrides=()) -> Scenario:
     path = Path(path)
     if not path.suffix and not path.exists():
         path = builtin_scenario(str(path))
-    return _build(read_toml(path, "scenario"), str(path), overrides)
+    return _build(_read_scenario(path), str(path), overrides)
+
+
+_READ = {}
+"""Parsed scenario files by path, with the modification time and size they had."""
+
+
+def _read_scenario(path: Path) -> dict:
+    """:func:`read_toml` of a scenario file, parsed again only when the file changed.
+
+    The tree is not changed by its users (:func:`_build` applies the overrides to a copy).
+    """
+    try:
+        stat = path.stat()
+    except OSError:
+        return read_toml(path, "scenario")  # which names the file and the error
+    key, seen = str(path.resolve()), (stat.st_mtime_ns, stat.st_size)
+    if key not in _READ or _READ[key][0] != seen:
+        _READ[key] = (seen, read_toml(path, "scenario"))
+    return _READ[key][1]
 
 
 def read_toml(path: Path, what: str) -> dict:
