@@ -147,3 +147,30 @@ def test_front_end_checks_equal_the_batch_checks(dim):
         np.testing.assert_array_equal(a._sums, b._sums)
         np.testing.assert_array_equal(a._theta, b._theta)
         np.testing.assert_array_equal(a.recorded_radii(), b.recorded_radii())
+
+
+def test_planar_checks_equal_the_compiled_check_bit_for_bit():
+    """checked_contacts in 2-D (numpy) against the compiled contact_check folded over the
+    same contacts, compared as bits (signs of zeros too): noisy contacts with normals from
+    1e-14 to 100 long and entries set to 0, -0, NaN, inf or a tiny value."""
+    from itsense_cosim.compiled.folds import fold_states
+    from itsense_cosim.estimation.front_end import _check_fold, checked_contacts
+
+    rng = np.random.default_rng(3)
+    count = 4000
+    points = rng.normal(size=(count, 2)) * 0.02
+    normals = rng.normal(size=(count, 2)) * 10.0 ** rng.integers(-14, 3, size=(count, 1))
+    special = [0.0, -0.0, np.nan, np.inf, -np.inf, 1e-300, -1e-13, 5e-13]
+    for values, share in ((normals, 400), (points, 100)):
+        rows = rng.integers(0, count, share)
+        values[rows, rng.integers(0, 2, share)] = rng.choice(special, share)
+    compiled = fold_states(_check_fold(2), np.zeros(8), np.hstack([points, normals]),
+                           np.zeros(0))[:, 1:]
+    want = (compiled[0:2].T, compiled[2:4].T, compiled[4:6].T, compiled[6] > 0.5,
+            compiled[7] > 0.5)
+    got = checked_contacts(points, normals)
+    for expected, value in zip(want[:3], got[:3], strict=True):
+        np.testing.assert_array_equal(value.view(np.uint64), expected.view(np.uint64))
+    for expected, value in zip(want[3:], got[3:], strict=True):
+        np.testing.assert_array_equal(value, expected)
+    assert not got[3].all() and not got[4].all()

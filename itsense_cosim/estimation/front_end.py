@@ -310,9 +310,35 @@ def checked_contacts(points: np.ndarray, normals: np.ndarray) -> tuple:
         Shapes ``(N,)``: the two checks.
     """
     count, dim = points.shape
+    if dim == 2:
+        return _checked_planar(points, normals)
     width = 2 * dim + dim * (dim - 1) + 2
     out = fold_states(_check_fold(dim), np.zeros(width), np.hstack([points, normals]),
                       np.zeros(0))[:, 1:]
     cut = np.cumsum([0, dim, dim, dim * (dim - 1)])
     return (out[cut[0]:cut[1]].T, out[cut[1]:cut[2]].T, out[cut[2]:cut[3]].T,
             out[-2] > 0.5, out[-1] > 0.5)
+
+
+def _checked_planar(points: np.ndarray, normals: np.ndarray) -> tuple:
+    """:func:`checked_contacts` in 2-D, in numpy: the same operations as the compiled check.
+
+    Its basis is the normal turned by a quarter, elementwise arithmetic that numpy computes
+    as the compiled C does (no contraction on x86-64), column by column (a reduction along
+    rows of two costs more than the arithmetic). The unit normal's first entry is CasADi's
+    ``if_else`` of a nonzero default, a sum that turns ``-0.0`` into ``0.0``."""
+    n0, n1 = normals[:, 0], normals[:, 1]
+    with np.errstate(all="ignore"):  # a failed check's NaN or zero size is not used
+        size = np.sqrt(n0 * n0 + n1 * n1)
+        units = normals / size[:, None]
+        directed = size >= MIN_NORMAL
+    finite = (np.isfinite(points[:, 0]) & np.isfinite(points[:, 1]) & np.isfinite(n0)
+              & np.isfinite(n1))
+    units[:, 0] += 0.0
+    points = points.copy()
+    failed = ~(finite & directed)
+    if failed.any():
+        units[failed], points[failed] = (1.0, 0.0), 0.0
+    bases = np.empty_like(units)
+    bases[:, 0], bases[:, 1] = -units[:, 1], units[:, 0]
+    return points, units, bases, finite, directed
