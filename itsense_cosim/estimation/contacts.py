@@ -10,6 +10,7 @@ every period (:mod:`~itsense_cosim.scenarios.loop_estimators`).
 """
 
 import functools
+from typing import NamedTuple
 
 import casadi as ca
 import numpy as np
@@ -151,6 +152,29 @@ def _blocks(c, n, bases, starts):
     return blocks
 
 
+class Picks(NamedTuple):
+    """Indices of a batch's runs and cuts (:meth:`Batch.picks`), the same for every
+    estimator."""
+
+    ends: np.ndarray
+    """Where each run of summed contacts ends (:attr:`Batch.ends`)."""
+    end_rows: np.ndarray
+    """The row of the states after each run's last candidate."""
+    cuts: np.ndarray
+    """The cuts."""
+    cut_rows: np.ndarray
+    """The row of the states after the candidate before each cut (the first for a cut at
+    0, which does not read it)."""
+    before: np.ndarray
+    """The candidate before each cut (0 for a cut at 0)."""
+    after_start: np.ndarray
+    """Whether each cut follows a candidate."""
+    at_start: int
+    """How many cuts are at 0."""
+    run_of_cut: np.ndarray
+    """Per cut, the count of runs that end at or before it."""
+
+
 class Batch:
     """Candidates of a checked batch, as the estimator takes them.
 
@@ -175,6 +199,20 @@ class Batch:
         self.points, self.normals, self.bases, self.cuts = points, normals, bases, cuts
         count = len(points)
         self.ends = sorted({cut for cut in cuts if 0 < cut < count} | {count})
+        self._picks = None
+
+    def picks(self, rows: np.ndarray) -> "Picks":
+        """Where the states after the candidates, at ``rows`` (one per candidate), are read.
+
+        The estimators given one array of rows share them: computed for the last array
+        asked about (the same object), they are not computed again."""
+        if self._picks is None or self._picks[0] is not rows:
+            ends, cuts = np.asarray(self.ends), np.asarray(self.cuts, dtype=int)
+            before = np.maximum(cuts, 1) - 1
+            self._picks = rows, Picks(ends, rows[ends - 1], cuts, rows[before], before,
+                                      cuts > 0, int(np.count_nonzero(cuts == 0)),
+                                      np.searchsorted(ends, cuts, side="right"))
+        return self._picks[1]
 
     @functools.cached_property
     def blocks(self) -> np.ndarray:

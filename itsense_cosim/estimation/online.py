@@ -6,6 +6,8 @@ reads its estimate as the method's table says (:mod:`~.methods`: ``"paper"``,
 ``"gradient"``, ``"rls"``, ``"lsq"``, ``"bias_compensated"``).
 """
 
+import functools
+
 import numpy as np
 
 from .._checks import positive
@@ -88,6 +90,24 @@ def update_together(estimators, points, normals, *, record_at=(), states=None,
             for est, given in zip(estimators, states, strict=True)]
 
 
+@functools.lru_cache(maxsize=64, typed=True)
+def _checked_options(dim, method, shape, length_scale, point_noise, normal_noise, mu,
+                     forgetting, min_spacing, min_excitation) -> tuple:
+    """:class:`QuadricEstimator`'s options checked: ``(length_scale, point_noise,
+    normal_noise, min_spacing, min_excitation)`` as floats.
+
+    Kept per options: the checks cost a run's five estimators 0.35 ms, every run the same.
+    """
+    checked = check_options(dim, method, METHODS, shape, length_scale, point_noise,
+                            normal_noise)
+    if not 0 < positive("mu", mu) < 2:
+        raise ParameterError(f"mu: expected a value in (0, 2), got {mu!r}")
+    if not 0 < positive("forgetting", forgetting) <= 1:
+        raise ParameterError(f"forgetting: expected a value in (0, 1], got {forgetting!r}")
+    return (*checked, positive("min_spacing", min_spacing, allow_zero=True),
+            positive("min_excitation", min_excitation))
+
+
 class QuadricEstimator:
     """Estimate ``S(r) = r^T Q r + 2 p^T r - 1 = 0`` from contact points and normals.
 
@@ -137,12 +157,13 @@ class QuadricEstimator:
                  length_scale: float = 0.02, point_noise: float = 1e-4,
                  normal_noise: float = 0.005, mu: float = 1.0, forgetting: float = 0.999,
                  min_spacing: float = 1e-7, min_excitation: float = 1e-10):
-        scale, point_noise, normal_noise = check_options(
-            dim, method, METHODS, shape, length_scale, point_noise, normal_noise)
-        if not 0 < positive("mu", mu) < 2:
-            raise ParameterError(f"mu: expected a value in (0, 2), got {mu!r}")
-        if not 0 < positive("forgetting", forgetting) <= 1:
-            raise ParameterError(f"forgetting: expected a value in (0, 1], got {forgetting!r}")
+        options = (dim, method, shape, length_scale, point_noise, normal_noise, mu,
+                   forgetting, min_spacing, min_excitation)
+        try:
+            checked = _checked_options(*options)
+        except TypeError:  # an unhashable value, such as an array of one number
+            checked = _checked_options.__wrapped__(*options)
+        scale, point_noise, normal_noise, min_spacing, min_excitation = checked
         self.dim, self.method, self._method = dim, method, METHOD_TABLE[method]
         self.layout = Layout(dim, shape)
         self.length_scale = scale
@@ -150,8 +171,7 @@ class QuadricEstimator:
         self._w_normal = 1.0 / normal_noise
         self._noise_ratio = point_noise / scale / normal_noise
         self.mu, self.forgetting = float(mu), float(forgetting)
-        self.min_spacing = positive("min_spacing", min_spacing, allow_zero=True)
-        self.min_excitation = positive("min_excitation", min_excitation)
+        self.min_spacing, self.min_excitation = min_spacing, min_excitation
         self._plan = sum_plan(self.layout.n_params, self._method.compensated)
         self._width = int(max(self._plan[0].max(), self._plan[1].max())) + 1
         self.fold_size = contact_step(dim, shape, method).numel_in(0)
@@ -308,18 +328,18 @@ class QuadricEstimator:
         # alone would be: at the start of a run the normal equations of a few clustered
         # contacts are nearly singular, and summing in another order moved the radii
         # recorded from them by 1e-9 relative.
-        ends = batch.ends
         stepped, start, (after, rows) = self._states(batch, given, cuts)
+        picks = batch.picks(rows)
         dim, size = self.dim, self._sums.size
         kept = after[rows, dim] > 0.5
         total = np.cumsum(kept)
-        sums = self._running_sums(after[rows[np.asarray(ends) - 1], dim + 1:dim + 1 + size])
+        sums = self._running_sums(after[picks.end_rows, dim + 1:dim + 1 + size])
         if not self._determined_once:  # what _mark_undetermined reads
-            self._prefix = (after[:, dim + 1:dim + 1 + size], rows, sums, np.asarray(ends),
+            self._prefix = (after[:, dim + 1:dim + 1 + size], rows, sums, picks.ends,
                             self.n_samples + total)
         if cuts:
-            self._records.append(self._block_of(cuts, stepped, reading, start, after, rows,
-                                                sums, ends, total))
+            self._records.append(self._block_of(picks, stepped, reading, start, after, sums,
+                                                total))
         last = after[rows[-1]]
         if stepped <= count:
             self._set_stepped(last[dim + 1 + size:].copy())
@@ -329,23 +349,24 @@ class QuadricEstimator:
         self._cache = {}
         return kept
 
-    def _block_of(self, cuts, stepped, reading, start, after, rows, sums, ends, total):
-        """The block of records (:meth:`_snapshot`) at the ``cuts`` of a batch that
-        :meth:`_accept` folded: parameters stepped from candidate ``stepped`` on, else read
-        as ``reading``; the fold's states ``start`` and, at ``rows``, ``after`` each
-        candidate; the running sums ``sums`` after the runs ending at ``ends``; the
-        cumulative count of kept candidates ``total``."""
+    def _block_of(self, picks, stepped, reading, start, after, sums, total):
+        """The block of records (:meth:`_snapshot`) at the cuts of a batch that
+        :meth:`_accept` folded, whose indices are ``picks`` (:meth:`~.contacts.Batch.picks`):
+        parameters stepped from candidate ``stepped`` on, else read as ``reading``; the
+        fold's states ``start`` and ``after`` each candidate; the running sums ``sums``
+        after each run; the cumulative count of kept candidates ``total``."""
         dim, size, n = self.dim, self._sums.size, self.layout.n_params
-        cuts = np.asarray(cuts, dtype=int)
+        cuts = picks.cuts
         # The records' states, as rows of a small array of their own (a cut at 0: the start).
-        at = after[rows[np.maximum(cuts, 1) - 1]]
-        if not cuts[0]:
-            at[:np.searchsorted(cuts, 0, side="right")] = start
+        at = after[picks.cut_rows]
+        if picks.at_start:
+            at[:picks.at_start] = start
         stepped_theta = (at[:, dim + 1 + size:dim + 1 + size + n]
                          if self._method.step is not None else np.zeros((len(cuts), n)))
         return (np.where(cuts >= stepped, 0, _READINGS.index(reading)), stepped_theta,
-                sums[np.searchsorted(ends, cuts, side="right")],
-                self.n_samples + np.where(cuts > 0, total[cuts - 1], 0), at[:, :dim])
+                sums[picks.run_of_cut],
+                self.n_samples + np.where(picks.after_start, total[picks.before], 0),
+                at[:, :dim])
 
     def _states(self, batch, given, cuts):
         """``(stepped, start, (after, rows))`` of :meth:`_accept`: from which candidate of

@@ -88,7 +88,7 @@ class Loop:
         self.scenario = scenario
         v = scenario.values
         self.period = 1.0 / v["control"]["rate"]
-        chain = scenario_chain(v["finger"], scenario_folder(scenario.source))
+        chain = _chain(v["finger"], scenario.source)
         self.model = build_finger(chain, tip=v["finger"]["tip"], obj=v["object"]["kind"])
         q0 = np.asarray(v["finger"]["initial_joint_angles"], dtype=float)
         self.p_plant = self.model.param_vector(**plant_overrides(scenario))
@@ -207,6 +207,21 @@ class Loop:
                 _run_outline(self._shape, stage), functools.partial(_run_step, self._shape, stage),
                 count)
         return self._lanes[count, stage]
+
+
+def _chain(finger: dict, source: str):
+    """The chain of a scenario's validated ``[finger]`` (:func:`scenario_chain`), a
+    built-in one built once per process: a chain is never changed, and building one takes
+    a third of a millisecond of every run."""
+    if not finger["urdf"]:
+        return _builtin_chain(finger["chain"])
+    return scenario_chain(finger, scenario_folder(source))
+
+
+@functools.lru_cache(maxsize=None)
+def _builtin_chain(name: str):
+    """The built-in chain ``name`` (``finger.chain``)."""
+    return scenario_chain({"chain": name})
 
 
 def _initial_plant_state(model, q0, p_plant, scenario: Scenario):
