@@ -218,10 +218,9 @@ def geometric_residuals(layout, rows, rel_point, normal_noise):
     """
     jac_h, phi, bases, along_by = rows  # h = jac_h theta, S(u) + 1 = phi theta, t_k . h
     n, m, tangents = len(phi), layout.n_params, along_by.shape[1]
-    unit_q = layout.unpack(np.eye(m))[0]
-    # B_k^T Q is linear in the parameters too: its matrix, built with tensordot (the
-    # equivalent einsum loops over every index, 40 times slower).
-    moved_by = np.tensordot(bases, unit_q, axes=([1], [1])).transpose(0, 1, 3, 2).copy()
+    moved_by = _moved_by(layout, bases)
+    if jac_h.shape[1] == 2:
+        return _planar_residuals(rows, moved_by, rel_point, normal_noise)
     flat_h, flat_along, flat_moved = (a.reshape(-1, m) for a in (jac_h, along_by, moved_by))
 
     def evaluate(th):
@@ -247,6 +246,53 @@ def geometric_residuals(layout, rows, rel_point, normal_noise):
                           + rel_point**2 * np.einsum("nkj,nkjm->nkm", moved, moved_by))
         np.divide(along_by - (along / spread2)[..., None] * d_half_spread2, spread[..., None],
                   out=jac[n:].reshape(n, tangents, m))
+        return res, jac
+
+    return evaluate
+
+
+def _moved_by(layout, bases):
+    """How a point error moves the tangent rows, ``B_k^T Q`` as a matrix on the parameters
+    (shape ``(N, tangents, dim, n_params)``), of the contacts' tangent ``bases``."""
+    unit_q = layout.unpack(np.eye(layout.n_params))[0]
+    # Built with tensordot: the equivalent einsum loops over every index, 40 times slower.
+    return np.tensordot(bases, unit_q, axes=([1], [1])).transpose(0, 1, 3, 2).copy()
+
+
+def _planar_residuals(rows, moved_by, rel_point, normal_noise):
+    """:func:`geometric_residuals` of planar contacts (one tangent each), ``moved_by`` as
+    :func:`_moved_by` gives it.
+
+    The Jacobian's rows are computed a parameter at a time along the contacts: numpy's
+    loops over rows of three parameters cost more than their arithmetic (0.84 -> 0.59 ms
+    an evaluation of 10 000 contacts). The operations and their order are those of the
+    general evaluation (einsum sums a product of two axes in order), so its results to
+    the bit; the same einsum calls and products as there give the sums they keep."""
+    jac_h, phi, _, along_by = rows
+    n, m = len(phi), phi.shape[1]
+    flat_h, flat_along, flat_moved = (a.reshape(-1, m) for a in (jac_h, along_by, moved_by))
+    jac_0, jac_1, moved_0, moved_1, phi_t, along_t = (
+        np.ascontiguousarray(a.T) for a in (jac_h[:, 0], jac_h[:, 1], moved_by[:, 0, 0],
+                                            moved_by[:, 0, 1], phi, along_by[:, 0]))
+
+    def evaluate(th):
+        res, jac = np.empty(2 * n), np.empty((2 * n, m))
+        half_grad = (flat_h @ th).reshape(n, -1)
+        grad2 = np.einsum("ni,ni->n", half_grad, half_grad)
+        norm = np.sqrt(grad2)
+        level = phi @ th - 1.0
+        d_half2 = half_grad[:, 0] * jac_0 + half_grad[:, 1] * jac_1  # one row per parameter
+        np.divide(level, 2.0 * rel_point * norm, out=res[:n])
+        jac[:n] = ((phi_t - (level / grad2) * d_half2) * (0.5 / (rel_point * norm))).T
+        moved = (flat_moved @ th).reshape(n, 1, 2)
+        spread2 = (normal_noise**2 * grad2[:, None]
+                   + rel_point**2 * np.einsum("nkj,nkj->nk", moved, moved))[:, 0]
+        spread = np.sqrt(spread2)
+        along = (flat_along @ th).reshape(n, -1)[:, 0]
+        np.divide(along, spread, out=res[n:])
+        d_spread2 = normal_noise**2 * d_half2 + rel_point**2 * (moved[:, 0, 0] * moved_0
+                                                                + moved[:, 0, 1] * moved_1)
+        jac[n:] = ((along_t - (along / spread2) * d_spread2) / spread).T
         return res, jac
 
     return evaluate
