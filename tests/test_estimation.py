@@ -1027,3 +1027,32 @@ def test_geometric_residuals_equal_the_concatenated_ones(name, shape):
     want = _concatenated_residuals(layout, rows, 1e-4 / 0.03, 0.005, theta)
     for g, w in zip(got, want, strict=True):
         np.testing.assert_array_equal(g, w)
+
+
+@pytest.mark.parametrize("shape", ["sphere", "general"])
+def test_planar_rows_and_residuals_equal_the_einsum_forms_as_bits(shape):
+    """The planar contact rows and geometric residuals, computed a parameter at a time,
+    against the einsum forms of any dimension (Layout.point_row, the tangent rows' einsum,
+    the concatenated residuals) compared as bits: noisy contacts with coordinates and
+    normal entries of 0.0 and -0.0 among them, at a random parameter vector and at one
+    with zeros of both signs."""
+    from itsense_cosim.estimation._layout import Layout
+    from itsense_cosim.estimation.batch import contact_rows, geometric_residuals
+
+    rng = np.random.default_rng(12)
+    layout, count = Layout(2, shape), 300
+    u, nrm = rng.normal(size=(count, 2)), rng.normal(size=(count, 2))
+    u[rng.integers(0, count, 60), rng.integers(0, 2, 60)] = rng.choice([0.0, -0.0], 60)
+    nrm[rng.integers(0, count, 60), 1] = rng.choice([0.0, -0.0], 60)  # a normal keeps one
+    nrm /= np.linalg.norm(nrm, axis=1)[:, None]
+    rows = contact_rows(layout, u, nrm)
+    jac, bases = rows[0], rows[2]
+    want = (layout.point_row(u, jac), np.einsum("nik,nij->nkj", bases, jac))
+    for got, expected in zip((rows[1], rows[3]), want, strict=True):
+        np.testing.assert_array_equal(got.view(np.uint64), expected.view(np.uint64))
+    for theta in (rng.normal(size=layout.n_params),
+                  np.array([0.0, -0.0, 1.0, -0.0, 0.5])[-layout.n_params:]):
+        got = geometric_residuals(layout, rows, 1e-4 / 0.03, 0.005)(theta)
+        expected = _concatenated_residuals(layout, rows, 1e-4 / 0.03, 0.005, theta)
+        for g, w in zip(got, expected, strict=True):
+            np.testing.assert_array_equal(g.view(np.uint64), w.view(np.uint64))

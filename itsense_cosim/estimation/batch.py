@@ -162,7 +162,29 @@ def contact_rows(layout, u, normals):
     jac = layout.gradient_map(u)
     count, dim = normals.shape
     bases = checked_contacts(u, normals)[2].reshape(count, dim, dim - 1)
+    if dim == 2:
+        return (jac, *_planar_rows(layout, u, jac, bases))
     return jac, layout.point_row(u, jac), bases, np.einsum("nik,nij->nkj", bases, jac)
+
+
+def _from_zero(first, second):
+    """``first + second`` summed from zero, as einsum sums two products (so that a sum of
+    two -0.0 is 0.0 as there); ``first`` is overwritten."""
+    first += 0.0
+    first += second
+    return first
+
+
+def _planar_rows(layout, u, jac, bases):
+    """``(phi, bases, tangent)`` of :func:`contact_rows` in 2-D, a parameter at a time
+    along the contacts: einsum's loops over rows of three parameters cost more than their
+    two products and one sum (0.45 -> 0.15 ms for 10 000 contacts), which are made here in
+    the same order, to the bit."""
+    by_axis = [np.ascontiguousarray(jac[:, i].T) for i in range(2)]  # (n_params, N) each
+    phi = _from_zero(u[:, 0] * by_axis[0], u[:, 1] * by_axis[1])
+    phi[layout.n_q:] += u.T
+    along = _from_zero(bases[:, 0, 0] * by_axis[0], bases[:, 1, 0] * by_axis[1])
+    return np.ascontiguousarray(phi.T), bases, np.ascontiguousarray(along.T)[:, None, :]
 
 
 def _refine(evaluate, theta):
@@ -281,7 +303,7 @@ def _planar_residuals(rows, moved_by, rel_point, normal_noise):
         grad2 = np.einsum("ni,ni->n", half_grad, half_grad)
         norm = np.sqrt(grad2)
         level = phi @ th - 1.0
-        d_half2 = half_grad[:, 0] * jac_0 + half_grad[:, 1] * jac_1  # one row per parameter
+        d_half2 = _from_zero(half_grad[:, 0] * jac_0, half_grad[:, 1] * jac_1)  # by parameter
         np.divide(level, 2.0 * rel_point * norm, out=res[:n])
         jac[:n] = ((phi_t - (level / grad2) * d_half2) * (0.5 / (rel_point * norm))).T
         moved = (flat_moved @ th).reshape(n, 1, 2)
@@ -290,8 +312,8 @@ def _planar_residuals(rows, moved_by, rel_point, normal_noise):
         spread = np.sqrt(spread2)
         along = (flat_along @ th).reshape(n, -1)[:, 0]
         np.divide(along, spread, out=res[n:])
-        d_spread2 = normal_noise**2 * d_half2 + rel_point**2 * (moved[:, 0, 0] * moved_0
-                                                                + moved[:, 0, 1] * moved_1)
+        d_spread2 = normal_noise**2 * d_half2 + rel_point**2 * _from_zero(
+            moved[:, 0, 0] * moved_0, moved[:, 0, 1] * moved_1)
         jac[n:] = ((along_t - (along / spread2) * d_spread2) / spread).T
         return res, jac
 
