@@ -137,8 +137,8 @@ _SCHEMAS = {}
 def _schema(raw: dict, source: str):
     """:func:`~.spec.scenario_schema` of ``raw``, kept per finger, tip, object and scheme.
 
-    Building it builds the finger model's parameter set, a large share of a warm run's
-    setup; a schema is never changed, and its defaults are immutable. A URDF finger's
+    Building its sections from the finger model's parameters took 1 ms of every warm
+    run; a schema is never changed, and its defaults are immutable. A URDF finger's
     depends on its file, and is built each time.
     """
     tables = [raw.get(t) if isinstance(raw.get(t), dict) else {}
@@ -265,6 +265,8 @@ def load_scenario(path, overrides=()) -> Scenario:
 
 _READ = {}
 """Parsed scenario files by path, with the modification time and size they had."""
+_KEPT_FILES = 64
+"""Scenario files kept parsed, the first read forgotten first."""
 
 
 def _read_scenario(path: Path) -> dict:
@@ -278,6 +280,8 @@ def _read_scenario(path: Path) -> dict:
         return read_toml(path, "scenario")  # which names the file and the error
     key, seen = str(path.resolve()), (stat.st_mtime_ns, stat.st_size)
     if key not in _READ or _READ[key][0] != seen:
+        if len(_READ) >= _KEPT_FILES:
+            del _READ[next(iter(_READ))]
         _READ[key] = (seen, read_toml(path, "scenario"))
     return _READ[key][1]
 
