@@ -178,7 +178,7 @@ def _from_zero(first, second):
 def _planar_rows(layout, u, jac, bases):
     """``(phi, bases, tangent)`` of :func:`contact_rows` in 2-D, a parameter at a time
     along the contacts: einsum's loops over rows of three parameters cost more than their
-    two products and one sum (0.45 -> 0.15 ms for 10 000 contacts), which are made here in
+    two products and one sum, which are made here in
     the same order, to the bit."""
     by_axis = [np.ascontiguousarray(jac[:, i].T) for i in range(2)]  # (n_params, N) each
     phi = _from_zero(u[:, 0] * by_axis[0], u[:, 1] * by_axis[1])
@@ -286,8 +286,7 @@ def _planar_residuals(rows, moved_by, rel_point, normal_noise):
     :func:`_moved_by` gives it.
 
     The Jacobian's rows are computed a parameter at a time along the contacts: numpy's
-    loops over rows of three parameters cost more than their arithmetic (0.84 -> 0.59 ms
-    an evaluation of 10 000 contacts). The operations and their order are those of the
+    loops over rows of three parameters cost more than their arithmetic. The operations and their order are those of the
     general evaluation (einsum sums a product of two axes in order), so its results to
     the bit; the same einsum calls and products as there give the sums they keep."""
     jac_h, phi, _, along_by = rows

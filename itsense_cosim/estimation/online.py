@@ -96,7 +96,7 @@ def _checked_options(dim, method, shape, length_scale, point_noise, normal_noise
     """:class:`QuadricEstimator`'s options checked: ``(length_scale, point_noise,
     normal_noise, min_spacing, min_excitation)`` as floats.
 
-    Kept per options: the checks cost a run's five estimators 0.35 ms, every run the same.
+    Kept per options: every run's five estimators check the same ones.
     """
     checked = check_options(dim, method, METHODS, shape, length_scale, point_noise,
                             normal_noise)

@@ -137,8 +137,8 @@ _SCHEMAS = {}
 def _schema(raw: dict, source: str):
     """:func:`~.spec.scenario_schema` of ``raw``, kept per finger, tip, object and scheme.
 
-    Building its sections from the finger model's parameters took 1 ms of every warm
-    run; a schema is never changed, and its defaults are immutable. A URDF finger's
+    Building its sections from the finger model's parameters is most of a warm load;
+    a schema is never changed, and its defaults are immutable. A URDF finger's
     depends on its file, and is built each time.
     """
     tables = [raw.get(t) if isinstance(raw.get(t), dict) else {}
