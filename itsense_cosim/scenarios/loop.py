@@ -22,7 +22,7 @@ from ..errors import ParameterError, ScenarioError
 from ..plant.block import plant_block
 from ..plant.finger import MAX_START_PENETRATION, build_finger
 from ..plant.integrators import integrator_states
-from ..plant.urdf import scenario_chain
+from ..plant.urdf import FINGERS, scenario_chain
 from ..sensing.sensor_block import sensor_block, sensor_initial_state, sensor_parameters
 from .exploration import check_motion
 from .loop_estimators import STAGE_INPUTS, estimator_stage
@@ -211,16 +211,17 @@ class Loop:
 
 def _chain(finger: dict, source: str):
     """The chain of a scenario's validated ``[finger]`` (:func:`scenario_chain`), a
-    built-in one built once per process: a chain is never changed, and building one takes
-    a third of a millisecond of every run."""
+    registered one built once per process and factory: a chain is never changed, and
+    building one is a noticeable part of every warm run."""
     if not finger["urdf"]:
-        return _builtin_chain(finger["chain"])
+        return _registered_chain(finger["chain"], FINGERS.get(finger["chain"]))
     return scenario_chain(finger, scenario_folder(source))
 
 
 @functools.lru_cache(maxsize=None)
-def _builtin_chain(name: str):
-    """The built-in chain ``name`` (``finger.chain``)."""
+def _registered_chain(name: str, factory):
+    """The chain ``name`` of :data:`~itsense_cosim.plant.urdf.FINGERS`, as ``factory``
+    (its entry there) builds it: an entry registered anew is built anew."""
     return scenario_chain({"chain": name})
 
 

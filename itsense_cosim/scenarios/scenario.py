@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import ParameterError, ScenarioError
+from ..plant.urdf import FINGERS
 from .schema import validate
 from .spec import scenario_schema
 
@@ -135,7 +136,7 @@ _SCHEMAS = {}
 
 
 def _schema(raw: dict, source: str):
-    """:func:`~.spec.scenario_schema` of ``raw``, kept per finger, tip, object and scheme.
+    """:func:`~.spec.scenario_schema` of ``raw``, kept per chain, tip, object and scheme.
 
     Building its sections from the finger model's parameters is most of a warm load;
     a schema is never changed, and its defaults are immutable. A URDF finger's
@@ -147,6 +148,8 @@ def _schema(raw: dict, source: str):
            tables[2].get("scheme"))
     if "urdf" in tables[1] or not all(k is None or isinstance(k, str) for k in key):
         return scenario_schema(raw, scenario_folder(source))
+    # A chain registered anew in FINGERS (a user's own finger) is a new schema.
+    key += (FINGERS.get(key[1] or "planar_two_link"),)
     if key not in _SCHEMAS:
         _SCHEMAS[key] = scenario_schema(raw, scenario_folder(source))
     return _SCHEMAS[key]
