@@ -104,12 +104,17 @@ def test_sensitivity_is_linear_and_starts_at_the_contact_stiffness():
 
 def test_sweep_throughput_runs_on_one_and_two_workers():
     """Four points of 50 ms on one worker and on two: every point completes and the
-    efficiency is T1 / (2 T2), a ratio of the two measured wall times."""
+    efficiency is T1 / (2 T2), a ratio of the two measured wall times. The 10,000 points
+    are the start plus 10,000 at the marginal rate, the start what the four-point sweep
+    took beyond that rate."""
     out = throughput(points=4, duration=0.05, workers=2)
     json.dumps(out)
     assert out["workers_1"]["ok"] == out["workers_2"]["ok"] == 4
     assert out["efficiency"] == (out["workers_1"]["wall_s"]
                                  / (2 * out["workers_2"]["wall_s"]))
+    rate, start = out["marginal_points_per_s"], out["start_s"]
+    assert rate > 0 and 0 <= start <= out["workers_2"]["wall_s"]
+    assert out["seconds_for_10000_points"] == pytest.approx(start + 10_000 / rate)
 
 
 def test_mujoco_finger_runs_or_is_absent():

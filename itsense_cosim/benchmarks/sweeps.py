@@ -3,10 +3,13 @@
 A random design over the stick-slip map's keys (link stiffness, exploration speed, static
 friction, compensation on or off) runs through :func:`~itsense_cosim.sweep.run_sweep` with
 the local process pool, first with one worker, then with every core. Reported: wall time,
-points per second, the time 10,000 such points would take on this machine (extrapolated
-from the measured rate) and the parallel efficiency ``T1 / (workers T_workers)``. Each
-worker process starts once (about a second: imports, the loop's build and the compiled
-library from the cache), so a few points understate the efficiency a long sweep has.
+points per second, the time 10,000 such points would take on this machine and the parallel
+efficiency ``T1 / (workers T_workers)``. Each worker process starts once (about a second:
+imports, the loop's build and the compiled library from the cache), so a few points
+understate the efficiency a long sweep has. The 10,000 points are extrapolated from two
+sweeps on every core, of a quarter of the points and of all of them: their difference gives
+the rate once the workers run (``marginal_points_per_s``), and what the larger one took
+beyond it the start (``start_s``), which a long sweep pays once.
 """
 
 import os
@@ -40,24 +43,36 @@ def throughput(points: int = 40, duration: float = 10.0, workers: int | None = N
     dict
         ``points``, ``duration_s``, and per worker count ``wall_s``, ``points_per_s``,
         ``ok`` (points that completed); ``workers``, ``efficiency`` (None without the run on
-        one worker), ``seconds_for_10000_points``.
+        one worker), ``marginal_points_per_s``, ``start_s`` and
+        ``seconds_for_10000_points`` (the module docstring says how they are found).
     """
-    from ..sweep import run_sweep
-
     workers = workers or os.cpu_count() or 1
-    design = {**DESIGN, "fixed": {**DESIGN["fixed"], "duration": duration},
-              "random": {**DESIGN["random"], "samples": points}}
     out = {"points": points, "duration_s": duration, "workers": workers}
     for count in sorted({1, workers} if single else {workers}):
-        with tempfile.TemporaryDirectory(prefix="itsense-bench-sweep-") as tmp:
-            started = time.perf_counter()
-            rows = run_sweep(design, tmp, executor="local", max_workers=count,
-                             progress=False)
-            wall = time.perf_counter() - started
-        out[f"workers_{count}"] = {"wall_s": wall, "points_per_s": points / wall,
-                                   "ok": int((rows["status"] == "ok").sum())}
-    many = out[f"workers_{workers}"]["wall_s"]
-    out["efficiency"] = (out["workers_1"]["wall_s"] / (workers * many)
+        out[f"workers_{count}"] = _timed_sweep(points, duration, count)
+    many = out[f"workers_{workers}"]
+    out["efficiency"] = (out["workers_1"]["wall_s"] / (workers * many["wall_s"])
                          if "workers_1" in out else None)
-    out["seconds_for_10000_points"] = 10_000 / out[f"workers_{workers}"]["points_per_s"]
+    few = max(points // 4, 1)
+    extra = many["wall_s"] - _timed_sweep(few, duration, workers)["wall_s"]
+    # Noise can make the smaller sweep look slower: then the plain rate stands.
+    rate = (points - few) / extra if extra > 0 and few < points else many["points_per_s"]
+    out["marginal_points_per_s"] = rate
+    out["start_s"] = max(many["wall_s"] - points / rate, 0.0)
+    out["seconds_for_10000_points"] = out["start_s"] + 10_000 / rate
     return out
+
+
+def _timed_sweep(points: int, duration: float, workers: int) -> dict:
+    """``wall_s``, ``points_per_s`` and ``ok`` of :data:`DESIGN` with ``points`` points of
+    ``duration`` (s) on ``workers`` local processes."""
+    from ..sweep import run_sweep
+
+    design = {**DESIGN, "fixed": {**DESIGN["fixed"], "duration": duration},
+              "random": {**DESIGN["random"], "samples": points}}
+    with tempfile.TemporaryDirectory(prefix="itsense-bench-sweep-") as tmp:
+        started = time.perf_counter()
+        rows = run_sweep(design, tmp, executor="local", max_workers=workers, progress=False)
+        wall = time.perf_counter() - started
+    return {"wall_s": wall, "points_per_s": points / wall,
+            "ok": int((rows["status"] == "ok").sum())}
