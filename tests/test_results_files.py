@@ -67,6 +67,26 @@ def test_the_estimates_file_is_the_estimates(run, tmp_path):
         np.testing.assert_allclose(back[name], want[name], rtol=1e-8, atol=0)
 
 
+def test_the_estimates_are_made_when_first_read_and_before_a_pickle():
+    """A run leaves its estimates' history to be made from the estimators when first read;
+    a pickled result (a sweep's worker, the plot process) carries the history itself, equal
+    to what the run reads, and not the estimators that make it."""
+    import pickle
+
+    from itsense_cosim.scenarios.loop import build_loop
+    from itsense_cosim.scenarios.runner import run_loop
+    from itsense_cosim.scenarios.scenario import load_scenario
+
+    fresh = run_loop(build_loop(load_scenario("cylinder_38mm", ["duration=0.6"])))
+    assert fresh._estimate_source is not None
+    back = pickle.loads(pickle.dumps(fresh))
+    assert back._estimate_source is None
+    made = back._estimate_columns
+    assert set(made) == {"step", "time", "method", "radius"} and len(made["step"])
+    for name, values in fresh._estimate_columns.items():
+        np.testing.assert_array_equal(made[name], values, err_msg=name)
+
+
 def test_missing_or_unknown_time_series_are_named(tmp_path):
     with pytest.raises(ParameterError, match="no time series in this folder; expected "
                                              "timeseries.parquet or timeseries.csv"):

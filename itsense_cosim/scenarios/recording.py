@@ -142,5 +142,5 @@ def result_from_frame(loop: Loop, frame: np.ndarray, wall: float, tracker: Recon
     if failure:
         summary["failure"] = failure
     summary.update(extra)
-    return SimulationResult(columns, units, summary, sc, estimates=tracker.history_columns(),
+    return SimulationResult(columns, units, summary, sc, estimates=tracker.history_columns,
                             failure=failure, estimated_form=tracker.estimated_form())

@@ -46,9 +46,10 @@ class SimulationResult:
         Scalar metrics (see :func:`itsense_cosim.scenarios.metrics.summarise`).
     scenario : Scenario
         The scenario that was run, overrides applied.
-    estimates : mapping or pandas.DataFrame, optional
+    estimates : mapping, pandas.DataFrame or callable, optional
         Estimated radius against exploration step per estimator method, as a DataFrame or
-        its columns by name (numpy arrays); None for none.
+        its columns by name (numpy arrays), or a function returning those columns, called
+        when they are first needed (a run's summary does not need them); None for none.
     failure : str
         Empty for a completed run, else why and when it stopped.
     estimated_form : tuple or None
@@ -74,11 +75,26 @@ class SimulationResult:
             self.columns = {name: np.asarray(values) for name, values in timeseries.items()}
         self.units, self.summary, self.scenario = units, summary, scenario
         self._estimate_frame = estimates if hasattr(estimates, "to_numpy") else None
-        self._estimate_columns = (
-            {} if estimates is None else
+        self._estimate_source = estimates if callable(estimates) else None
+        self._estimate_by_name = (
+            None if self._estimate_source is not None else {} if estimates is None else
             {name: estimates[name].to_numpy() for name in estimates.columns}
             if self._estimate_frame is not None else dict(estimates))
         self.failure, self.estimated_form = failure, estimated_form
+
+    @property
+    def _estimate_columns(self) -> dict:
+        """The estimates' columns by name, made by their function on first use."""
+        if self._estimate_by_name is None:
+            self._estimate_by_name = dict(self._estimate_source())
+            self._estimate_source = None
+        return self._estimate_by_name
+
+    def __getstate__(self) -> dict:
+        """The result's state to pickle (a sweep's worker, the plot process): the estimates
+        made, so that the estimators they come from are not pickled along."""
+        return {**self.__dict__, "_estimate_by_name": self._estimate_columns,
+                "_estimate_source": None}
 
     @property
     def timeseries(self):
