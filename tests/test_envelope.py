@@ -9,6 +9,7 @@ import pytest
 
 from itsense_cosim import simulate
 from itsense_cosim.design.envelope import ENVELOPE, FIXED, envelope_points
+from itsense_cosim.scenarios.scenario import load_scenario
 from itsense_cosim.sweep import load_sweep, sweep_from_dict
 
 SWEEP = Path(__file__).parents[1] / "scenarios" / "sweeps" / "envelope.toml"
@@ -88,16 +89,19 @@ def test_the_joint_damping_grows_with_the_latency_the_controller_knows():
     """Envelope points 98 and 154 (compensated, 4.3 and 4.1 ms of latency) meet the
     acceptance because the damping injected from the actuator rates grows with the sensor
     latency beyond damping_latency; a controller told the latency is 0
-    (model_error.sensor_latency = -latency) injects the design's damping and rings above
-    2 % of f_d at both: the reference is the same loop without the schedule."""
+    (model_error.sensor_latency = -latency) injects the design's damping and rings more
+    than twice as much at both, above 2 % of f_d at 98 (2.1 %; 2.0 % at 154): the reference
+    is the same loop without the schedule."""
     from itsense_cosim.design.robust import acceptance
 
     points = [envelope_points(200, 1)[k] for k in (98, 154)]
     assert all(point["control.friction_compensation"] for point in points)
-    assert all(acceptance(point).ok for point in points)
+    aware = [acceptance(point) for point in points]
+    assert all(a.ok for a in aware)
     unaware = [acceptance({**point, "model_error.sensor_latency": -point["sensor.latency"]})
                for point in points]
-    assert all(a.ringing > 0.02 for a in unaware)
+    assert all(u.ringing > 2 * a.ringing for a, u in zip(aware, unaware, strict=True))
+    assert unaware[0].ringing > 0.02
 
 
 def test_the_force_prediction_carries_the_jamming_slide_behind_latency():
@@ -140,3 +144,37 @@ def test_a_held_compensated_slide_meets_the_margins_once_the_compensation_fades(
     rise = next(r["gain_rise_db"] for r in kept if r["channel"] == "position")
     assert 20 * np.log10(1 / 0.9) < rise < 20 * np.log10(1 / 0.8)
     assert all(r["meets"] for r in faded)
+
+
+@pytest.mark.parametrize("name", ["sphere_3d", "ellipsoid_3d", "cylinder_3d_tilted"])
+def test_the_spatial_fingers_scenarios_ring_within_the_envelopes_limit(name):
+    """The envelope is the planar finger's; the three-joint spatial finger of the 3-D
+    built-in scenarios runs the same defaults and must not ring more than the envelope
+    allows (2 % of f_d above 40 Hz). Less joint damping (0.019 N m s/rad) rang at 2.2-2.5 %
+    there, so the margin map's gain from it was left."""
+    from itsense_cosim.design.robust import RINGING_LIMIT
+
+    s = simulate(name, progress=False).summary
+    assert s["normal_force_ringing_N"] <= RINGING_LIMIT * load_scenario(name).get(
+        "control.normal_force")
+
+
+def test_the_rate_filter_grows_with_the_damping_behind_a_slow_sensor():
+    """Stiff joints (100 N m/rad) behind 10 ms of latency, twice the envelope's, for 6 s of
+    the uncompensated stick-slip scenario: the damping raised by the cube root of the
+    latency ratio reads the actuator rates through a filter raised by the same factor, and
+    the force does not ring; with the filter held at the design's 0.2 ms (position_tf
+    divided by that factor) the raised damping lifts the elastic modes and the force rings
+    at over 20 % of f_d. The reference is the same loop without the filter's growth."""
+    from itsense_cosim.control.hybrid import controller_parameters
+
+    design = next(p.default for p in controller_parameters() if p.name == "position_tf")
+    factor = (0.01 / next(p.default for p in controller_parameters()
+                          if p.name == "damping_latency")) ** (1 / 3)
+    keys = {"duration": 6.0, "plant.joint1_stiffness": 100.0, "plant.joint2_stiffness": 100.0,
+            "sensor.latency": 0.01}
+    grown = simulate("stick_slip_uncompensated", progress=False, **keys).summary
+    held = simulate("stick_slip_uncompensated", progress=False, **keys,
+                    **{"control.position_tf": design / factor}).summary
+    assert grown["normal_force_ringing_N"] <= 0.02
+    assert held["normal_force_ringing_N"] > 0.2

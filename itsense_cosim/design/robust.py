@@ -13,10 +13,10 @@ on 32 points from seed 3, rounded to three digits::
 
     python -m itsense_cosim.design.robust --points 32 --seed 3
 
-with two of them then set on the margin map
-(:mod:`~itsense_cosim.design.margin_map`), where the search's acceptance cannot see them:
-``position_tf`` 0.2 ms and ``joint_damping`` 0.019 N m s/rad, which give the joint
-damping's loop, crossing over at 55-80 Hz while sliding, its phase margin back.
+with ``position_tf`` then set to 0.2 ms on the margin map
+(:mod:`~itsense_cosim.design.margin_map`), which the search's acceptance cannot see: it
+gives the joint damping's loop, crossing over at 55-80 Hz while sliding, its phase margin
+back. Less damping would gain more margin states, but rings the spatial finger's scenarios.
 
 Above 1 N (``position_schedule_force``) the position law's proportional gain grows with
 f_d, a schedule the search keeps fixed: without it the uncompensated breakaways at 2.4-3 N
