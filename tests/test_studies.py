@@ -57,7 +57,9 @@ def test_compensation_benefit_falls_with_link_stiffness(tmp_path):
 
     assert stick(100.0, False) >= 0.2 and stick(100.0, True) <= 0.04
     assert stick(2.0, True) >= 10 * stick(100.0, True)
-    ratios = [stick(k, False) / max(stick(k, True), 1e-3) for k in (2.0, 5.0, 10.0, 100.0)]
+    # Below 0.5 % (20 ms of the 4 s) a compensated stick fraction is a few stuck periods at
+    # breakaways whose count the sensor noise decides: the floor of the ratios.
+    ratios = [stick(k, False) / max(stick(k, True), 5e-3) for k in (2.0, 5.0, 10.0, 100.0)]
     # The benefit, uncompensated over compensated stick fraction, grows with the stiffness
     # up to 10 N m/rad and holds beyond it, where the compensated fraction reaches its floor.
     assert ratios[0] < ratios[1] < ratios[2]
