@@ -89,8 +89,9 @@ from .reduction import hsv_tolerance, reduced_model
 __all__ = ["DESIGN_SCENARIO", "FORCE_PHASE_MARGIN", "FORCE_GAIN_MARGIN_DB", "FORCE_INPUT",
            "FORCE_OUTPUT", "POSITION_PHASE_MARGIN", "POSITION_GAIN_MARGIN_DB",
            "PressedEquilibrium", "design_loop", "step_at", "pressed_equilibrium",
-           "force_loop_plant", "force_step_response", "PositionLoopPoint", "position_operating_point",
-           "position_loop_plant", "position_step_response", "pidtune_fixed_filter"]
+           "force_loop_plant", "force_step_response", "PositionLoopPoint",
+           "position_operating_point", "position_loop_plant", "position_step_response",
+           "pidtune_fixed_filter"]
 
 DESIGN_SCENARIO = "stick_slip_compensated"
 """The scenario whose loop the force PI is designed on. With friction compensation the

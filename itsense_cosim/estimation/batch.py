@@ -286,9 +286,10 @@ def _planar_residuals(rows, moved_by, rel_point, normal_noise):
     :func:`_moved_by` gives it.
 
     The Jacobian's rows are computed a parameter at a time along the contacts: numpy's
-    loops over rows of three parameters cost more than their arithmetic. The operations and their order are those of the
-    general evaluation (einsum sums a product of two axes in order), so its results to
-    the bit; the same einsum calls and products as there give the sums they keep."""
+    loops over rows of three parameters cost more than their arithmetic. The operations
+    and their order are those of the general evaluation (einsum sums a product of two axes
+    in order), so its results to the bit; the same einsum calls and products as there give
+    the sums they keep."""
     jac_h, phi, _, along_by = rows
     n, m = len(phi), phi.shape[1]
     flat_h, flat_along, flat_moved = (a.reshape(-1, m) for a in (jac_h, along_by, moved_by))

@@ -218,7 +218,7 @@ def _chain(finger: dict, source: str):
     return scenario_chain(finger, scenario_folder(source))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _registered_chain(name: str, factory):
     """The chain ``name`` of :data:`~itsense_cosim.plant.urdf.FINGERS`, as ``factory``
     (its entry there) builds it: an entry registered anew is built anew."""

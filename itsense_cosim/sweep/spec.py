@@ -22,9 +22,10 @@ or, instead of ``[grid]``::
 
 Keys are the scenario keys of ``--set``; quoted dotted keys and nested tables
 (``[grid.plant]``) are the same thing. ``itsense-cosim sweep --set KEY=VALUE`` adds to
-``[fixed]`` (:meth:`SweepSpec.with_fixed`), e.g. the envelope under a model error. Every point is validated against the scenario before
-anything runs, and gets an id hashed from the base scenario and its overrides, so a resumed
-sweep recognises the points it has already run.
+``[fixed]`` (:meth:`SweepSpec.with_fixed`), e.g. the envelope under a model error. Every
+point is validated against the scenario before anything runs, and gets an id hashed from
+the base scenario and its overrides, so a resumed sweep recognises the points it has
+already run.
 """
 
 import hashlib
