@@ -76,10 +76,13 @@ class SimulationResult:
         self.units, self.summary, self.scenario = units, summary, scenario
         self._estimate_frame = estimates if hasattr(estimates, "to_numpy") else None
         self._estimate_source = estimates if callable(estimates) else None
-        self._estimate_by_name = (
-            None if self._estimate_source is not None else {} if estimates is None else
-            {name: estimates[name].to_numpy() for name in estimates.columns}
-            if self._estimate_frame is not None else dict(estimates))
+        if self._estimate_source is not None:
+            self._estimate_by_name = None  # made on first use
+        elif self._estimate_frame is not None:
+            self._estimate_by_name = {name: estimates[name].to_numpy()
+                                      for name in estimates.columns}
+        else:
+            self._estimate_by_name = {} if estimates is None else dict(estimates)
         self.failure, self.estimated_form = failure, estimated_form
 
     @property
