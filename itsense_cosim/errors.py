@@ -4,7 +4,8 @@ User mistakes raise subclasses of built-in exceptions so that callers can catch
 ``ValueError`` as usual; the CLI turns them into one-line messages without a traceback.
 """
 
-__all__ = ["ITSenseError", "ParameterError", "ScenarioError", "SimulationError"]
+__all__ = ["ITSenseError", "ParameterError", "ScenarioError", "SimulationError",
+           "LinearisationError"]
 
 
 class ITSenseError(Exception):
@@ -37,3 +38,7 @@ class SimulationError(ITSenseError, RuntimeError):
         self.reason = message
         self.time = time
         self.partial = partial
+
+
+class LinearisationError(ITSenseError, ArithmeticError):
+    """A model has no linearisation at a state: an entry of its Jacobians is not finite."""

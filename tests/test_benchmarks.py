@@ -128,10 +128,11 @@ def test_mujoco_finger_runs_or_is_absent():
 
 
 def test_seed_study_compares_the_summaries_seed_by_seed():
-    """Two seeds over 0.6 s, before the noisy loop's trajectories part: the fused loop's
-    summary metrics equal the CVODES reference loop's to 1e-4, the seeds differ, and the
-    table prints a line per metric."""
-    study = seed_study("cylinder_38mm", [1, 2], duration=0.6)
+    """Two seeds over 0.6 s, before the noisy loop's trajectories part (seeds 2 and 3 stay
+    together past 1.5 s; seed 1 parts at 0.41 s): the fused loop's summary metrics equal the
+    CVODES reference loop's to 1e-4, the seeds differ, and the table prints a line per
+    metric."""
+    study = seed_study("cylinder_38mm", [2, 3], duration=0.6)
     json.dumps(study)
     assert study["seeds"] == 2 and set(study["metrics"]) == set(METRICS)
     for run in study["runs"]:

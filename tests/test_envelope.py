@@ -74,34 +74,37 @@ def test_the_controller_meets_the_acceptance_on_twelve_envelope_points():
     """The first 12 points of scenarios/sweeps/envelope.toml, simulated as shipped (Nano17
     noise, each point's seed): ringing within 2 % of f_d and the RMS force error within 5 %
     (compensated) or 8 % (uncompensated) at every one, with the robust gains the controller
-    ships; the nominal design fails some of the same points."""
-    from itsense_cosim.design.robust import NOMINAL, acceptance
+    ships; the nominal design (its gains, on actuators without the drivers' damping) fails
+    some of the same points."""
+    from itsense_cosim.design.robust import NOMINAL, NOMINAL_ACTUATORS, acceptance
 
     points = envelope_points(200, 1)[:12]
     judged = [acceptance(point) for point in points]
     bad = [(k, round(a.rms, 4), round(a.ringing, 4), a.failure) for k, a in enumerate(judged)
            if not a.ok]
     assert not bad
-    assert not all(acceptance(point, NOMINAL).ok for point in points)
+    assert not all(acceptance({**point, **NOMINAL_ACTUATORS}, NOMINAL).ok for point in points)
 
 
 def test_the_joint_damping_grows_with_the_latency_the_controller_knows():
-    """Envelope points 98 and 154 (compensated, 4.3 and 4.1 ms of latency) meet the
-    acceptance because the damping injected from the actuator rates grows with the sensor
-    latency beyond damping_latency; a controller told the latency is 0
-    (model_error.sensor_latency = -latency) injects the design's damping and rings more
-    than twice as much at both, above 2 % of f_d at 98 (2.1 %; 2.0 % at 154): the reference
-    is the same loop without the schedule."""
+    """Compensated slides behind a slow sensor: envelope point 98 (4.3 ms) and the
+    compensated stick-slip scenario with stiff joints (100 N m/rad) behind 10 ms, twice the
+    envelope's. The controller's damping grows with the latency it knows beyond
+    damping_latency (and the force prediction reads it); a controller told the latency is 0
+    (model_error.sensor_latency = -latency) keeps the design's damping and rings more than
+    twice as much at both (measured 0.04 % against 0.33 % of f_d, and 0.12 % against 1.2 %):
+    the reference is the same loop without the schedule."""
     from itsense_cosim.design.robust import acceptance
 
-    points = [envelope_points(200, 1)[k] for k in (98, 154)]
-    assert all(point["control.friction_compensation"] for point in points)
-    aware = [acceptance(point) for point in points]
-    assert all(a.ok for a in aware)
-    unaware = [acceptance({**point, "model_error.sensor_latency": -point["sensor.latency"]})
-               for point in points]
-    assert all(u.ringing > 2 * a.ringing for a, u in zip(aware, unaware, strict=True))
-    assert unaware[0].ringing > 0.02
+    point = envelope_points(200, 1)[98]
+    assert point["control.friction_compensation"] and point["sensor.latency"] > 0.004
+    unaware = {"model_error.sensor_latency": -point["sensor.latency"]}
+    assert acceptance({**point, **unaware}).ringing > 2 * acceptance(point).ringing
+    slow = {"duration": 6.0, "plant.joint1_stiffness": 100.0, "plant.joint2_stiffness": 100.0,
+            "sensor.latency": 0.01}
+    ringing = [simulate("stick_slip_compensated", progress=False, **slow, **extra).summary[
+        "normal_force_ringing_N"] for extra in ({}, {"model_error.sensor_latency": -0.01})]
+    assert ringing[1] > 2 * ringing[0]
 
 
 def test_the_force_prediction_carries_the_jamming_slide_behind_latency():
@@ -150,8 +153,9 @@ def test_a_held_compensated_slide_meets_the_margins_once_the_compensation_fades(
 def test_the_spatial_fingers_scenarios_ring_within_the_envelopes_limit(name):
     """The envelope is the planar finger's; the three-joint spatial finger of the 3-D
     built-in scenarios runs the same defaults and must not ring more than the envelope
-    allows (2 % of f_d above 40 Hz). Less joint damping (0.019 N m s/rad) rang at 2.2-2.5 %
-    there, so the margin map's gain from it was left."""
+    allows (2 % of f_d above 40 Hz): measured 0.9-1.4 % over seeds 1-8. All the damping in
+    the motor drivers would ring the compensated slides; with 0.019 N m s/rad in the
+    controller alone these rang at 2.2-2.5 %."""
     from itsense_cosim.design.robust import RINGING_LIMIT
 
     s = simulate(name, progress=False).summary
@@ -159,22 +163,15 @@ def test_the_spatial_fingers_scenarios_ring_within_the_envelopes_limit(name):
         "control.normal_force")
 
 
-def test_the_rate_filter_grows_with_the_damping_behind_a_slow_sensor():
-    """Stiff joints (100 N m/rad) behind 10 ms of latency, twice the envelope's, for 6 s of
-    the uncompensated stick-slip scenario: the damping raised by the cube root of the
-    latency ratio reads the actuator rates through a filter raised by the same factor, and
-    the force does not ring; with the filter held at the design's 0.2 ms (position_tf
-    divided by that factor) the raised damping lifts the elastic modes and the force rings
-    at over 20 % of f_d. The reference is the same loop without the filter's growth."""
-    from itsense_cosim.control.hybrid import controller_parameters
-
-    design = next(p.default for p in controller_parameters() if p.name == "position_tf")
-    factor = (0.01 / next(p.default for p in controller_parameters()
-                          if p.name == "damping_latency")) ** (1 / 3)
-    keys = {"duration": 6.0, "plant.joint1_stiffness": 100.0, "plant.joint2_stiffness": 100.0,
+def test_stiff_joints_behind_twice_the_envelopes_latency_do_not_ring():
+    """The corner of the compensation-benefit map (100 N m/rad behind 10 ms, twice the
+    envelope's), over a whole 10 s stick-slip run, with and without compensation: the force
+    rings within the envelope's 2 % of f_d (measured 1.2 % and 0.22 %). Before the motor
+    drivers took their share of the damping it rang at 39 % and 75 %: the 1 kHz loop's
+    damping reached the stiff joints' 210-280 Hz elastic modes a period late."""
+    slow = {"plant.joint1_stiffness": 100.0, "plant.joint2_stiffness": 100.0,
             "sensor.latency": 0.01}
-    grown = simulate("stick_slip_uncompensated", progress=False, **keys).summary
-    held = simulate("stick_slip_uncompensated", progress=False, **keys,
-                    **{"control.position_tf": design / factor}).summary
-    assert grown["normal_force_ringing_N"] <= 0.02
-    assert held["normal_force_ringing_N"] > 0.2
+    for name in ("stick_slip_uncompensated", "stick_slip_compensated"):
+        s = simulate(name, progress=False, **slow).summary
+        assert s["normal_force_ringing_N"] <= 0.02 * load_scenario(name).get(
+            "control.normal_force"), name

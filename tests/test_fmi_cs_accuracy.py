@@ -18,6 +18,7 @@ from itsense_cosim.plant import build_finger
 PRESS = -0.03  # N m, the change of tau[1] from its start value
 STOP = 2.0  # s
 STIFF = {"contact_stiffness": 1e8, "friction_sigma0": 1e6}  # 100 and 220 times the defaults
+DRIVERLESS = {"actuator1_damping": 0.0, "actuator2_damping": 0.0}
 
 pytestmark = pytest.mark.slow
 
@@ -31,9 +32,10 @@ def _build(folder, version: int, **options):
 
 
 def _pressing(fmu) -> dict:
+    """The press, on the finger of the issue: actuators without the drivers' damping."""
     md = read_model_description(str(fmu))
     start = next(float(v.start) for v in md.modelVariables if v.name == "tau[1]")
-    return {"tau[1]": start + PRESS}
+    return {"tau[1]": start + PRESS, **DRIVERLESS}
 
 
 def _run(fmu, fmi_type: str, stop_time: float = STOP, extra=None, **options):

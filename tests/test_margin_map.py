@@ -89,6 +89,34 @@ def test_rows_of_an_envelope_point_agree_with_python_control(rows):
     assert len(summary_lines(rows)) == 2 + min(5, sum(r["stable"] for r in rows))
 
 
+def test_a_state_without_a_linearisation_is_a_row_of_nan_margins(rows, monkeypatch):
+    """A state whose Jacobians are not finite (here a NaN state; in a run, the tip leaving
+    the surface, where the Hunt-Crossley force has no derivative) has no margins: margins_at
+    refuses it, and the map keeps it as NaN margins, neither stable nor on target, counted
+    apart in the summary."""
+    from itsense_cosim.design import margin_map
+    from itsense_cosim.design.loop_design import design_loop
+    from itsense_cosim.design.margins import broken_loop, margins_at
+    from itsense_cosim.errors import LinearisationError
+
+    point = envelope_points(200, 1)[1]
+    loop = design_loop(margin_map.BASE_SCENARIO, point)
+    x = np.full(np.asarray(loop.x0).size, np.nan)
+    with pytest.raises(LinearisationError, match="not finite"):
+        margins_at(loop, broken_loop(loop), x)
+
+    def refuse(*_):
+        raise LinearisationError("margins: not finite")
+
+    monkeypatch.setattr(margin_map, "margins_at", refuse)
+    kept = margin_rows(point, 1, {}, times=(1.0,))
+    assert [r["channel"] for r in kept] == ["force", "position"]
+    assert all(not r["linearised"] and not r["stable"] and not r["meets"]
+               and math.isnan(r["phase_margin_deg"]) for r in kept)
+    assert all(r["linearised"] for r in rows)
+    assert "1 without a linearisation" in summary_lines(rows + kept)[0]
+
+
 def test_bad_point_counts_are_refused(tmp_path, capsys):
     with pytest.raises(ParameterError, match="points"):
         write_margin_map(tmp_path / "m.csv", points=0)

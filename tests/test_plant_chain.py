@@ -154,11 +154,12 @@ def test_static_equilibrium_under_gravity(model):
 
 
 def test_energy_conserved_without_damping_and_friction(model):
-    """Compared with conservation of energy: joint damping zero and out of contact, the
+    """Compared with conservation of energy: joint and driver damping zero, out of contact, the
     mechanical energy (links, actuators, springs, gravity) of a 0.5 s swing stays constant
     to the CVODES tolerance: with rtol 1e-12 it varies by 1.7e-10 J (8e-9 J at rtol 1e-10,
     so the residue is the integrator's) while the finger swings through 3.3 rad."""
-    p = model.param_vector(joint1_damping=0.0, joint2_damping=0.0, **AWAY, **SOFT_JOINTS)
+    p = model.param_vector(joint1_damping=0.0, joint2_damping=0.0, actuator1_damping=0.0,
+                           actuator2_damping=0.0, **AWAY, **SOFT_JOINTS)
     x0 = model.initial_state((0.2, 0.6), p)
     x0[4:6] += (0.05, -0.08)  # released with the springs wound up
     t = np.linspace(0.0, 0.5, 51)
@@ -170,11 +171,33 @@ def test_energy_conserved_without_damping_and_friction(model):
     assert np.ptp(energy) < 1e-9
 
 
+def test_the_drivers_dissipate_their_damping_times_the_rotor_rate_squared(model):
+    """Compared with the energy balance: joint damping zero and out of contact, the motor
+    drivers' rate feedback is the only loss, so the mechanical energy falls by the integral
+    of ``sum D_a dtheta^2`` (trapezoid over 2001 CVODES samples of a 0.2 s swing, rtol
+    1e-12) to 1e-4 of the energy lost, and by nothing without the drivers."""
+    p = model.param_vector(joint1_damping=0.0, joint2_damping=0.0, actuator1_damping=0.02,
+                           actuator2_damping=0.01, **AWAY, **SOFT_JOINTS)
+    x0 = model.initial_state((0.2, 0.6), p)
+    x0[4:6] += (0.05, -0.08)
+    t = np.linspace(0.0, 0.2, 2001)
+    xs = simulate_reference(model, x0, [0.0, 0.0], p, t, rtol=1e-12, atol=1e-14)
+    out = model.outputs(xs.T, np.zeros((2, t.size)), p)
+    energy = np.asarray(out[model.output_names.index("energy")]).ravel()
+    power = 0.02 * xs[:, 6] ** 2 + 0.01 * xs[:, 7] ** 2
+    dissipated = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1])
+                                                  * np.diff(t))])
+    lost = energy[0] - energy[-1]
+    assert lost > 1e-3
+    np.testing.assert_allclose(energy[0] - energy, dissipated, atol=1e-4 * lost)
+
+
 def test_elastic_mode_frequency_of_one_joint():
     """Compared with the analytic two-inertia frequency: one joint, no gravity, no damping,
     sqrt(k (1/B + 1/I)) with I = Izz + m c^2, measured from the zero crossings of the spring
     deflection of a free oscillation (ROS2 at 1e-5 s) within 0.1 %."""
-    chain = Chain((Joint(stiffness=3.0, damping=0.0, actuator_inertia=4e-5),),
+    chain = Chain((Joint(stiffness=3.0, damping=0.0, actuator_inertia=4e-5,
+                         driver_damping=0.0),),
                   (Link(0.05, 0.03, 0.02, (1e-6, 6e-6, 6e-6)),))
     model = build_finger(chain)
     p = model.param_vector(gravity_y=0.0, **AWAY)

@@ -35,8 +35,10 @@ def test_ros2_error_against_cvodes_in_contact(model):
     """Compared with CVODES (rtol 1e-10): the finger resting on the cylinder, pushed 0.1 s
     with a torque step while sticking (smooth segment). ROS2 link-angle error at 1e-4 s
     is below 1e-5 rad (measured 1.7e-7; RK4 1.4e-12) and falls about 4x when the step is halved
-    (second order)."""
-    p = model.p_default()
+    (second order). The actuators are without the drivers' damping, which would smooth the
+    step's transient to errors of 1e-10 rad, where the reference's own tolerance blurs the
+    order."""
+    p = model.param_vector(actuator1_damping=0.0, actuator2_damping=0.0)
     x0 = model.initial_state(PRESSED_Q, p)
     u = model.holding_torque(PRESSED_Q, p) + [-0.01, 0.0]
     e1 = _error(model, "ros2", 1e-4, x0, u, p, 0.1)

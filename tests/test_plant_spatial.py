@@ -31,6 +31,7 @@ DT = 1e-4
 Q_3D = np.array([0.15, -0.258, -1.257])  # abducted by 0.15 rad: a genuinely 3-D posture
 SOFT = {"joint1_stiffness": 5.0, "joint2_stiffness": 5.0, "joint3_stiffness": 2.0}
 AWAY = {"object_y": -1.0}
+DRIVERLESS = {f"actuator{i}_damping": 0.0 for i in range(1, 4)}
 # Tilted objects placed under the abducted fingertip: a plane tilted about two axes and a
 # cylinder whose axis points along (0.69, 0.14, -0.71), far from the planar finger's z.
 TILTED = {
@@ -196,12 +197,12 @@ def test_reduces_to_planar_finger_without_abduction(finger):
 
 
 def test_energy_conserved_without_damping_and_friction(finger):
-    """Compared with conservation of energy: joint damping zero, out of contact, a 0.3 s
+    """Compared with conservation of energy: joint and driver damping zero, out of contact, a 0.3 s
     3-D swing (all three joints move) keeps the mechanical energy constant to the CVODES
     tolerance (rtol 1e-12: measured variation 2.3e-10 J while q2 swings through 2 rad)."""
     model = finger["cylinder"]
-    p = model.param_vector(joint1_damping=0.0, joint2_damping=0.0, joint3_damping=0.0,
-                           **AWAY, **SOFT)
+    p = model.param_vector(**{f"{kind}{i}_damping": 0.0 for kind in ("joint", "actuator")
+                              for i in range(1, 4)}, **AWAY, **SOFT)
     x0 = model.initial_state((0.3, 0.2, 0.6), p)
     x0[6:9] += (0.1, 0.05, -0.08)
     t = np.linspace(0.0, 0.3, 31)
@@ -451,9 +452,11 @@ def test_contact_lost_and_regained(finger):
     pressing again. While lifted (13 ms) the sensor reads exactly zero and both bristles
     (3-vector and spin) relax (time constant 1 ms) below 1e-4 of their loaded values; the
     state stays finite, and the re-established contact
-    again satisfies J^T w = tau within 1e-9 N m."""
+    again satisfies J^T w = tau within 1e-9 N m. The actuators are without the drivers'
+    damping: this open-loop pull was sized for them, and the damped ones lift the tip for
+    4.5 ms only."""
     model = finger["cylinder"]
-    p = model.param_vector(**_placed(model, Q_3D, **TILTED["cylinder"]), **SOFT)
+    p = model.param_vector(**_placed(model, Q_3D, **TILTED["cylinder"]), **SOFT, **DRIVERLESS)
     xs, u = _press(model, p, Q_3D, 1.0, 4000, tangential=0.2)
     pressed = model.output_dict(xs[-1], u, p)
     assert pressed["normal_force"] > 0.5 and abs(pressed["spin_torque"]) > 0.0

@@ -207,6 +207,7 @@ def test_roll_moves_the_contact_over_the_fingertip(axis):
     rolling_arc = angle[-1] / (k_tip + 1.0 / values["object_radius"])
     assert 0.5 * rolling_arc < chord < 2.0 * rolling_arc
     same_loops = {f"control.{k}": v for k, v in NOMINAL.items() if k != "compensation_filter"}
+    same_loops |= {f"plant.actuator{i}_damping": 0.0 for i in range(1, 4)}
     slide = simulate("scenarios/sphere_3d.toml",
                      **{"duration": 2.0, "control.strategy": "fixed", **same_loops})
     slide_on_tip, _, slide_slip, _ = _contact_on_tip(slide)

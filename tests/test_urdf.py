@@ -206,13 +206,13 @@ def _trajectory(chain, tip):
                                        ("spatial_three_joint", "ellipsoid")])
 def test_turned_finger_trajectory_equals_the_builtin(turned, name, tip):
     """The plant built from the turned URDF follows the built-in's 1 s trajectory in
-    contact (more than 90 % of it, up to 0.2 mm deep, the angles moving by 13-28 mrad) to
+    contact (more than 90 % of it, up to 0.2 mm deep, the angles moving by 9-10 mrad) to
     1e-12 rad: measured 2e-14 (planar) and 7e-14 rad (spatial), the round-off of the turned
     inertias."""
     q_urdf, pen = _trajectory(turned[name], tip)
     q_builtin, _ = _trajectory(BUILTIN[name](), tip)
     assert (pen > 0).mean() > 0.9 and pen.max() > 1e-4  # it pressed on the object
-    assert np.ptp(q_builtin, axis=0).max() > 0.01
+    assert np.ptp(q_builtin, axis=0).max() > 0.005
     np.testing.assert_allclose(q_urdf, q_builtin, rtol=0, atol=1e-12)
 
 
@@ -333,10 +333,11 @@ def test_four_joint_gravity_is_the_potential_gradient(four):
 
 
 def test_four_joint_conserves_energy_without_damping(four):
-    """Joint damping zero, out of contact, soft joints: a 0.3 s 3-D swing of all four
+    """Joint and driver damping zero, out of contact, soft joints: a 0.3 s 3-D swing of all four
     joints keeps the plant's energy output constant to the CVODES tolerance."""
     model = build_finger(four, tip="sphere", obj="cylinder")
-    p = model.param_vector(object_y=-1.0, **{f"joint{i}_damping": 0.0 for i in range(1, 5)},
+    p = model.param_vector(object_y=-1.0, **{f"{kind}{i}_damping": 0.0 for i in range(1, 5)
+                                             for kind in ("joint", "actuator")},
                            **{f"joint{i}_stiffness": 3.0 for i in range(1, 5)})
     x0 = model.initial_state((0.2, 0.1, -0.6, -0.4), p)
     x0[8:12] += (0.1, 0.05, -0.08, 0.06)

@@ -114,17 +114,18 @@ def _gain_parameters() -> tuple:
           f"{_ROBUST}"),
         P("position_kd", "N m s/rad", 0.0017, 0.0, 100.0, "derivative gain of the position "
           f"loop; {_ROBUST}"),
-        P("position_tf", "s", 0.0002, 0.0, 1.0, "time constant of the filters of the "
-          "position loop's derivative and of the actuator rates the joint damping reads "
-          "(the latter grown with the damping behind a slow sensor, see damping_latency): "
-          "slower, their lag costs the damping's loop its phase margin at its 55-80 Hz "
-          "crossover while sliding; set on the margin map (design/margin_map.csv)"),
-        P("joint_damping", "N m s/rad", 0.021, 0.0, 10.0, "damping injected from the measured "
-          "actuator rates, which damps the elastic modes the force loop would ring on; "
-          f"{_ROBUST}"),
+        P("position_tf", "s", 0.0002, 0.0, 1.0, "time constant of the filter of the "
+          "actuator rates the position loop's derivative and the joint damping read: "
+          "slower, its lag costs the damping's loop phase at the elastic modes; set on the "
+          "margin map (design/margin_map.csv)"),
+        P("joint_damping", "N m s/rad", 0.01, 0.0, 10.0, "damping injected at the control "
+          "rate from the measured actuator rates, on top of the motor drivers' own "
+          "(plant actuator{i}_damping, without the period's delay): the two together damp "
+          "the elastic modes the force loop would ring on; split between them on the margin "
+          "map (design/margin_map.csv), the search's 0.021 all here"),
         P("damping_latency", "s", 1.4e-3, 0.0, 1.0, "the sensor latency joint_damping is "
-          "designed for: behind a longer one (model_sensor_latency) the damping and the "
-          "filter of the rates it reads (position_tf) grow as the cube root of the ratio, "
+          "designed for: behind a longer one (model_sensor_latency) the damping grows as the "
+          "cube root of the ratio, "
           "since the actuator rates it reads arrive without the sensor's delay and make up "
           "the phase the delayed force and position loops lose at the elastic finger's "
           "20-90 Hz coupled modes", lower_inclusive=False),
@@ -457,9 +458,8 @@ def _period(model: _Model, force, torque, theta, sensing_options):
     compensation = _compensation(model, phases, contact, valid, force_t, rot, normal, jac,
                                  jac_w)
     # Actuator rates by a filtered difference of the measured angles (encoders give angles).
-    rate_tf = P["position_tf"] * _latency_factor(P)
-    theta_rate = ((rate_tf * X["theta_rate"] + theta - X["theta_prev"])
-                  / (rate_tf + model.period))
+    theta_rate = ((P["position_tf"] * X["theta_rate"] + theta - X["theta_prev"])
+                  / (P["position_tf"] + model.period))
     predicted = valid * (phases["next_phase"] >= 2) * _force_prediction(
         model, normal, jac, theta_rate, compensation["friction_mean"], f_n)
     force_law = _force_law(model, phases, normal, jac, f_n, predicted)
@@ -659,20 +659,10 @@ def _jamming_ratio(model: _Model, normal, jac, friction, f_n):
 
 def _joint_damping(P):
     """The damping (N m s/rad) injected from the actuator rates: ``joint_damping`` times
-    :func:`_latency_factor`. ``P`` maps the controller's parameter names to their
-    (symbolic) values."""
-    return P["joint_damping"] * _latency_factor(P)
-
-
-def _latency_factor(P):
-    """``(model_sensor_latency / damping_latency) ** (1/3)`` where that exceeds 1, else 1.
-
-    Behind a sensor slower than the design's, the joint damping and the filter of the
-    actuator rates it reads grow by it together: through a filter as fast as the design's,
-    the raised damping's loop lifts the stiff joints' elastic modes (210-280 Hz) above
-    unity (at 10 ms and 100 N m/rad the force rang within 6 s).
-    """
-    return ca.fmax(1.0, P["model_sensor_latency"] / P["damping_latency"]) ** (1.0 / 3.0)
+    ``(model_sensor_latency / damping_latency) ** (1/3)`` where that ratio exceeds 1. ``P``
+    maps the controller's parameter names to their (symbolic) values."""
+    ratio = ca.fmax(1.0, P["model_sensor_latency"] / P["damping_latency"])
+    return P["joint_damping"] * ratio ** (1.0 / 3.0)
 
 
 def _compensation(model: _Model, phases, contact, valid, force_t, rot, normal, jac,

@@ -8,7 +8,8 @@ targets: :data:`PHASE_MARGIN_DEG`, and :data:`GAIN_MARGIN_DB` for a rise and for
 the loop gain. A frozen state that diverges faster than :data:`GROWTH_LIMIT` has no
 margins: it is locally unstable, which while sliding is the friction law's falling branch
 (stick-slip). Slower growth is the exploration's drift (target, integrals, posture)
-against a frozen state, not a loop to judge.
+against a frozen state, not a loop to judge. A state without a linearisation (the tip
+leaving the surface, a non-smooth point of the contact) is kept as a row of NaN margins.
 
 ``python -m itsense_cosim.design.margin_map OUT.csv [--points N]`` writes one row per point,
 time and channel, and prints how many states meet the targets and the worst of them.
@@ -21,12 +22,12 @@ import sys
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import LinearisationError, ParameterError
 from ..files import atomic_write
 from .composed_loop import noise_free
 from .envelope import BASE_SCENARIO, envelope_points
 from .loop_design import design_loop, step_at
-from .margins import CHANNELS, broken_loop, margins_at, run_states
+from .margins import CHANNELS, LoopMargins, broken_loop, margins_at, run_states
 
 __all__ = ["PHASE_MARGIN_DEG", "GAIN_MARGIN_DB", "GROWTH_LIMIT", "TIMES", "margin_rows",
            "write_margin_map", "summary_lines", "main"]
@@ -74,8 +75,9 @@ def margin_rows(point: dict, index: int, brokens: dict, times=TIMES) -> list:
     -------
     list of dict
         The point's keys, ``time`` (s), ``phase``, ``slip_speed`` (m/s), ``channel``, the
-        margins (:class:`~itsense_cosim.design.margins.LoopMargins`' fields), ``stable`` and
-        ``meets`` (stable, and the phase and both gain margins on target).
+        margins (:class:`~itsense_cosim.design.margins.LoopMargins`' fields),
+        ``linearised`` (False where the loop has no linearisation, its margins NaN),
+        ``stable`` and ``meets`` (stable, and the phase and both gain margins on target).
     """
     loop = design_loop(BASE_SCENARIO, point)
     kind = point["object.kind"]
@@ -84,14 +86,25 @@ def margin_rows(point: dict, index: int, brokens: dict, times=TIMES) -> list:
     rows = []
     for time, x in zip(times, run_states(loop, list(times)), strict=True):
         state = _state(loop, x)
-        for channel, m in margins_at(loop, brokens[kind], x).items():
-            stable = math.log(m.spectral_radius) / loop.period <= GROWTH_LIMIT
+        try:
+            margins, linearised = margins_at(loop, brokens[kind], x), True
+        except LinearisationError:
+            margins, linearised = _no_margins(), False
+        for channel, m in margins.items():
+            stable = linearised and math.log(m.spectral_radius) / loop.period <= GROWTH_LIMIT
             rows.append({"point": index, **point, "time": time, **state, "channel": channel,
                          **{k: v for k, v in vars(m).items() if k != "channel"},
-                         "stable": stable,
+                         "linearised": linearised, "stable": stable,
                          "meets": stable and m.phase_margin_deg >= PHASE_MARGIN_DEG
                          and min(m.gain_rise_db, m.gain_fall_db) >= GAIN_MARGIN_DB})
     return rows
+
+
+def _no_margins() -> dict:
+    """Each channel's margins at a state without a linearisation: every figure NaN."""
+    names = [f for f in LoopMargins.__dataclass_fields__ if f != "channel"]
+    return {channel: LoopMargins(channel, **dict.fromkeys(names, math.nan))
+            for channel in CHANNELS}
 
 
 def write_margin_map(path, points: int = 200, seed: int = 1) -> list:
@@ -144,8 +157,10 @@ def summary_lines(rows) -> list:
     for channel in CHANNELS:
         mine = [r for r in rows if r["channel"] == channel]
         stable = [r for r in mine if r["stable"]]
+        unlinearised = sum(not r["linearised"] for r in mine)
         lines.append(f"{channel}: {sum(r['meets'] for r in mine)} of {len(stable)} stable "
-                     f"states on target ({len(mine) - len(stable)} locally unstable of "
+                     f"states on target ({len(mine) - len(stable) - unlinearised} locally "
+                     f"unstable, {unlinearised} without a linearisation, of "
                      f"{len(mine)}); smallest PM {min(r['phase_margin_deg'] for r in stable):.1f}"
                      f" deg, gain rise {min(r['gain_rise_db'] for r in stable):.1f} dB, fall "
                      f"{min(r['gain_fall_db'] for r in stable):.1f} dB, disk "

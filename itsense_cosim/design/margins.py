@@ -27,7 +27,7 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from ..cosim import compose
-from ..errors import ParameterError
+from ..errors import LinearisationError, ParameterError
 from ..scenarios.stepping import CHUNK_PERIODS, sensor_noise
 from .composed_loop import INJECTED, controller_frame, injection_block, noise_free, port_offsets
 from .reduction import structural_states
@@ -293,9 +293,20 @@ def margins_at(loop, broken: BrokenLoop, x, p=None) -> dict:
     -------
     dict
         ``{channel: LoopMargins}``.
+
+    Raises
+    ------
+    LinearisationError
+        Where the loop has no linearisation: a Jacobian entry is not finite, as at a
+        non-smooth point of the contact (the tip leaving the surface, where the
+        Hunt-Crossley force's ``sqrt`` of the depth has no derivative).
     """
     p = noise_free(loop) if p is None else p
     a, b, c = (np.asarray(m, dtype=float) for m in broken.jacobians(x, p))
+    if not (np.isfinite(a).all() and np.isfinite(b).all() and np.isfinite(c).all()):
+        raise LinearisationError("margins: the loop's Jacobians are not finite at this "
+                                 "state (a non-smooth point, such as the tip leaving the "
+                                 "surface)")
     eigenvalues = np.linalg.eigvals(a)
     radius = float(np.abs(eigenvalues).max())
     mode = least_damped(eigenvalues, loop.period)

@@ -13,10 +13,13 @@ on 32 points from seed 3, rounded to three digits::
 
     python -m itsense_cosim.design.robust --points 32 --seed 3
 
-with ``position_tf`` then set to 0.2 ms on the margin map
-(:mod:`~itsense_cosim.design.margin_map`), which the search's acceptance cannot see: it
-gives the joint damping's loop, crossing over at 55-80 Hz while sliding, its phase margin
-back. Less damping would gain more margin states, but rings the spatial finger's scenarios.
+with two changes then made on the margin map (:mod:`~itsense_cosim.design.margin_map`),
+which the search's acceptance cannot see. ``position_tf`` is 0.2 ms. And of the search's
+0.021 N m s/rad of joint damping, 0.015 moved into the plant's motor drivers
+(``actuator{i}_damping``), which act without the control period's delay, and 0.01 stays in
+the controller: at 1 kHz the damping's own loop, crossing over at 45-100 Hz while sliding,
+and the stiff joints' 210-280 Hz elastic modes got its rates a period late. All of it in the
+drivers rings the friction-compensated slides.
 
 Above 1 N (``position_schedule_force``) the position law's proportional gain grows with
 f_d, a schedule the search keeps fixed: without it the uncompensated breakaways at 2.4-3 N
@@ -34,9 +37,9 @@ from ..errors import SimulationError
 from ..scenarios.simulation import simulate
 from .envelope import BASE_SCENARIO, envelope_points
 
-__all__ = ["NOMINAL", "NOMINAL_DESIGN_OVERRIDES", "START", "ROBUST", "SEARCH_SPACE",
-           "Acceptance", "acceptance", "envelope_score", "coordinate_search", "RINGING_LIMIT",
-           "RMS_LIMIT_COMPENSATED", "RMS_LIMIT_UNCOMPENSATED"]
+__all__ = ["NOMINAL", "NOMINAL_ACTUATORS", "NOMINAL_DESIGN_OVERRIDES", "START", "ROBUST",
+           "SEARCH_SPACE", "Acceptance", "acceptance", "envelope_score", "coordinate_search",
+           "RINGING_LIMIT", "RMS_LIMIT_COMPENSATED", "RMS_LIMIT_UNCOMPENSATED"]
 
 RINGING_LIMIT = 0.02
 """Largest ``normal_force_ringing_N`` as a fraction of f_d at any envelope point."""
@@ -50,10 +53,15 @@ NOMINAL = {"force_kp": 0.122, "force_ki": 30.5, "position_kp": 0.422, "position_
            "frame_filter": 0.01, "compensation_filter": 0.006}
 """The nominal design: pidtune at the pressed equilibrium (the notebook's first part)."""
 
+NOMINAL_ACTUATORS = {"plant.actuator1_damping": 0.0, "plant.actuator2_damping": 0.0}
+"""The planar finger's actuators as the nominal design had them: without the motor drivers'
+damping, all of it the controller's (``joint_damping``)."""
+
 NOMINAL_DESIGN_OVERRIDES = {**{f"control.{k}": v for k, v in NOMINAL.items()},
-                            "plant.friction_v_s": 0.001}
-"""The design scenario as the nominal design was made on it: the nominal gains, and the
-default Stribeck velocity (the stick-slip scenarios have used 2 mm/s since)."""
+                            "plant.friction_v_s": 0.001, **NOMINAL_ACTUATORS}
+"""The design scenario as the nominal design was made on it: the nominal gains, the
+default Stribeck velocity (the stick-slip scenarios have used 2 mm/s since) and
+:data:`NOMINAL_ACTUATORS`."""
 
 START = {"force_kp": 0.0725, "force_ki": 30.5, "position_kp": 0.597, "position_ki": 15.55,
          "position_kd": 0.003405, "position_tf": 0.00059, "joint_damping": 0.021,

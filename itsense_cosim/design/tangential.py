@@ -13,7 +13,8 @@ Controller (the hybrid controller's position loop, continuous in time): a PID on
 ``r - x_a`` of the actuator position (collocated, as the hybrid controller runs on the
 actuator angles) or, with ``feedback="tip"``, on the tip position, tracking the ramp
 ``r = V t``; its derivative and the injected damping ``-D x_a'`` act on rates filtered by
-``tf``. Optionally the measured friction ``F`` is fed back at the actuator with gain ``g``,
+``tf``, the motor drivers' damping ``-D_a x_a'`` (part of the plant) on the unfiltered
+rate. Optionally the measured friction ``F`` is fed back at the actuator with gain ``g``,
 through a sensor delay (first-order Pade) and a first-order low-pass of time constant
 ``tf_c``, as the hybrid controller's eq. 5 compensation does.
 
@@ -99,6 +100,8 @@ class TangentialLoop:
         Damping injected from the actuator rate ``D`` (N s/m), >= 0.
     speed : float
         Ramp speed ``V`` (m/s), >= 0; 0 for set-point regulation.
+    driver_damping : float
+        Damping of the motor drivers ``D_a`` (N s/m), >= 0, on the unfiltered actuator rate.
     compensation_gain : float
         Gain ``g`` (1) of the measured-friction compensation, >= 0; 0 switches it off.
     compensation_filter : float
@@ -123,6 +126,7 @@ class TangentialLoop:
     tf: float
     damping: float
     speed: float
+    driver_damping: float = 0.0
     compensation_gain: float = 0.0
     compensation_filter: float = 0.0
     sensor_delay: float = 0.0
@@ -244,6 +248,7 @@ def finger_tangential_loop(model: FingerModel | None = None, normal_force: float
         kp=ctrl["position_kp"] * phi2, ki=ctrl["position_ki"] * phi2,
         kd=ctrl["position_kd"] * phi2, tf=ctrl["position_tf"],
         damping=ctrl["joint_damping"] * phi2, speed=speed,
+        driver_damping=float(phi @ (joints("actuator{}_damping") * phi)),
         compensation_gain=ctrl["compensation_gain"] * ctrl["friction_compensation"],
         compensation_filter=ctrl["compensation_filter"], friction_model=model.friction)
     return loop.replace(**changes) if changes else loop
@@ -298,7 +303,8 @@ def _equations(loop, x, force=None):
         error, rate = -s["actuator_error"], -act_rate
     else:
         error, rate = -s["tip_error"], -filtered(s["tip_rate_error"], "tip_rate_filter")
-    u = loop.kp * error + loop.kd * rate - loop.damping * (act_rate + v_ramp)
+    u = (loop.kp * error + loop.kd * rate - loop.damping * (act_rate + v_ramp)
+         - loop.driver_damping * (s["actuator_rate_error"] + v_ramp))
     if "integral" in s:
         d["integral"] = error
         u = u + loop.ki * s["integral"]
@@ -365,7 +371,7 @@ def sliding_equilibrium(loop: TangentialLoop) -> np.ndarray:
     force = loop.normal_force * (c.sigma0 * z_star + c.sigma2 * v)
     # the actuator force balances the spring; the integral (or the P error) supplies what
     # the compensation and the injected damping leave over
-    needed = force * (1 - loop.compensation_gain) + loop.damping * v
+    needed = force * (1 - loop.compensation_gain) + (loop.damping + loop.driver_damping) * v
     x = dict.fromkeys(names, 0.0)
     x["bristle"] = z_star
     if loop.ki > 0:
@@ -403,8 +409,8 @@ def _jacobian(loop):
 def position_plant(loop: TangentialLoop) -> control.StateSpace:
     """The plant the position PID of ``loop`` sees: actuator force (N) to measured position (m).
 
-    The PID and the compensation are removed, the injected damping ``D`` kept (the
-    controller applies it apart from the PID), and the friction linearised at rest, where the
+    The PID and the compensation are removed, the injected damping ``D`` and the drivers'
+    ``D_a`` kept (they act apart from the PID), and the friction linearised at rest, where the
     tip sits on the presliding bristle (spring ``sigma0 fn``, damper ``sigma1 fn``).
     """
     bare = loop.replace(kp=0.0, ki=0.0, kd=0.0, compensation_gain=0.0, speed=0.0)

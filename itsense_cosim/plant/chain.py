@@ -64,6 +64,11 @@ class Joint:
         Damper in parallel with the spring (N m s/rad), >= 0.
     actuator_inertia : float
         Rotor inertia reflected through the gearbox (kg m^2), > 0.
+    driver_damping : float
+        Rate feedback of the actuator's motor driver (N m s/rad), >= 0: the driver's own
+        velocity loop, which runs at tens of kHz and so acts on the rotor rate without the
+        control period's delay (modelled continuous). It damps the elastic modes, where the
+        1 kHz controller's damping arrives a period late.
     limits : tuple of 2 floats, optional
         Lowest and highest link angle (rad) of the description (a URDF ``<limit>``); the
         dynamics do not enforce them, :class:`Chain` checks its ``nominal_q`` against them.
@@ -73,6 +78,7 @@ class Joint:
     stiffness: float = 5.0
     damping: float = 0.005
     actuator_inertia: float = 5e-5
+    driver_damping: float = 0.015
     limits: tuple | None = None
 
     def __post_init__(self):
@@ -217,6 +223,9 @@ def planar_two_link() -> Chain:
     sees; so the compensation works, but not perfectly (the paper's remark). Softer joints
     (a few N m/rad, modes at 30-45 Hz) defeat it: the scenario sweeps show how. Damping
     5e-3 N m s/rad gives a damping ratio near 0.07, as for a lightly damped tendon drive.
+    The motor drivers feed back 0.015 N m s/rad of rotor rate (:class:`Joint`), as a
+    driver's velocity loop does; with the controller's 0.01 from the same rates at 1 kHz,
+    the margin map put it there.
     """
     r = 0.008
     link1 = Link(0.050, 0.030, 0.025, (0.030 * r**2 / 2, 0.030 * 0.05**2 / 12,
@@ -253,8 +262,9 @@ def spatial_three_joint() -> Chain:
     the knuckle a 10 g cylinder of 8 mm radius about the abduction axis; products of inertia
     are zero because the links are symmetric about their axes, and the full 3 x 3 matrices
     are kept (the model keeps every entry the spatial motion excites). Joints: series
-    elasticity 30 N m/rad, rotor inertias 5e-5 kg m^2 and damping 5e-3 N m s/rad, as the
-    planar finger (tendon compliance of a tendon-driven hand, see :func:`planar_two_link`).
+    elasticity 30 N m/rad, rotor inertias 5e-5 kg m^2, damping 5e-3 N m s/rad and the
+    drivers' 0.015 N m s/rad, as the planar finger (tendon compliance of a tendon-driven
+    hand, see :func:`planar_two_link`).
     """
     r = 0.008
     knuckle = Link(0.0, 0.010, 0.0, np.diag([0.010 * r**2 / 4, 0.010 * r**2 / 2,
@@ -305,6 +315,9 @@ def chain_parameters(chain: Chain) -> list[Parameter]:
             Parameter(f"actuator{i}_inertia", "kg m^2", joint.actuator_inertia, 0.0,
                       math.inf, f"Actuator {i} rotor inertia reflected through the gearbox.",
                       lower_inclusive=False),
+            Parameter(f"actuator{i}_damping", "N m s/rad", joint.driver_damping, 0.0,
+                      math.inf, f"Rate feedback of actuator {i}'s motor driver, acting on the "
+                      "rotor rate without the control period's delay."),
         ]
     return pars
 

@@ -21,11 +21,13 @@ the relative spin rate ``w = omega . n_tip`` about the fingertip's outward norma
 
 Joint ``i`` is driven through a spring and damper between actuator and link,
 ``tau_s = K (theta - q) + D (dtheta - dq)``; the links obey
-``M(q) ddq + bias(q, dq) = tau_s + J_c^T f`` and the actuators ``B ddtheta = u - tau_s``,
-where ``J_c^T f`` stands for ``J_c^T f + J_w^T q n_tip``: ``f`` is the contact force on the
-fingertip applied at the contact point (normal Hunt-Crossley force plus LuGre friction),
-``J_c`` the Jacobian of the tip's material point there, ``J_w`` the tip's angular-velocity
-Jacobian and ``q n_tip`` the spin-friction torque (zero for planar fingers).
+``M(q) ddq + bias(q, dq) = tau_s + J_c^T f`` and the actuators
+``B ddtheta = u - D_a dtheta - tau_s``, with ``D_a`` the motor drivers' rate feedback
+(``actuator{i}_damping``), where ``J_c^T f`` stands for ``J_c^T f + J_w^T q n_tip``:
+``f`` is the contact force on the fingertip applied at the contact point (normal
+Hunt-Crossley force plus LuGre friction), ``J_c`` the Jacobian of the tip's material point
+there, ``J_w`` the tip's angular-velocity Jacobian and ``q n_tip`` the spin-friction torque
+(zero for planar fingers).
 
 The six-axis sensor reads the contact wrench in its frame: the fingertip shell's own weight
 and inertia are taken as tared, as a calibrated sensor would, so the reading is exactly
@@ -332,12 +334,13 @@ def _build(chain, tip, obj, friction, quadric_sign) -> FingerModel:
     tau_contact = (ca.mtimes(c.jac_origin.T, f_world)
                    + ca.mtimes(c.jac_omega.T, ca.cross(c.lever, f_world)
                                + f.spin_torque * f.tip_normal))
-    stiff, damp, rotor = (ca.vertcat(*(sym(f"{prefix}{i}_{kind}") for i in range(1, n + 1)))
-                          for prefix, kind in (("joint", "stiffness"), ("joint", "damping"),
-                                               ("actuator", "inertia")))
+    stiff, damp, rotor, driver = (
+        ca.vertcat(*(sym(f"{prefix}{i}_{kind}") for i in range(1, n + 1)))
+        for prefix, kind in (("joint", "stiffness"), ("joint", "damping"),
+                             ("actuator", "inertia"), ("actuator", "damping")))
     spring = stiff * (th - q) + damp * (dth - dq)
     ddq = ca.solve(ce.mass_matrix, spring + tau_contact - ce.bias)
-    xdot = ca.vertcat(dq, ddq, dth, (u - spring) / rotor, f.zdot, f.zsdot)
+    xdot = ca.vertcat(dq, ddq, dth, (u - driver * dth - spring) / rotor, f.zdot, f.zsdot)
 
     # Inertia entries the motion cannot excite (all but zz of a planar finger, all but the
     # abduction-axis moment of a knuckle) are left out of p.

@@ -60,7 +60,8 @@ def shipped_urdf(name: str) -> Path:
 
 def chain_from_urdf(path, tip_link: str, sensor_frame: str | None = None,
                     base_link: str | None = None, *, nominal_q=None,
-                    stiffness=None, damping=None, actuator_inertia=None) -> Chain:
+                    stiffness=None, damping=None, actuator_inertia=None,
+                    driver_damping=None) -> Chain:
     """The serial chain from ``base_link`` to ``tip_link`` of a URDF file.
 
     Parameters
@@ -78,10 +79,11 @@ def chain_from_urdf(path, tip_link: str, sensor_frame: str | None = None,
         branches off the base (the other fingers of a hand) are left out.
     nominal_q : sequence of floats, optional
         Home posture (rad), within the joint limits.
-    stiffness, damping, actuator_inertia : float or sequence of floats, optional
-        Series elasticity (N m/rad), its parallel damping (N m s/rad) and reflected rotor
-        inertia (kg m^2), one value for every joint or one per joint, base first;
-        :class:`~itsense_cosim.plant.chain.Joint`'s defaults if None.
+    stiffness, damping, actuator_inertia, driver_damping : float or sequence, optional
+        Series elasticity (N m/rad), its parallel damping (N m s/rad), reflected rotor
+        inertia (kg m^2) and the motor driver's rate feedback (N m s/rad), one value for
+        every joint or one per joint, base first; :class:`~itsense_cosim.plant.chain.Joint`'s
+        defaults if None.
 
     Returns
     -------
@@ -109,7 +111,7 @@ def chain_from_urdf(path, tip_link: str, sensor_frame: str | None = None,
     blocks = _canonical(tree, base, moving, to_sensor)
     elastic = {name: _per_joint(tree, name, value, len(moving)) for name, value in
                (("stiffness", stiffness), ("damping", damping),
-                ("actuator_inertia", actuator_inertia))}
+                ("actuator_inertia", actuator_inertia), ("driver_damping", driver_damping))}
     joints = []
     for k, ((axis, _), joint) in enumerate(zip(blocks, moving, strict=True)):
         given = {name: values[k] for name, values in elastic.items() if values[k] is not None}
