@@ -141,3 +141,18 @@ def test_the_shipped_margin_map_is_the_present_design():
             for key in ("phase_margin_deg", "gain_rise_db", "gain_fall_db", "mode_hz"):
                 assert mine[key] == pytest.approx(row[key], abs=1e-3), (index, key)
             assert mine["disk_margin"] == pytest.approx(row["disk_margin"], rel=1e-4)
+
+
+def test_the_elastic_modes_cost_the_shipped_design_no_margin():
+    """On design/margin_map.csv (held to the code by the test above): the stable states that
+    miss the targets with a crossover above 40 Hz, where the joints' elastic modes and the
+    damping's own loop sit, are at most 1 % of them, both channels counted (2 of 1532 with
+    the motor drivers' damping; 196 of 1536 with all of it in the 1 kHz controller)."""
+    shipped = pd.read_csv(Path(__file__).resolve().parents[1] / "design" / "margin_map.csv")
+    stable = shipped[shipped["stable"]]
+    high = stable[~stable["meets"] & (((stable["phase_margin_deg"] < 45)
+                                       & (stable["gain_crossover_hz"] > 40))
+                                      | ((stable["gain_rise_db"] < 6)
+                                         & (stable["phase_crossover_hz"] > 40)))]
+    assert len(stable) > 700
+    assert len(high) <= 0.01 * len(stable)
