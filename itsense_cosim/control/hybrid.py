@@ -122,13 +122,12 @@ def _gain_parameters() -> tuple:
           "rate from the measured actuator rates, on top of the motor drivers' own "
           "(plant actuator{i}_damping, without the period's delay): the two together damp "
           "the elastic modes the force loop would ring on; split between them on the margin "
-          "map (design/margin_map.csv), the search's 0.021 all here"),
+          "map (design/margin_map.csv)"),
         P("damping_latency", "s", 1.4e-3, 0.0, 1.0, "the sensor latency joint_damping is "
           "designed for: behind a longer one (model_sensor_latency) the damping grows as the "
-          "cube root of the ratio, "
-          "since the actuator rates it reads arrive without the sensor's delay and make up "
-          "the phase the delayed force and position loops lose at the elastic finger's "
-          "20-90 Hz coupled modes", lower_inclusive=False),
+          "cube root of the ratio, since the actuator rates it reads arrive without the "
+          "sensor's delay and make up the phase the delayed force and position loops lose "
+          "at the elastic finger's 20-90 Hz coupled modes", lower_inclusive=False),
         P("force_prediction", "1", 1.4, 0.0, 10.0, "horizon of the force prediction per "
           "second of model_sensor_latency beyond damping_latency: while exploring with "
           "friction compensation, the force law integrates the measured normal force plus "
