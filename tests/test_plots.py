@@ -159,7 +159,7 @@ def test_sweep_map_shows_booleans_as_in_the_sweep_file():
     from itsense_cosim.sweep.plot import map_figure
 
     heat = {"x": "sensor.latency", "y": "control.friction_compensation",
-            "z": "stick_fraction", "rows": None, "columns": None}
+            "z": "stick_fraction", "rows": None, "columns": None, "statistic": "mean"}
     fig = map_figure(_sweep_frame(), heat)
     ax = fig.axes[0]
     assert [t.get_text() for t in ax.get_yticklabels()] == ["false", "true"]
@@ -167,3 +167,82 @@ def test_sweep_map_shows_booleans_as_in_the_sweep_file():
     assert ax.get_ylabel() == "control.friction_compensation"
     assert "sensor.seed (2 values)" in fig.get_suptitle()
     assert fig.axes[-1].get_ylabel() == "stick_fraction (1)"  # the colour bar
+
+
+def _random_frame(n=200):
+    """A random design's table: every point its own force (0.3-3 N) and speed (0.5-10
+    mm/s, log-uniform), compensation off and on; the metrics known functions of them."""
+    rng = np.random.default_rng(3)
+    force = rng.uniform(0.3, 3.0, n)
+    speed = np.exp(rng.uniform(np.log(5e-4), np.log(1e-2), n))
+    comp = np.arange(n) % 2 == 1
+    rows = []
+    for k in range(n):
+        over = {"control.normal_force": force[k], "control.tangential_speed": speed[k],
+                "control.friction_compensation": bool(comp[k])}
+        rows.append({"id": k, "status": "ok", **over,
+                     "overrides": json.dumps(over, sort_keys=True),
+                     "normal_force_rms_error_N": 0.01 * force[k],
+                     "normal_force_ringing_N": 1e-3 * force[k] * (1 + comp[k])})
+    return pd.DataFrame(rows)
+
+
+def test_a_random_designs_map_bins_its_keys_and_takes_the_worst_of_each_bin():
+    """200 points, each of its own force and speed: each axis in MAX_LEVELS bins (the speed,
+    spanning 20x, log-spaced), labelled by their ranges; a row of panels and a colour bar
+    per metric; each cell the max of its points, which for these metrics (force times a
+    constant) is the constant times the largest force in the cell."""
+    from itsense_cosim.sweep.plot import MAX_LEVELS, map_figure
+
+    frame = _random_frame()
+    heat = {"x": "control.normal_force", "y": "control.tangential_speed",
+            "z": ["normal_force_rms_error_N", "normal_force_ringing_N"], "rows": None,
+            "columns": "control.friction_compensation", "statistic": "max"}
+    fig = map_figure(frame, heat)
+    panels = [ax for ax in fig.axes if ax.get_images()]
+    colour_bars = [ax for ax in fig.axes if not ax.get_images()]
+    assert len(panels) == 4
+    assert [ax.get_ylabel() for ax in colour_bars] == ["normal_force_rms_error_N (N)",
+                                                       "normal_force_ringing_N (N)"]
+    labels = [t.get_text() for t in panels[0].get_xticklabels()]
+    assert len(labels) == MAX_LEVELS and labels[0].startswith("0.3") and labels[-1].endswith("3")
+    speeds = [t.get_text() for t in panels[0].get_yticklabels()]
+    edges = [float(b) for b in speeds[0].split("-")] + [float(b) for b in speeds[1].split("-")]
+    assert edges[1] / edges[0] == pytest.approx(edges[3] / edges[2], rel=0.05)  # log bins
+    cells = panels[0].get_images()[0].get_array()
+    off = frame[~frame["control.friction_compensation"]]
+    assert np.nanmax(cells) == pytest.approx(0.01 * off["control.normal_force"].max())
+    assert "control.normal_force in 8 bins" in fig.get_suptitle()
+    assert "the max over" in fig.get_suptitle()
+
+
+def test_a_random_designs_lines_are_bin_means_at_the_bin_centres():
+    """The line plot of the same design: MAX_LEVELS points per line, at the bins' centres
+    (within the swept range), each the mean of the metric over the bin: for a metric
+    linear in the force, within half a bin of the centre's value."""
+    from itsense_cosim.sweep.plot import MAX_LEVELS, sweep_figure
+
+    frame = _random_frame()
+    plot = {"x": "control.normal_force", "y": ["normal_force_rms_error_N"],
+            "hue": "control.friction_compensation", "logx": False}
+    (ax,) = sweep_figure(frame, plot).axes
+    xs, ys = ax.get_lines()[0].get_data()
+    assert len(xs) == MAX_LEVELS and 0.3 < xs.min() < xs.max() < 3.0
+    force = frame["control.normal_force"][~frame["control.friction_compensation"]]
+    half_bin = (force.max() - force.min()) / MAX_LEVELS / 2
+    assert np.all(np.abs(ys / 0.01 - xs) <= half_bin * (1 + 1e-9))
+
+
+def test_a_key_linked_to_a_shown_one_is_not_averaged_over():
+    """Both joints' stiffness swept together (a linked key): against one of them, the
+    title does not claim an average over the other."""
+    from itsense_cosim.sweep.plot import sweep_figure
+
+    frame = _sweep_frame()
+    frame["plant.joint1_stiffness"] = frame["plant.joint2_stiffness"] = 30.0 + frame["id"] % 3
+    frame["overrides"] = [json.dumps({**json.loads(o), "plant.joint1_stiffness": 1.0,
+                                      "plant.joint2_stiffness": 1.0}) for o in frame["overrides"]]
+    plot = {"x": "plant.joint2_stiffness", "y": ["stick_fraction"], "hue": None,
+            "logx": False}
+    title = sweep_figure(frame, plot).axes[0].get_title()
+    assert "joint1" not in title and "sensor.seed" in title

@@ -211,12 +211,15 @@ def test_example_stick_slip_map():
     plan = spec.plan()
     assert plan.scenario.name == "stick_slip_uncompensated"
     assert len(plan.points) == 5 * 4 * 3 * 2
-    assert spec.map["z"] == "stick_fraction" and spec.map["rows"] == "plant.friction_mu_s"
+    assert spec.map["z"] == ["stick_fraction"] and spec.map["rows"] == "plant.friction_mu_s"
+    assert spec.map["statistic"] == "mean"
 
 
 @pytest.mark.parametrize("table, names", [
     ({"x": "duration", "z": "stick_fraction"}, "map.y"),
     ({"x": "duration", "y": "object.radius", "z": 3}, "map.z"),
+    ({"x": "duration", "y": "duration", "z": []}, "map.z"),
+    ({"x": "duration", "y": "duration", "z": "m", "statistic": "median"}, "map.statistic"),
     ({"x": "duration", "y": "duration", "z": "stick_fraction", "rows": "plant.x"}, "map.rows"),
     ({"x": "duration", "y": "duration", "z": "m", "colour": "x"}, "map.colour"),
 ])

@@ -1,5 +1,13 @@
-"""The plots a sweep file asks for in its ``[plot]`` and ``[map]`` tables."""
+"""The plots a sweep file asks for in its ``[plot]`` and ``[map]`` tables.
 
+A grid design's keys take a few values each, shown as they are. A random design's take a
+value per point: a key of more than :data:`MAX_LEVELS` values is shown in that many bins,
+log-spaced where its values span a decade or more, each labelled by its range.
+"""
+
+import json
+import textwrap
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -8,14 +16,18 @@ import pandas as pd
 from ..errors import ScenarioError
 from ..files import atomic_write
 
-__all__ = ["sweep_figure", "save_sweep_plot", "map_figure", "save_sweep_map"]
+__all__ = ["sweep_figure", "save_sweep_plot", "map_figure", "save_sweep_map", "MAX_LEVELS"]
+
+MAX_LEVELS = 8
+"""The most values a key is shown with; a key of more is shown in this many bins."""
 
 
 def sweep_figure(frame: pd.DataFrame, plot: dict):
     """One panel per metric in ``plot["y"]`` against ``plot["x"]``, a line per hue value.
 
     A line per value of ``plot["hue"]``, each point the mean over the swept keys not shown
-    (the panel's title names them); failed points are left out.
+    (the panel's title names them) and, for an ``x`` of more than :data:`MAX_LEVELS`
+    values, over its bin, drawn at the bin's centre; failed points are left out.
 
     Parameters
     ----------
@@ -36,12 +48,14 @@ def sweep_figure(frame: pd.DataFrame, plot: dict):
     fig = Figure(figsize=(5.0 * len(plot["y"]), 3.8), layout="constrained")
     axes = fig.subplots(1, len(plot["y"]), squeeze=False)[0]
     groups = ok.groupby(plot["hue"]) if plot["hue"] else [(None, ok)]
-    averaged = _averaged_over(ok, [plot["x"], plot["hue"]])
+    x = _axis(ok, plot["x"])
+    averaged = _wrapped(_averaged_over(ok, [plot["x"], plot["hue"]], [x]), 5.0)
     for ax, metric in zip(axes, plot["y"], strict=True):
         for value, group in groups:
-            mean = pd.to_numeric(group[metric], errors="coerce").groupby(group[plot["x"]]).mean()
+            mean = (pd.to_numeric(group[metric], errors="coerce")
+                    .groupby(x.level.loc[group.index]).mean())
             label = None if value is None else f"{plot['hue']} = {_shown(plot['hue'], value)}"
-            ax.plot(pd.to_numeric(mean.index), mean.to_numpy(), "o-", label=label)
+            ax.plot(x.positions[mean.index.to_numpy()], mean.to_numpy(), "o-", label=label)
         ax.set_xlabel(_label(plot["x"]))
         ax.set_ylabel(_label(metric))
         ax.set_title(averaged, fontsize=8)
@@ -55,18 +69,21 @@ def sweep_figure(frame: pd.DataFrame, plot: dict):
 
 
 def map_figure(frame: pd.DataFrame, heat: dict):
-    """Metric ``heat["z"]`` coloured over the grid of ``heat["x"]`` and ``heat["y"]``.
+    """Each metric of ``heat["z"]`` coloured over the grid of ``heat["x"]`` and ``heat["y"]``.
 
-    One panel per value of ``heat["rows"]`` and ``heat["columns"]``, each cell the mean over
-    the keys not shown (the figure's title names them); failed points are left out, empty
-    cells stay blank.
+    A row of panels per metric and value of ``heat["rows"]``, a column per value of
+    ``heat["columns"]``; each cell is the ``heat["statistic"]`` (``"mean"`` or ``"max"``)
+    over the points in it, the keys not shown and, for a key of more than
+    :data:`MAX_LEVELS` values, its bin (the figure's title names them). Failed points are
+    left out, empty cells stay blank; each metric has its own colour bar.
 
     Parameters
     ----------
     frame : pandas.DataFrame
         The sweep's table, as for :func:`sweep_figure`.
     heat : dict
-        The sweep file's ``[map]`` table: ``x``, ``y``, ``z``, ``rows`` and ``columns``.
+        The sweep file's ``[map]`` table: ``x``, ``y``, ``z`` (a metric or a list of
+        them), ``rows``, ``columns`` and ``statistic``.
 
     Returns
     -------
@@ -75,46 +92,92 @@ def map_figure(frame: pd.DataFrame, heat: dict):
     """
     from matplotlib.figure import Figure
 
-    _check_metrics(frame, [heat["z"]], "map.z")
+    metrics = [heat["z"]] if isinstance(heat["z"], str) else list(heat["z"])
+    _check_metrics(frame, metrics, "map.z")
     ok = frame[frame["status"] == "ok"]
-    row_values = _levels(ok, heat["rows"])
-    col_values = _levels(ok, heat["columns"])
-    xs, ys = _levels(ok, heat["x"]), _levels(ok, heat["y"])
-    z = pd.to_numeric(ok[heat["z"]], errors="coerce")
-    finite = z[np.isfinite(z)]
-    low, high = (finite.min(), finite.max()) if len(finite) else (0.0, 1.0)
-    fig = Figure(figsize=(1.2 + 3.6 * len(col_values), 0.6 + 3.0 * len(row_values)),
+    x, y = _axis(ok, heat["x"]), _axis(ok, heat["y"])
+    row_values, col_values = _levels(ok, heat["rows"]), _levels(ok, heat["columns"])
+    width = 1.2 + 3.6 * len(col_values)
+    fig = Figure(figsize=(width, 0.9 + 3.0 * len(row_values) * len(metrics)),
                  layout="constrained")
-    axes = fig.subplots(len(row_values), len(col_values), squeeze=False)
-    image = None
-    for i, rv in enumerate(row_values):
-        for j, cv in enumerate(col_values):
-            ax = axes[i][j]
-            part = ok
-            if heat["rows"]:
-                part = part[part[heat["rows"]] == rv]
-            if heat["columns"]:
-                part = part[part[heat["columns"]] == cv]
-            cells = (part.assign(_z=z.loc[part.index]).groupby([heat["y"], heat["x"]])["_z"]
-                     .mean().unstack().reindex(index=ys, columns=xs))
-            values = cells.to_numpy(dtype=float)
-            image = ax.imshow(values, origin="lower", aspect="auto", vmin=low, vmax=high,
-                              cmap="viridis")
-            for (r, c), value in np.ndenumerate(values):
-                if np.isfinite(value):
-                    ax.text(c, r, f"{value:.2g}", ha="center", va="center", fontsize=7,
-                            color="w" if value < (low + high) / 2 else "k")
-            ax.set_xticks(range(len(xs)), [_shown(heat["x"], v) for v in xs], fontsize=8)
-            ax.set_yticks(range(len(ys)), [_shown(heat["y"], v) for v in ys], fontsize=8)
-            ax.set_xlabel(_label(heat["x"]), fontsize=8)
-            ax.set_ylabel(_label(heat["y"]), fontsize=8)
-            title = [f"{k} = {_shown(k, v)}" for k, v in ((heat["rows"], rv),
-                                                          (heat["columns"], cv)) if k]
-            ax.set_title(", ".join(title), fontsize=8)
-    fig.colorbar(image, ax=axes, label=_label(heat["z"]))
-    fig.suptitle(_averaged_over(ok, [heat[k] for k in ("x", "y", "rows", "columns")]),
+    axes = fig.subplots(len(row_values) * len(metrics), len(col_values), squeeze=False)
+    for m, metric in enumerate(metrics):
+        z = pd.to_numeric(ok[metric], errors="coerce")
+        finite = z[np.isfinite(z)]
+        low, high = (finite.min(), finite.max()) if len(finite) else (0.0, 1.0)
+        mine = axes[m * len(row_values):(m + 1) * len(row_values)]
+        for i, rv in enumerate(row_values):
+            for j, cv in enumerate(col_values):
+                part = ok
+                for key, value in ((heat["rows"], rv), (heat["columns"], cv)):
+                    part = part[part[key] == value] if key else part
+                image = _heat_panel(mine[i][j], z.loc[part.index], x, y, heat, (low, high))
+                title = [f"{k} = {_shown(k, v)}" for k, v in ((heat["rows"], rv),
+                                                              (heat["columns"], cv)) if k]
+                mine[i][j].set_title(", ".join(title), fontsize=8)
+        fig.colorbar(image, ax=mine, label=_label(metric))
+    shown = [heat[k] for k in ("x", "y", "rows", "columns")]
+    fig.suptitle(_wrapped(_averaged_over(ok, shown, [x, y], heat["statistic"]), width),
                  fontsize=8)
     return fig
+
+
+def _heat_panel(ax, z, x, y, heat, limits):
+    """One panel of :func:`map_figure`: the cells of ``z`` (indexed like the frame) over the
+    axes ``x`` and ``y``, annotated; returns the image for the colour bar."""
+    cells = (z.groupby([y.level.loc[z.index], x.level.loc[z.index]])
+             .agg(heat["statistic"]).unstack()
+             .reindex(index=range(len(y.labels)), columns=range(len(x.labels))))
+    values = cells.to_numpy(dtype=float)
+    low, high = limits
+    image = ax.imshow(values, origin="lower", aspect="auto", vmin=low, vmax=high,
+                      cmap="viridis")
+    # Beyond 6 x 6 cells the numbers no longer fit: the colour bar reads them.
+    for (r, c), value in np.ndenumerate(values if values.size <= 36 else []):
+        if np.isfinite(value):
+            ax.text(c, r, f"{value:.2g}", ha="center", va="center", fontsize=7,
+                    color="w" if value < (low + high) / 2 else "k")
+    turn = 30 if x.binned else 0
+    ax.set_xticks(range(len(x.labels)), x.labels, fontsize=7, rotation=turn)
+    ax.set_yticks(range(len(y.labels)), y.labels, fontsize=7)
+    ax.set_xlabel(_label(heat["x"]), fontsize=8)
+    ax.set_ylabel(_label(heat["y"]), fontsize=8)
+    return image
+
+
+@dataclass(frozen=True)
+class _Axis:
+    """A key as a figure shows it: ``level``, each point's level (0, 1, ...) by the frame's
+    index; ``positions`` (numpy array), where each level is drawn on a numeric axis (the
+    value, or the bin's centre); ``labels``, its tick labels; ``binned``, whether binned."""
+
+    key: str
+    level: pd.Series
+    positions: np.ndarray
+    labels: list
+    binned: bool
+
+
+def _axis(frame, key) -> _Axis:
+    """``key``'s values in ``frame`` as levels: its values, or :data:`MAX_LEVELS` bins of
+    them where there are more (log-spaced over a decade or more, labelled by range)."""
+    values = pd.to_numeric(frame[key])
+    levels = np.sort(values.unique())
+    if len(levels) <= MAX_LEVELS or _is_bool(frame, key):
+        level = pd.Series(np.searchsorted(levels, values), index=frame.index)
+        return _Axis(key, level, levels.astype(float), [_shown(key, v) for v in levels], False)
+    low, high = float(levels[0]), float(levels[-1])
+    log = low > 0 and high >= 10 * low
+    edges = (np.geomspace if log else np.linspace)(low, high, MAX_LEVELS + 1)
+    level = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, MAX_LEVELS - 1)
+    centres = np.sqrt(edges[:-1] * edges[1:]) if log else (edges[:-1] + edges[1:]) / 2
+    labels = [f"{a:.2g}-{b:.2g}" for a, b in zip(edges[:-1], edges[1:], strict=True)]
+    return _Axis(key, pd.Series(level, index=frame.index), centres, labels, True)
+
+
+def _wrapped(text: str, width_inches: float) -> str:
+    """``text`` in lines that fit a figure ``width_inches`` wide at 8 points."""
+    return textwrap.fill(text, width=max(40, int(width_inches * 15)))
 
 
 # Metric names end in their unit (``radius_error_m``); the longest suffix is tried first.
@@ -183,22 +246,25 @@ def _shown(key, value) -> str:
     return str(value)
 
 
-def _averaged_over(ok: pd.DataFrame, shown) -> str:
-    """What a point of the plot averages over: the swept keys that vary and are not shown."""
-    import json
-
+def _averaged_over(ok: pd.DataFrame, shown, axes=(), statistic: str = "mean") -> str:
+    """What a point of the plot stands for: the swept keys that vary and are not shown, and
+    the binned ``axes``, summarised by ``statistic`` (``"mean"`` or ``"max"``)."""
     keys = set()
     for text in ok.get("overrides", pd.Series(dtype=object)):
         try:
             keys.update(json.loads(text))
         except (TypeError, ValueError):
             continue
-    hidden = sorted(k for k in keys - {k for k in shown if k}
-                    if k in ok and ok[k].astype(str).nunique() > 1)
-    if not hidden:
+    shown = [k for k in shown if k]
+    # A key linked to a shown one (both joints' stiffness) varies with it, not apart.
+    hidden = sorted(k for k in keys - set(shown)
+                    if k in ok and ok[k].astype(str).nunique() > 1
+                    and not any(ok[k].equals(ok[s]) for s in shown if s in ok))
+    over = [f"{k} ({ok[k].astype(str).nunique()} values)" for k in hidden]
+    over += [f"{a.key} in {len(a.labels)} bins" for a in axes if a.binned]
+    if not over:
         return "each point one run"
-    counts = ", ".join(f"{k} ({ok[k].astype(str).nunique()} values)" for k in hidden)
-    return f"each point the mean over {counts}"
+    return f"each point the {statistic} over {', '.join(over)}"
 
 
 def _levels(frame, key):

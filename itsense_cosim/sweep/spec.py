@@ -50,7 +50,7 @@ plant.joint2_stiffness" = [3, 10, 30]`` sets both to each value; a value that is
 one entry per joined key sets each its own (``"plant.friction_mu_s+plant.friction_mu_c" =
 { choices = [[0.9, 0.7], [1.0, 0.5]] }``)."""
 _PLOT_KEYS = ("x", "y", "hue", "logx")
-_MAP_KEYS = ("x", "y", "z", "rows", "columns")
+_MAP_KEYS = ("x", "y", "z", "rows", "columns", "statistic")
 _DIST_KEYS = {"low", "high", "log", "choices"}
 
 
@@ -102,8 +102,10 @@ class SweepSpec:
         ``[plot]``: ``x`` (a varied key), ``y`` (summary metrics), optional ``hue`` (another
         varied key, one line per value) and ``logx``; empty for no plot.
     map : dict
-        ``[map]``: a metric ``z`` coloured over two varied keys ``x`` and ``y``, one panel
-        per value of the optional varied keys ``rows`` and ``columns``; empty for no map.
+        ``[map]``: each metric of ``z`` (a list) coloured over two varied keys ``x`` and
+        ``y``, one panel per value of the optional varied keys ``rows`` and ``columns``,
+        each cell the ``statistic`` (``"mean"`` or ``"max"``) of its points; empty for no
+        map.
     """
 
     source: str
@@ -313,10 +315,16 @@ def _map(table, varied, source, problems) -> dict:
                           source, problems)
     if not table:
         return {}
-    if not isinstance(table.get("z"), str):
-        problems.append(f"{source}: map.z: expected a summary metric name, got "
-                        f"{table.get('z')!r}")
-    return {key: table.get(key) for key in _MAP_KEYS}
+    z = table.get("z")
+    z = [z] if isinstance(z, str) else z
+    if not isinstance(z, list) or not z or not all(isinstance(m, str) for m in z):
+        problems.append(f"{source}: map.z: expected a summary metric name or a list of them, "
+                        f"got {table.get('z')!r}")
+    statistic = table.get("statistic", "mean")
+    if statistic not in ("mean", "max"):
+        problems.append(f"{source}: map.statistic: expected \"mean\" or \"max\", got "
+                        f"{statistic!r}")
+    return {**{key: table.get(key) for key in _MAP_KEYS}, "z": z, "statistic": statistic}
 
 
 def _figure_table(table, name, known, required, optional, varied, source, problems) -> dict:
