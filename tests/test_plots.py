@@ -159,7 +159,7 @@ def test_sweep_map_shows_booleans_as_in_the_sweep_file():
     from itsense_cosim.sweep.plot import map_figure
 
     heat = {"x": "sensor.latency", "y": "control.friction_compensation",
-            "z": "stick_fraction", "rows": None, "columns": None, "statistic": "mean"}
+            "z": "stick_fraction", "rows": None, "columns": None}
     fig = map_figure(_sweep_frame(), heat)
     ax = fig.axes[0]
     assert [t.get_text() for t in ax.get_yticklabels()] == ["false", "true"]
@@ -167,6 +167,7 @@ def test_sweep_map_shows_booleans_as_in_the_sweep_file():
     assert ax.get_ylabel() == "control.friction_compensation"
     assert "sensor.seed (2 values)" in fig.get_suptitle()
     assert fig.axes[-1].get_ylabel() == "stick_fraction (1)"  # the colour bar
+    assert "the mean over" in fig.get_suptitle()  # the statistic's default
 
 
 def _random_frame(n=200):

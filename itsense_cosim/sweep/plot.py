@@ -72,8 +72,8 @@ def map_figure(frame: pd.DataFrame, heat: dict):
     """Each metric of ``heat["z"]`` coloured over the grid of ``heat["x"]`` and ``heat["y"]``.
 
     A row of panels per metric and value of ``heat["rows"]``, a column per value of
-    ``heat["columns"]``; each cell is the ``heat["statistic"]`` (``"mean"`` or ``"max"``)
-    over the points in it, the keys not shown and, for a key of more than
+    ``heat["columns"]``; each cell is the ``heat["statistic"]`` (``"mean"``, the default, or
+    ``"max"``) over the points in it, the keys not shown and, for a key of more than
     :data:`MAX_LEVELS` values, its bin (the figure's title names them). Failed points are
     left out, empty cells stay blank; each metric has its own colour bar.
 
@@ -83,7 +83,7 @@ def map_figure(frame: pd.DataFrame, heat: dict):
         The sweep's table, as for :func:`sweep_figure`.
     heat : dict
         The sweep file's ``[map]`` table: ``x``, ``y``, ``z`` (a metric or a list of
-        them), ``rows``, ``columns`` and ``statistic``.
+        them), ``rows``, ``columns`` and, optionally, ``statistic``.
 
     Returns
     -------
@@ -93,6 +93,7 @@ def map_figure(frame: pd.DataFrame, heat: dict):
     from matplotlib.figure import Figure
 
     metrics = [heat["z"]] if isinstance(heat["z"], str) else list(heat["z"])
+    heat = {**heat, "statistic": heat.get("statistic", "mean")}
     _check_metrics(frame, metrics, "map.z")
     ok = frame[frame["status"] == "ok"]
     x, y = _axis(ok, heat["x"]), _axis(ok, heat["y"])
