@@ -21,7 +21,8 @@ from itsense_cosim.benchmarks.baselines import master_seconds, solve_ivp_seconds
 from itsense_cosim.benchmarks.loop import fused_run, sensitivity
 from itsense_cosim.benchmarks.mujoco_finger import finger_mjcf, mujoco_seconds
 from itsense_cosim.benchmarks.noise_seeds import METRICS, seed_study
-from itsense_cosim.benchmarks.sweeps import throughput
+from itsense_cosim.benchmarks.sweeps import steady_rate, throughput, whole_rounds
+from itsense_cosim.compiled.lanes import LANES
 
 
 def _reported(rows):
@@ -103,18 +104,31 @@ def test_sensitivity_is_linear_and_starts_at_the_contact_stiffness():
 
 
 def test_sweep_throughput_runs_on_one_and_two_workers():
-    """Four points of 50 ms on one worker and on two: every point completes and the
-    efficiency is T1 / (2 T2), a ratio of the two measured wall times. The 10,000 points
-    are the start plus 10,000 at the marginal rate, the start what the four-point sweep
-    took beyond that rate."""
+    """Four points asked of 50 ms, on one worker and on two: they are rounded up to three
+    rounds of full batches, every point completes and the efficiency is T1 / (2 T2), a
+    ratio of the two measured wall times. The 10,000 points are the start plus 10,000 at
+    the marginal rate, the start what the sweep took beyond that rate."""
     out = throughput(points=4, duration=0.05, workers=2)
     json.dumps(out)
-    assert out["workers_1"]["ok"] == out["workers_2"]["ok"] == 4
+    assert out["points"] == whole_rounds(4, 2) == 3 * 2 * LANES
+    assert out["workers_1"]["ok"] == out["workers_2"]["ok"] == out["points"]
     assert out["efficiency"] == (out["workers_1"]["wall_s"]
                                  / (2 * out["workers_2"]["wall_s"]))
     rate, start = out["marginal_points_per_s"], out["start_s"]
     assert rate > 0 and 0 <= start <= out["workers_2"]["wall_s"]
     assert out["seconds_for_10000_points"] == pytest.approx(start + 10_000 / rate)
+
+
+def test_steady_rate_leaves_the_first_round_out():
+    """Against a made-up sweep: a first round of 16 points finishing at 3 s (the start),
+    then 16 points every 0.5 s: 32 points per second, whatever the start took; None for a
+    sweep of one round or no time after it."""
+    finished = np.repeat(3.0 + 0.5 * np.arange(5), 16)
+    assert steady_rate(finished[::-1], 16) == pytest.approx(32.0)
+    assert steady_rate(finished + 7.0, 16) == pytest.approx(32.0)
+    assert steady_rate(finished[:16], 16) is None
+    assert steady_rate(np.full(32, 3.0), 16) is None
+    assert whole_rounds(161, 2) == 176 and whole_rounds(1, 1) == 3 * LANES
 
 
 def test_mujoco_finger_runs_or_is_absent():

@@ -387,9 +387,9 @@ def _parser():
                              "simulate(), sweeps and memory against MuJoCo and the goals")
     parser.add_argument("--repeats", type=int, default=5, metavar="N",
                         help="with --user-wait, the median of N of each (default 5)")
-    parser.add_argument("--sweep-points", type=int, default=100, metavar="N",
-                        help="with --user-wait, sweep points timed on every core "
-                             "(default 100)")
+    parser.add_argument("--sweep-points", type=int, default=160, metavar="N",
+                        help="with --user-wait, sweep points timed on every core, rounded "
+                             "up to whole rounds of full batches (default 160)")
     return parser
 
 

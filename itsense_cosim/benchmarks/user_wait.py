@@ -193,7 +193,7 @@ def in_process(repeats: int, task: dict, mujoco: bool) -> dict:
     return out
 
 
-def run(repeats: int = 5, sweep_points: int = 100) -> dict:
+def run(repeats: int = 5, sweep_points: int = 160) -> dict:
     """Every measurement of the module docstring, as a JSON-ready dict."""
     task, mujoco = _task(), _mujoco_version()
     out = {"scenario": SCENARIO, "duration_s": DURATION, "repeats": repeats,
