@@ -9,6 +9,7 @@ import pytest
 from itsense_cosim.errors import ParameterError, SimulationError
 from itsense_cosim.plant import NOMINAL_Q, build_finger
 from itsense_cosim.plant.integrators import (
+    RK4_STEP,
     fixed_step,
     period_function,
     simulate_fixed,
@@ -72,6 +73,34 @@ def test_stiff_parameters_ros2_stable_rk4_not(model):
     assert _error(model, "ros2", 1e-4, x0, u, p, 0.05) < 1e-7
     with pytest.raises(SimulationError):
         simulate_fixed(fixed_step(model, "rk4", 1e-4), x0, u, p, 500)
+
+
+def test_rk4_step_inside_its_stability_bound_at_the_stiff_corner():
+    """Compared with RK4's stability limit (h |lambda| < 2.8): over 2 s at the operating
+    envelope's stiffest corner (3 N on joints of 100 N m/rad, a 15 mm cylinder, sliding at
+    10 mm/s, the loop closed), the stiffness index at the recommended RK4 step stays below
+    1 in every sampled state, in contact and sticking or sliding (0.65 measured)."""
+    from itsense_cosim.scenarios import load_scenario, simulate
+    from itsense_cosim.scenarios.loop import build_loop
+
+    over = {"simulation.scheme": "rk4", "object.placement": "below_fingertip",
+            "control.normal_force": 3.0, "plant.joint1_stiffness": 100.0,
+            "plant.joint2_stiffness": 100.0, "object.radius": 0.015,
+            "control.tangential_speed": 0.01, "duration": 2.0}
+    loop = build_loop(load_scenario("cylinder_38mm", over))
+    series = simulate("cylinder_38mm", progress=False, **over).timeseries
+    rhs = loop.model.rhs
+    x, u, p = (ca.SX.sym(name, rhs.size1_in(i)) for i, name in enumerate("xup"))
+    jac = ca.Function("rhs_jacobian", [x, u, p], [ca.jacobian(rhs(x, u, p), x)])
+    states = series[["q_1", "q_2", "dq_1", "dq_2", "theta_1", "theta_2", "dtheta_1",
+                     "dtheta_2", "bristle"]].to_numpy()
+    torques = series[["tau_1", "tau_2"]].to_numpy()
+    pressed = np.flatnonzero(series["true_normal_force"].to_numpy() > 1.0)
+    assert pressed.size > 1000
+    index = [RK4_STEP * np.abs(np.linalg.eigvals(np.asarray(jac(states[k], torques[k],
+                                                                 loop.p_plant)))).max()
+             for k in pressed[::10]]
+    assert max(index) < 1.0
 
 
 def test_period_function_is_repeated_steps(model):

@@ -29,6 +29,7 @@ import numpy as np
 
 from ..compiled.lanes import LANES
 from ..files import atomic_write
+from ..plant.integrators import RECOMMENDED_STEPS
 from ..scenarios.loop import Loop, forget_structures
 from ..scenarios.loop_parameters import plant_overrides
 from ..scenarios.runner import _Run, run_loop
@@ -52,7 +53,7 @@ __all__ = ["main", "run", "scheme_study"]
 
 SCENARIO = "cylinder_38mm"
 CANDIDATES = (("dopri5", 5e-4), ("rk4", 1e-3), ("rk4", 5e-4), ("dopri5", 1e-3),
-              ("rk4", 2.5e-4), ("rk4", 1e-4), ("rk4", 5e-5), ("ros2", 1e-4),
+              ("rk4", 2.5e-4), ("rk4", 2e-4), ("rk4", 1e-4), ("rk4", 5e-5), ("ros2", 1e-4),
               ("linearly_implicit_euler", 1e-4))
 """(scheme, plant step in s) tried; the control period is 1 ms."""
 
@@ -193,11 +194,12 @@ def run(quick: bool = False, seeds: int = 0) -> dict:
     also the noisy loop's statistics over that many noise seeds
     (:func:`~itsense_cosim.benchmarks.noise_seeds.seed_study`, about 30 s a seed)."""
     duration = 1.0 if quick else 10.0
-    candidates = CANDIDATES[:3] + CANDIDATES[7:8] if quick else CANDIDATES
+    candidates = (CANDIDATES[:3] + tuple(c for c in CANDIDATES if c[0] == "ros2")
+                  if quick else CANDIDATES)
     out = {"scenario": SCENARIO, "duration_s": duration, "quick": quick}
     out["schemes"] = scheme_study(duration, candidates, noise=False)
     # The first two candidates, and RK4 at the step of the other scenarios.
-    noisy = [*candidates[:2], ("rk4", 1e-4)]
+    noisy = [*candidates[:2], ("rk4", RECOMMENDED_STEPS["rk4"])]
     out["schemes_noisy_sensor"] = scheme_study(duration, noisy)
     out["schemes_unquantised_noise"] = scheme_study(duration, noisy, force_resolution=0.0,
                                                     torque_resolution=0.0)

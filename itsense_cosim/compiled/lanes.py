@@ -134,7 +134,7 @@ def lane_source(step: ca.Function, lanes: int = LANES, name: str = "lanes_run") 
     """C source of ``name(x0, u, p, xs, ys, periods)`` advancing ``lanes`` copies of ``step``.
 
     Every SX Function in ``step``'s call graph becomes one C function over the lanes, and an
-    MX Function a sequence of calls of them (the plant's ten substeps call one substep), so
+    MX Function a sequence of calls of them (the plant's substeps call one substep), so
     the C stays as compact as CasADi's own; a graph with MX operations beyond inputs,
     outputs, constants, calls and repetitions is expanded to SX first.
 

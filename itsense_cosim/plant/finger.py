@@ -100,8 +100,8 @@ def _tip_parameters(tip: str, chain: Chain) -> list:
 def _release_parameter():
     return Parameter("bristle_release_time", "s", 1e-3, 0.0, math.inf,
                      "Time constant of the bristle relaxing out of contact: 1 ms, short "
-                     "against contact losses seen by a 1 kHz loop, long against the 1e-4 s "
-                     "plant step.", lower_inclusive=False)
+                     "against contact losses seen by a 1 kHz loop, long against the plant "
+                     "steps (5e-4 s at most).", lower_inclusive=False)
 
 
 @dataclass(frozen=True)

@@ -5,10 +5,14 @@ contact and presliding springs are much stiffer than the joint dynamics. Four sc
 
 ``"rk4"``
     Classical Runge-Kutta, explicit, stable for ``h |lambda|`` below about 2.8. With the
-    finger's default parameters at 1e-4 s it is well inside that bound
-    (:func:`stiffness_index`) and follows CVODES on the ``cylinder_38mm`` run more closely
-    than ROS2 at the same step (``make bench`` gives the figures). Its error there falls
-    only as ``h^2``: the slip reversals bend the right-hand side within a step.
+    finger's parameters over the operating envelope (3 N on stiff 100 N m/rad joints, 10
+    mm/s, sticking or sliding) the stiffness index is at most 0.65 at 2e-4 s
+    (:func:`stiffness_index`), and on an ideal sensor the stick-slip run at that step
+    follows CVODES within 1.6e-6 rad and 4e-5 N over 4 s, as closely as DOPRI5 at 5e-4 s
+    in the link angles (``make bench`` gives the figures for ``cylinder_38mm``). On a
+    quantising sensor the runs part after a breakaway at any step, and the envelope's
+    metrics at 2e-4 s are as close to DOPRI5's as at 1e-4 s. Its error falls only as
+    ``h^2`` where the slip reverses, which bends the right-hand side within a step.
 ``"ros2"``
     The two-stage linearly implicit Rosenbrock method of Verwer, Spee, Blom & Hundsdorfer
     (SIAM J. Sci. Comput. 20(4), 1999)::
@@ -52,9 +56,9 @@ contact and presliding springs are much stiffer than the joint dynamics. Four sc
     default. Its error estimate misses a kink of the right-hand side's first derivative
     (the two orders err alike there); bends like the contact onset's are caught.
 
-Recommended steps for the finger: 5e-4 s with DOPRI5, 1e-4 s with the others (two or ten
-substeps of a 1 kHz control period). Check :func:`stiffness_index` before choosing an
-explicit scheme for other parameters.
+Recommended steps for the finger: 5e-4 s with DOPRI5, 2e-4 s with RK4 and 1e-4 s with the
+implicit schemes (two, five or ten substeps of a 1 kHz control period). Check
+:func:`stiffness_index` before choosing an explicit scheme for other parameters.
 """
 
 import math
@@ -65,14 +69,17 @@ import numpy as np
 
 from ..errors import ParameterError, SimulationError
 
-__all__ = ["SCHEMES", "RECOMMENDED_STEP", "RECOMMENDED_STEPS", "DOPRI5_DEPTH", "DOPRI5_MEMORY",
-           "DOPRI5_RELAX", "ERROR_SCALES", "IntegratorState", "integrator_states",
+__all__ = ["SCHEMES", "RECOMMENDED_STEP", "RK4_STEP", "RECOMMENDED_STEPS", "DOPRI5_DEPTH",
+           "DOPRI5_MEMORY", "DOPRI5_RELAX", "ERROR_SCALES", "IntegratorState", "integrator_states",
            "fixed_step", "period_function", "plant_period", "simulate_fixed",
            "simulate_reference", "stiffness_index"]
 
 SCHEMES = ("ros2", "linearly_implicit_euler", "rk4", "dopri5")
 RECOMMENDED_STEP = 1e-4
-"""Plant step (s) recommended for the finger with RK4, ROS2 and linearly implicit Euler."""
+"""Plant step (s) recommended for the finger with ROS2 and linearly implicit Euler."""
+
+RK4_STEP = 2e-4
+"""Plant step (s) recommended for the finger with RK4 (see the module notes)."""
 
 DOPRI5_DEPTH = 8
 """Bisections of a DOPRI5 step at most: 5e-4 s down to 2 us."""
@@ -86,7 +93,7 @@ DOPRI5_RELAX = 0.02
 """Error ratio below which the next DOPRI5 step starts a level up: a step twice as long
 errs about 32 times more (fifth order), so below 1/32 with a margin."""
 
-RECOMMENDED_STEPS = {"dopri5": 5e-4, "rk4": RECOMMENDED_STEP, "ros2": RECOMMENDED_STEP,
+RECOMMENDED_STEPS = {"dopri5": 5e-4, "rk4": RK4_STEP, "ros2": RECOMMENDED_STEP,
                      "linearly_implicit_euler": RECOMMENDED_STEP}
 """Plant step (s) recommended for the finger per scheme: a scenario's default."""
 
@@ -526,7 +533,7 @@ def simulate_reference(model_or_rhs, x0, u, p, t_grid, rtol: float = 1e-10,
     return out
 
 
-def stiffness_index(model_or_rhs, x, u, p, dt: float = RECOMMENDED_STEP) -> float:
+def stiffness_index(model_or_rhs, x, u, p, dt: float = RK4_STEP) -> float:
     """``dt * max |eig(df/dx)|`` at one point: explicit RK4 needs it below about 2.8.
 
     Parameters

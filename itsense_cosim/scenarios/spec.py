@@ -309,7 +309,7 @@ def _simulation_section(scheme: str) -> Section:
                             upper=0.01, lower_open=True, description="plant integration "
                             "step (the longest for dopri5); the control period must be "
                             "a whole multiple of it. Default: the scheme's recommended "
-                            "step, 5e-4 s for dopri5, 1e-4 s for the others"),
+                            "step, 5e-4 s for dopri5, 2e-4 s for rk4, 1e-4 s for the others"),
         "plant": Field("str", "native", choices=PLANT_RUNS, description="'native': the "
                        "plant is compiled into the loop; 'fmu': it runs as a "
                        "Co-Simulation FMU under the co-simulation master"),
