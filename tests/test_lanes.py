@@ -276,16 +276,20 @@ def _assert_final_is_the_last_state(lanes, x0, u, p):
 @pytest.mark.parametrize("periods", [1, 2, 5])
 def test_final_keeps_the_last_state_and_which_were_finite(periods):
     """Over one, two and five periods (the rolling slots both ways), compiled, with lanes
-    whose state turns NaN (the log of a negative state) beside finite ones."""
+    whose state turns NaN (the log of a negative state) or holds an infinity of either
+    sign beside finite ones."""
     x, u, p = ca.SX.sym("x", 3), ca.SX.sym("u", 2), ca.SX.sym("p", 2)
     step = ca.Function("logs", [x, u, p], [ca.vertcat(ca.log(x[0]) + 1.0, x[1:] + u[0] * p),
                                            x[0:2]], ["x", "u", "p"], ["x_next", "y"])
     x0, u0, p0 = _inputs(3, periods)
     x0[0] = np.abs(x0[0]) + 3.0
     x0[0, ::3] = -1.0  # NaN from the first period on
+    x0[1, 1::3] = np.inf
+    x0[2, 2] = -np.inf
     lanes = Lanes(step)
     _assert_final_is_the_last_state(lanes, x0, u0, p0)
-    assert not lanes.final(x0, u0, p0)[2][:, 0].any() and lanes.final(x0, u0, p0)[2][:, 1].all()
+    finite = lanes.final(x0, u0, p0)[2]
+    assert not finite[:, :3].any() and finite[:, 5].all()
 
 
 def test_without_a_vector_math_library_lanes_compile_scalar(monkeypatch):

@@ -110,11 +110,14 @@ int {name}(const double* x0, const double* u, const double* p, double* xs, doubl
                           h}};
     double* res[] = {{xs + (t % slots) * {nx} * W, ys + t * {ny} * W}};
     {top}(arg, res);
-    for (int k = 0; k < W; ++k) {{
-      int ok = 1;
-      for (int j = 0; j < {nx}; ++j) ok &= isfinite(res[0][j * W + k]) != 0;
-      finite[t * W + k] = ok;
-    }}
+    /* x * 0 is +-0 for a finite x and NaN otherwise, so a lane's sum of them is 0 exactly
+       when its whole state is finite: one pass the compiler vectorises over the lanes,
+       where a test per value, lane after lane, took a fifth of the period. */
+    double zero[W];
+    for (int k = 0; k < W; ++k) zero[k] = 0.0;
+    for (int j = 0; j < {nx}; ++j)
+      for (int k = 0; k < W; ++k) zero[k] += res[0][j * W + k] * 0.0;
+    for (int k = 0; k < W; ++k) finite[t * W + k] = zero[k] == 0.0;
   }}
   free(h);
   return 0;
