@@ -26,7 +26,9 @@ def _every_operation():
         ca.cosh(0.3 * c), ca.asin(ca.sin(a)), ca.acos(ca.cos(b)), ca.atan(c), ca.asinh(a),
         ca.acosh(1 + b * b), ca.atanh(0.5 * ca.tanh(c)), ca.erf(a), ca.log1p(b * b),
         ca.expm1(0.1 * c), ca.hypot(a, b), ca.fmod(a, 0.3 + b * b), ca.copysign(a, b),
-        1 / (1 + c * c), -a, 2 * b, a * a, ca.inf * (a > 10), p[1] ** 1.5)
+        1 / (1 + c * c), -a, 2 * b, a * a, ca.inf * (a > 10), p[1] ** 1.5,
+        # The input first: fmin and fmax with a NaN either side, the logic on a NaN.
+        ca.fmin(u[0], a), ca.fmax(u[1], b), ca.logic_and(u[0], b), ca.logic_or(u[1], 0 * a))
     x_next = x + 1e-3 * ca.vertcat(b, -a, u[0] * c)
     return ca.Function("every_op", [x, u, p], [x_next, y], ["x", "u", "p"], ["x_next", "y"])
 

@@ -59,7 +59,7 @@ _BINARY = {
     ca.OP_POW: "pow({0},{1})", ca.OP_CONSTPOW: "pow({0},{1})", ca.OP_ATAN2: "atan2({0},{1})",
     ca.OP_FMIN: "FMIN({0},{1})", ca.OP_FMAX: "FMAX({0},{1})", ca.OP_LT: "{0}<{1}",
     ca.OP_LE: "{0}<={1}", ca.OP_EQ: "{0}=={1}", ca.OP_NE: "{0}!={1}",
-    ca.OP_AND: "({0}!=0)&({1}!=0)", ca.OP_OR: "({0}!=0)|({1}!=0)",
+    ca.OP_AND: "({0}!=0)?(({1}!=0)?1.:0.):0.", ca.OP_OR: "({0}!=0)?1.:(({1}!=0)?1.:0.)",
     ca.OP_IF_ELSE_ZERO: "IF_ELSE_ZERO({0},{1})", ca.OP_COPYSIGN: "copysign({0},{1})",
     ca.OP_FMOD: "fmod({0},{1})", ca.OP_HYPOT: "hypot({0},{1})",
 }
@@ -85,9 +85,11 @@ _PRELUDE = """\
 #include <stdlib.h>
 #include <string.h>
 #define W {lanes}
-/* CasADi's fmax/fmin: the other argument when one is NaN, without a branch. */
-static inline double FMAX(double x, double y) {{ int c = (x > y) | (y != y); return c ? x : y; }}
-static inline double FMIN(double x, double y) {{ int c = (x < y) | (y != y); return c ? x : y; }}
+/* CasADi's fmax/fmin: the other argument when one is NaN, without a branch. Selects of
+   doubles only: GCC's vectoriser gives up on a whole loop at an int mask of two
+   comparisons that a later comparison reads (as the logical operators below avoid too). */
+static inline double FMAX(double x, double y) {{ double m = x > y ? x : y; return y != y ? x : m; }}
+static inline double FMIN(double x, double y) {{ double m = x < y ? x : y; return y != y ? x : m; }}
 static inline double SIGN(double x) {{ return x < 0 ? -1. : x > 0 ? 1. : x; }}
 /* c ? x : 0 as a mask, so that x is computed in every lane instead of under a branch the
    vectoriser cannot convert (a transcendental call inside it). */
