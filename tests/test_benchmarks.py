@@ -125,6 +125,7 @@ def test_steady_rate_leaves_the_first_round_out():
     sweep of one round or no time after it."""
     finished = np.repeat(3.0 + 0.5 * np.arange(5), 16)
     assert steady_rate(finished[::-1], 16) == pytest.approx(32.0)
+    assert type(steady_rate(finished, 16)) is float  # JSON-ready
     assert steady_rate(finished + 7.0, 16) == pytest.approx(32.0)
     assert steady_rate(finished[:16], 16) is None
     assert steady_rate(np.full(32, 3.0), 16) is None

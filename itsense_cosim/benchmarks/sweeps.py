@@ -90,7 +90,7 @@ def steady_rate(finished: np.ndarray, first_round: int) -> float | None:
     if finished.size <= first_round:
         return None
     span = finished[-1] - finished[first_round - 1]
-    return (finished.size - first_round) / span if span > 0 else None
+    return float((finished.size - first_round) / span) if span > 0 else None
 
 
 def _timed_sweep(points: int, duration: float, workers: int):
