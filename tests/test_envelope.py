@@ -134,19 +134,41 @@ def test_a_modelled_latency_below_zero_names_the_key():
 def test_a_held_compensated_slide_meets_the_margins_once_the_compensation_fades():
     """Held (envelope point 7 at 6 s: 15 mm explored in 3.2 s), the tip sticks and the
     compensation is a positive feedback of the friction the servo applies, of gain g: kept
-    at g = 0.9, the position loop's gain may rise only about 1/g, between 20 log10(1/0.9) =
-    0.9 dB and 20 log10(1/0.8) = 1.9 dB (the servo's own stiffness adds a little); faded
-    out (the default), the state meets PM 45 deg and GM 6 dB both ways in both channels."""
+    at g = 0.9 with the position integral still winding against the stuck tip, the
+    position loop's gain may rise only about 1/g, between 20 log10(1/0.9) = 0.9 dB and
+    20 log10(1/0.8) = 1.9 dB (the servo's own stiffness adds a little); faded out and the
+    integral stopped (the defaults), the state meets PM 45 deg and GM 6 dB both ways in
+    both channels."""
     from itsense_cosim.design.margin_map import margin_rows
 
     point = envelope_points(200, 1)[7]
     assert point["control.friction_compensation"]
-    kept = margin_rows({**point, "control.hold_compensation_gain": 0.9}, 7, {}, times=(6.0,))
+    kept = margin_rows({**point, "control.hold_compensation_gain": 0.9,
+                        "control.hold_integration": 1.0}, 7, {}, times=(6.0,))
     faded = margin_rows(point, 7, {}, times=(6.0,))
     assert {r["phase"] for r in kept + faded} == {3}
     rise = next(r["gain_rise_db"] for r in kept if r["channel"] == "position")
     assert 20 * np.log10(1 / 0.9) < rise < 20 * np.log10(1 / 0.8)
     assert all(r["meets"] for r in faded)
+
+
+def test_a_held_slide_keeps_its_contact_without_winding_against_stiction():
+    """Envelope point 112 at noise seed 4 (1.96 N, compensated, stiff joints): held after
+    its 15 mm, the tip sticks short of the target. Compared with the same run whose position
+    integral keeps winding while it holds: there the tangential load creeps up to 82 % of
+    the normal force over 4.7 s until the tip breaks away at up to 0.18 m/s and the contact
+    is lost (RMS error 5.6 % of f_d); with the integral stopped (the default) the normal
+    force stays within 10 % of f_d to the end and the RMS error within 1 %."""
+    point = {**envelope_points(200, 1)[112], "sensor.seed": 4}
+    assert point["control.friction_compensation"]
+    f_d = point["control.normal_force"]
+    winding = simulate("cylinder_38mm", progress=False,
+                       **{**point, "control.hold_integration": 1.0})
+    held = simulate("cylinder_38mm", progress=False, **point)
+    assert winding.timeseries["true_normal_force"].to_numpy()[3000:].min() < 0.1 * f_d
+    force = held.timeseries["true_normal_force"].to_numpy()[3000:]
+    assert np.abs(force - f_d).max() < 0.1 * f_d
+    assert held.summary["normal_force_rms_error_N"] < 0.01 * f_d
 
 
 @pytest.mark.parametrize("name", ["sphere_3d", "ellipsoid_3d", "cylinder_3d_tilted"])

@@ -204,6 +204,11 @@ def _sensing_parameters() -> tuple:
           "the positive feedback of the friction the servo itself applies, which leaves the "
           "loop about 1 / compensation_gain of gain margin, and there is no breakaway left to "
           "speed up"),
+        P("hold_integration", "1", 0.0, 0.0, 1.0, "fraction of the position error the "
+          "position law integrates once a slide holds (phase hold): static friction holds the "
+          "tip short of its target, and an integral that kept winding against it would push "
+          "until the tip breaks away and jolts the contact force (a hunting limit cycle, "
+          "Armstrong and Amin 1996); 0 keeps the integral's push as the slide left it"),
         P("hold_fade", "s", 0.3, 0.0, 10.0, "time over which the compensation gain falls to "
           "hold_compensation_gain on entering hold, so the tangential load falls without a "
           "jolt", lower_inclusive=False),
@@ -540,7 +545,8 @@ def _position_law(model: _Model, phases, normal, position, jac, jac_w, theta) ->
     """Eqs. 3-4: the position law's PID torque ``tau_q`` (N m) with its next states.
 
     The target's offset in the tangent plane (or, rolling, the rotation error) goes through
-    the damped pseudo-inverse to joint errors ``delta_q``, on which the PID acts.
+    the damped pseudo-inverse to joint errors ``delta_q``, on which the PID acts; while
+    holding, the integral takes ``hold_integration`` of them.
     """
     P, X, period = model.P, model.X, model.period
     in_contact, moving = phases["in_contact"], phases["moving"]
@@ -565,10 +571,12 @@ def _position_law(model: _Model, phases, normal, position, jac, jac_w, theta) ->
     weights = ca.vertcat(ca.DM.ones(3), rolling * P["roll_length"] * ca.DM.ones(3))
     inverse = damped_pseudo_inverse(ca.vertcat(jac, jac_w), P["jacobian_damping"], weights)
     delta_q = ca.mtimes(inverse, ca.vertcat(delta, roll_error))
+    holding = phases["next_phase"] == 3
     tau_q, q_int, q_prev, q_der = pid_update(
         delta_q, X["pos_int"], X["pos_prev"], X["pos_der"],
         (P["position_kp"] * _force_schedule(P), P["position_ki"], P["position_kd"],
-         P["position_tf"]), period, P["integral_limit"], 1.0)
+         P["position_tf"]), period, P["integral_limit"], 1.0,
+        integrated=ca.if_else(holding, P["hold_integration"], 1.0) * delta_q)
     return dict(tau_q=tau_q, target=target, roll_error=roll_error, pos_int=q_int,
                 pos_prev=q_prev, pos_der=q_der)
 
