@@ -323,9 +323,9 @@ class Reconstruction:
         return estimator.estimate().homogeneous()
 
     def _converged_time(self):
-        # All the methods' records are read in one pass: the history reads them next.
-        radius = recorded_radii_together(self.estimators.values())[
-            list(self.estimators).index(self.primary)]
+        # The scenario's method's records alone: a run that saves its history reads the
+        # others' then (the ones read are kept), and one that does not never pays for them.
+        radius = self.estimators[self.primary].recorded_radii()
         if not radius.size:
             return math.nan
         bad = ~(np.abs(radius - self.true_radius) <= CONVERGED_WITHIN)  # NaN counts as bad
