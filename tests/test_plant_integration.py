@@ -89,16 +89,12 @@ def test_rk4_step_inside_its_stability_bound_at_the_stiff_corner():
             "control.tangential_speed": 0.01, "duration": 2.0}
     loop = build_loop(load_scenario("cylinder_38mm", over))
     series = simulate("cylinder_38mm", progress=False, **over).timeseries
-    rhs = loop.model.rhs
-    x, u, p = (ca.SX.sym(name, rhs.size1_in(i)) for i, name in enumerate("xup"))
-    jac = ca.Function("rhs_jacobian", [x, u, p], [ca.jacobian(rhs(x, u, p), x)])
     states = series[["q_1", "q_2", "dq_1", "dq_2", "theta_1", "theta_2", "dtheta_1",
                      "dtheta_2", "bristle"]].to_numpy()
     torques = series[["tau_1", "tau_2"]].to_numpy()
     pressed = np.flatnonzero(series["true_normal_force"].to_numpy() > 1.0)
     assert pressed.size > 1000
-    index = [RK4_STEP * np.abs(np.linalg.eigvals(np.asarray(jac(states[k], torques[k],
-                                                                 loop.p_plant)))).max()
+    index = [stiffness_index(loop.model, states[k], torques[k], loop.p_plant, RK4_STEP)
              for k in pressed[::10]]
     assert max(index) < 1.0
 

@@ -61,6 +61,7 @@ implicit schemes (two, five or ten substeps of a 1 kHz control period). Check
 :func:`stiffness_index` before choosing an explicit scheme for other parameters.
 """
 
+import functools
 import math
 from typing import NamedTuple
 
@@ -545,10 +546,16 @@ def stiffness_index(model_or_rhs, x, u, p, dt: float = RK4_STEP) -> float:
     dt : float
         Step (s).
     """
-    rhs = _rhs_of(model_or_rhs)
+    jac = _rhs_jacobian(_rhs_of(model_or_rhs))
+    eig = np.linalg.eigvals(np.asarray(jac(x, u, p), dtype=float))
+    return float(dt * np.abs(eig).max())
+
+
+@functools.lru_cache(maxsize=8)
+def _rhs_jacobian(rhs: ca.Function) -> ca.Function:
+    """``df/dx`` of ``rhs`` as a Function of ``(x, u, p)``, built once per Function: a
+    check along a run evaluates it at many states."""
     xs = ca.SX.sym("x", rhs.size1_in(0))
     u_s = ca.SX.sym("u", rhs.size1_in(1))
     p_s = ca.SX.sym("p", rhs.size1_in(2))
-    jac = ca.Function("rhs_jacobian", [xs, u_s, p_s], [ca.jacobian(rhs(xs, u_s, p_s), xs)])
-    eig = np.linalg.eigvals(np.asarray(jac(x, u, p), dtype=float))
-    return float(dt * np.abs(eig).max())
+    return ca.Function("rhs_jacobian", [xs, u_s, p_s], [ca.jacobian(rhs(xs, u_s, p_s), xs)])
