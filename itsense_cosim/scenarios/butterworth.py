@@ -16,7 +16,7 @@ from ..errors import ParameterError
 
 __all__ = ["highpass_sections", "filtfilt", "padding"]
 
-_BLOCK = 32
+_BLOCK = 64
 """Samples a section advances per matrix product (see :func:`_section`)."""
 
 
@@ -160,17 +160,17 @@ def _section(block: _Block, x: np.ndarray, s0: np.ndarray) -> np.ndarray:
 
     The recursion advances :data:`_BLOCK` samples per step: a block's outputs are its start
     state through ``C a^k`` plus its inputs through the lower-triangular Toeplitz matrix of
-    the impulse response, so a signal of n samples takes n / 32 steps in Python instead of
-    n.
+    the impulse response, so a signal of n samples takes n / 64 steps in Python instead of
+    n. Both products are BLAS products, a fraction of the cost of einsum's loops; the native
+    runs (:mod:`~itsense_cosim.scenarios.runner`) hold BLAS to one thread, so products this
+    small do not start its threads.
     """
     n, size = x.size, _BLOCK
     blocks = -(-n // size)
     inputs = np.zeros(blocks * size)
     inputs[:n] = x
     inputs = inputs.reshape(blocks, size)
-    # einsum rather than matmul: a BLAS product this small can spend milliseconds starting
-    # threads on a loaded machine.
-    forced = np.einsum("bj,jk->bk", inputs, block.forcing)
+    forced = inputs @ block.forcing
     # The one sequential part, on Python floats: a numpy product of a 2 x 2 matrix costs
     # ten times as much as the arithmetic.
     j00, j01, j10, j11 = block.jump
@@ -180,6 +180,6 @@ def _section(block: _Block, x: np.ndarray, s0: np.ndarray) -> np.ndarray:
         starts.append((u, v))
         u, v = j00 * u + j01 * v + f0, j10 * u + j11 * v + f1
     states = np.array(starts)
-    out = np.einsum("bj,ij->bi", inputs, block.toeplitz)
+    out = inputs @ block.toeplitz.T
     out += states[:, :1] * block.observed[:, 0] + states[:, 1:] * block.observed[:, 1]
     return out.ravel()[:n]
