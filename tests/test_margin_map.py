@@ -15,7 +15,16 @@ import pandas as pd
 import pytest
 
 from itsense_cosim.design.envelope import envelope_points
-from itsense_cosim.design.margin_map import main, margin_rows, summary_lines, write_margin_map
+from itsense_cosim.design.margin_map import (
+    CAUSES,
+    GAIN_MARGIN_DB,
+    GROWTH_LIMIT,
+    PHASE_MARGIN_DEG,
+    main,
+    margin_rows,
+    summary_lines,
+    write_margin_map,
+)
 from itsense_cosim.design.margins import gain_margins_both_ways
 from itsense_cosim.errors import ParameterError
 
@@ -86,7 +95,8 @@ def test_rows_of_an_envelope_point_agree_with_python_control(rows):
             assert abs(r["gain_margin_db"]) == pytest.approx(nearer, abs=0.1)
         assert r["meets"] == (r["stable"] and r["phase_margin_deg"] >= 45
                               and nearer >= 6)
-    assert len(summary_lines(rows)) == 2 + min(5, sum(r["stable"] for r in rows))
+    assert len(summary_lines(rows)) == 4 + min(5, sum(r["stable"] for r in rows))
+    assert all(r["cause"] == "" if r["meets"] else r["cause"] in CAUSES for r in rows)
 
 
 def test_a_state_without_a_linearisation_is_a_row_of_nan_margins(rows, monkeypatch):
@@ -117,6 +127,45 @@ def test_a_state_without_a_linearisation_is_a_row_of_nan_margins(rows, monkeypat
     assert "1 without a linearisation" in summary_lines(rows + kept)[0]
 
 
+def _meets_with(point, overrides, time) -> dict:
+    """Per channel, whether the state of ``point``'s run at ``time`` meets the targets in the
+    loop built from the scenario with ``overrides`` on top: the cause removed by its keys,
+    not by patching the parameter vector as miss_causes does."""
+    from itsense_cosim.design.loop_design import design_loop
+    from itsense_cosim.design.margin_map import BASE_SCENARIO
+    from itsense_cosim.design.margins import broken_loop, margins_at, run_states
+
+    (x,) = run_states(design_loop(BASE_SCENARIO, point), [time])
+    loop = design_loop(BASE_SCENARIO, {**point, **overrides})
+    return {channel: (math.log(m.spectral_radius) / loop.period <= GROWTH_LIMIT
+                      and m.phase_margin_deg >= PHASE_MARGIN_DEG
+                      and min(m.gain_rise_db, m.gain_fall_db) >= GAIN_MARGIN_DB)
+            for channel, m in margins_at(loop, broken_loop(loop), x).items()}
+
+
+def test_a_miss_is_put_down_to_the_cause_whose_removal_meets_the_targets():
+    """At 1 s, point 2 (compensated, creeping at 0.2 mm/s) misses in the position channel
+    by eq. 5's term, and point 20 (uncompensated, sliding at 2.2 mm/s, just above the
+    Stribeck speed) in both channels by the friction's fall with speed. Checked against the
+    same states linearised in loops built with that cause removed by scenario keys; the
+    shipped map (design/margin_map.csv) gives the same causes."""
+    points = envelope_points(200, 1)
+    compensated = {r["channel"]: r for r in margin_rows(points[2], 2, {}, times=(1.0,))}
+    assert compensated["force"]["meets"] and compensated["force"]["cause"] == ""
+    assert compensated["position"]["cause"] == "eq5"
+    assert _meets_with(points[2], {"control.compensation_gain": 0.0}, 1.0)["position"]
+    sliding = margin_rows(points[20], 20, {}, times=(1.0,))
+    assert [r["cause"] for r in sliding] == ["stribeck", "stribeck"]
+    mu_c = points[20]["plant.friction_mu_c"]
+    assert all(_meets_with(points[20], {"plant.friction_mu_s": mu_c}, 1.0).values())
+    assert "eq5 0, stribeck 1" in summary_lines(sliding)[1]
+    shipped = pd.read_csv(Path(__file__).resolve().parents[1] / "design" / "margin_map.csv")
+    for row in [*compensated.values(), *sliding]:
+        (mine,) = shipped[(shipped["point"] == row["point"]) & (shipped["time"] == 1.0)
+                          & (shipped["channel"] == row["channel"])].to_dict("records")
+        assert (mine["cause"] if isinstance(mine["cause"], str) else "") == row["cause"]
+
+
 def test_bad_point_counts_are_refused(tmp_path, capsys):
     with pytest.raises(ParameterError, match="points"):
         write_margin_map(tmp_path / "m.csv", points=0)
@@ -138,6 +187,7 @@ def test_the_shipped_margin_map_is_the_present_design():
             (mine,) = shipped[(shipped["point"] == index) & (shipped["time"] == 1.0)
                               & (shipped["channel"] == row["channel"])].to_dict("records")
             assert mine["stable"] == row["stable"] and mine["meets"] == row["meets"]
+            assert (mine["cause"] if isinstance(mine["cause"], str) else "") == row["cause"]
             for key in ("phase_margin_deg", "gain_rise_db", "gain_fall_db", "mode_hz"):
                 assert mine[key] == pytest.approx(row[key], abs=1e-3), (index, key)
             assert mine["disk_margin"] == pytest.approx(row["disk_margin"], rel=1e-4)
