@@ -406,8 +406,15 @@ def _sweep_outcome(frame, out: Path, allow_failures: bool) -> int:
     1 when a point failed (0 with ``allow_failures``) or could not run, else 0.
     """
     counts = ", ".join(f"{n} {status}" for status, n in frame["status"].value_counts().items())
+    resumed, set_aside = frame.attrs.get("resumed", 0), frame.attrs.get("set_aside", 0)
+    if resumed:
+        counts += f"; {resumed} of them from an earlier run in this folder"
     table = out / "results.csv"
     print(f"{len(frame)} points ({counts}): {out / 'results.parquet'}, {table}")
+    if set_aside:
+        print(f"note: {out} also holds {set_aside} finished points of another design, "
+              "scenario file or itsense-cosim version; they are not in the table",
+              file=sys.stderr)
     failed = int((frame["status"] == "failed").sum())
     errors = int((frame["status"] == "error").sum())
     if failed:

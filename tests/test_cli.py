@@ -241,7 +241,8 @@ def test_sigterm_stops_a_sweep_as_ctrl_c_does(tmp_path):
 
 def test_a_sweep_with_a_failed_point_exits_1_unless_failures_are_allowed(tmp_path):
     """A link of 1 ng diverges: exit 1 naming the count and the table; --allow-failures
-    exits 0 (here on the resume, which runs nothing), --quiet prints no progress."""
+    exits 0 (here on the resume, which runs nothing and says so), --quiet prints no
+    progress."""
     sweep = tmp_path / "sweep.toml"
     sweep.write_text('scenario = "cylinder_38mm"\n[fixed]\nduration = 0.3\n[grid]\n'
                      '"plant.link2_mass+plant.link2_inertia_zz" = [[0.025, 3.3e-6], '
@@ -256,6 +257,8 @@ def test_a_sweep_with_a_failed_point_exits_1_unless_failures_are_allowed(tmp_pat
                  "--allow-failures")
     assert again.returncode == 0, again.stderr
     assert again.stderr.strip().endswith(f"columns of {out / 'results.csv'}")
+    assert "2 of them from an earlier run in this folder" in again.stdout
+    assert "earlier run" not in first.stdout
     assert pd.read_csv(out / "results.csv")["status"].tolist() == ["ok", "failed"]
 
 

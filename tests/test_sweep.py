@@ -301,9 +301,49 @@ def test_resume_after_an_interruption(scenario_file, direct, tmp_path):
     ids = [p.id for p in spec.plan().points]
     assert not set(seen) & {pid for pid, _ in resumed}
     assert [done for _, done in resumed] == [3, 4]
+    assert frame.attrs == {"resumed": 2, "set_aside": 0}
     assert list(frame["id"]) == ids
     assert sorted(_raw_ids(tmp_path)) == sorted(ids)
     _check_against_direct(frame, direct)
+
+
+def test_another_version_of_the_code_runs_every_point_again(scenario_file, tmp_path,
+                                                            monkeypatch):
+    """A folder's rows computed by other code (here a changed digest of it) are not taken
+    again: every point runs anew, and the rows of the old ids are counted as set aside."""
+    from itsense_cosim.sweep import spec as spec_module
+
+    first = run_sweep(_spec(scenario_file), tmp_path, executor="serial", progress=False)
+    monkeypatch.setattr(spec_module, "code_digest", lambda: "another version")
+    ran = []
+    again = run_sweep(_spec(scenario_file), tmp_path, executor="serial",
+                      progress=lambda row, done, total: ran.append(row["id"]))
+    assert not set(first["id"]) & set(again["id"])
+    assert sorted(ran) == sorted(again["id"]) and len(ran) == len(first)
+    assert again.attrs == {"resumed": 0, "set_aside": len(first)}
+
+
+def test_the_code_digest_covers_the_code_and_not_the_scenarios(tmp_path):
+    """A copy of the package's code gives its digest; an edited comment in a module changes
+    it; scenario files (hashed with each point) and byte code do not. Each digest is
+    computed anew (the cached one is the running package's)."""
+    import shutil
+    from pathlib import Path
+
+    import itsense_cosim
+    from itsense_cosim.sweep.spec import code_digest
+
+    digest = code_digest.__wrapped__
+    copy = tmp_path / "itsense_cosim"
+    shutil.copytree(Path(itsense_cosim.__file__).resolve().parent, copy,
+                    ignore=shutil.ignore_patterns("__pycache__"))
+    assert digest(copy) == code_digest()
+    (copy / "extra.toml").write_text("duration = 1.0\n")
+    (copy / "stale.pyc").write_bytes(b"\0")
+    assert digest(copy) == code_digest()
+    module = copy / "sweep" / "spec.py"
+    module.write_text(module.read_text() + "# an edit\n")
+    assert digest(copy) != code_digest()
 
 
 def test_resume_after_the_process_is_killed(scenario_file, direct, tmp_path):

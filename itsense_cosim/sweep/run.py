@@ -55,7 +55,10 @@ def run_sweep(sweep, out_dir, executor: str = "local", scheduler: str | None = N
     pandas.DataFrame
         One row per finished point in design order: ``id``, ``index``, ``status``,
         ``reason``, ``stopped_at_s``, the varied keys (SI), ``overrides`` and the summary
-        metrics of :func:`itsense_cosim.scenarios.runner.simulate`.
+        metrics of :func:`itsense_cosim.scenarios.runner.simulate`. Its ``attrs`` count the
+        points taken from ``out_dir`` as an earlier run left them (``resumed``) and the
+        finished rows there of points outside this sweep (``set_aside``: another design,
+        scenario file or version of itsense-cosim), which stay in the part files.
 
     Raises
     ------
@@ -75,6 +78,7 @@ def run_sweep(sweep, out_dir, executor: str = "local", scheduler: str | None = N
     store = ResultStore(out_dir)
     finished = store.finished_ids()
     pending = [point for point in plan.points if point.id not in finished]
+    planned = {point.id for point in plan.points}
     report, close = _reporter(progress, Path(spec.source).stem, len(plan.points),
                               len(plan.points) - len(pending))
     buffer = []
@@ -87,6 +91,8 @@ def run_sweep(sweep, out_dir, executor: str = "local", scheduler: str | None = N
         store.append(buffer)
         close()
     frame = store.consolidate([point.id for point in plan.points])
+    frame.attrs["resumed"] = len(plan.points) - len(pending)
+    frame.attrs["set_aside"] = len(finished - planned)
     if spec.plot:
         save_sweep_plot(frame, spec.plot, Path(out_dir) / "plot.png")
     if spec.map:
