@@ -96,10 +96,10 @@ def margin_rows(point: dict, index: int, brokens: dict, times=TIMES) -> list:
     kind = point["object.kind"]
     if kind not in brokens:
         brokens[kind] = broken_loop(loop)
-    rows = []
+    rows, p = [], noise_free(loop)
     for time, x in zip(times, run_states(loop, list(times)), strict=True):
         state = _state(loop, x)
-        margins, linearised = _judged(loop, brokens[kind], x, noise_free(loop))
+        margins, linearised = _judged(loop, brokens[kind], x, p)
         verdicts = {channel: _on_target(loop, m, linearised) for channel, m in margins.items()}
         missed = [channel for channel, (_, meets) in verdicts.items() if not meets]
         causes = miss_causes(loop, brokens[kind], x, missed) if linearised and missed else {}
