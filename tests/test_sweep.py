@@ -314,7 +314,7 @@ def test_another_version_of_the_code_runs_every_point_again(scenario_file, tmp_p
     from itsense_cosim.sweep import spec as spec_module
 
     first = run_sweep(_spec(scenario_file), tmp_path, executor="serial", progress=False)
-    monkeypatch.setattr(spec_module, "code_digest", lambda: "another version")
+    monkeypatch.setattr(spec_module, "source_digest", lambda: "another version")
     ran = []
     again = run_sweep(_spec(scenario_file), tmp_path, executor="serial",
                       progress=lambda row, done, total: ran.append(row["id"]))
@@ -331,19 +331,19 @@ def test_the_code_digest_covers_the_code_and_not_the_scenarios(tmp_path):
     from pathlib import Path
 
     import itsense_cosim
-    from itsense_cosim.sweep.spec import code_digest
+    from itsense_cosim.compiled.structures import source_digest
 
-    digest = code_digest.__wrapped__
+    digest = source_digest.__wrapped__
     copy = tmp_path / "itsense_cosim"
     shutil.copytree(Path(itsense_cosim.__file__).resolve().parent, copy,
                     ignore=shutil.ignore_patterns("__pycache__"))
-    assert digest(copy) == code_digest()
+    assert digest(copy) == source_digest()
     (copy / "extra.toml").write_text("duration = 1.0\n")
     (copy / "stale.pyc").write_bytes(b"\0")
-    assert digest(copy) == code_digest()
+    assert digest(copy) == source_digest()
     module = copy / "sweep" / "spec.py"
     module.write_text(module.read_text() + "# an edit\n")
-    assert digest(copy) != code_digest()
+    assert digest(copy) != source_digest()
 
 
 def test_resume_after_the_process_is_killed(scenario_file, direct, tmp_path):

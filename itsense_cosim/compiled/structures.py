@@ -29,16 +29,25 @@ __all__ = ["stored", "source_digest", "structure_key"]
 _PACKAGE = Path(__file__).resolve().parent.parent
 
 
-@functools.cache
-def source_digest() -> str:
-    """A digest of every ``.py`` file of the package, paths and contents.
+_CODE_SUFFIXES = (".py", ".c", ".h", ".urdf")
+"""The package's files that make up its code: modules, C templates and the built-in fingers.
+The scenarios are data a run reads, hashed where they are read (a sweep's point ids)."""
 
-    What a structure is built from is this code; hashing all of it, rather than the
-    modules one builder happens to call today, cannot miss a dependency.
+
+@functools.cache
+def source_digest(root=None) -> str:
+    """A digest of the package's code: its files of :data:`_CODE_SUFFIXES`, by path and content.
+
+    What a structure is built from, and what computes a sweep's rows, is this code; hashing
+    all of it, rather than the modules one builder happens to call today, cannot miss a
+    dependency. ``root`` is a copy of the package to hash instead of this one; an installed
+    wheel and an editable checkout of the same code give the same digest.
     """
+    root = _PACKAGE if root is None else Path(root)
     digest = hashlib.sha256()
-    for path in sorted(_PACKAGE.rglob("*.py")):
-        digest.update(str(path.relative_to(_PACKAGE)).encode() + b"\0")
+    for path in sorted(p for p in root.rglob("*") if p.suffix in _CODE_SUFFIXES
+                       and "__pycache__" not in p.parts and p.is_file()):
+        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
         digest.update(path.read_bytes() + b"\0")
     return digest.hexdigest()
 

@@ -28,7 +28,6 @@ the base scenario, its overrides and itsense-cosim's own code, so a resumed swee
 the points it has already run, and never takes rows another version of the code computed.
 """
 
-import functools
 import hashlib
 import itertools
 import json
@@ -39,11 +38,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..compiled.structures import source_digest
 from ..errors import ScenarioError
 from ..scenarios.scenario import Scenario, ScenarioNote, load_scenario, read_toml
 
-__all__ = ["SweepSpec", "SweepPlan", "Point", "load_sweep", "sweep_from_dict", "point_id",
-           "code_digest"]
+__all__ = ["SweepSpec", "SweepPlan", "Point", "load_sweep", "sweep_from_dict", "point_id"]
 
 _TOP_KEYS = ("scenario", "description", "fixed", "grid", "random", "plot", "map")
 LINK = "+"
@@ -232,35 +231,14 @@ class SweepPlan:
 def point_id(base: Scenario, overrides: dict) -> str:
     """16 hex digits of SHA-256 over the ``base`` scenario, ``overrides`` and the code.
 
-    The code is :func:`code_digest`'s. The base scenario's content and the code are part of
-    the hash, so editing the scenario file, or running another version of itsense-cosim,
-    makes every point new instead of silently reusing results computed with the old file or
-    code.
+    The code is :func:`~itsense_cosim.compiled.structures.source_digest`'s. The base
+    scenario's content and the code are part of the hash, so editing the scenario file, or
+    running another version of itsense-cosim, makes every point new instead of silently
+    reusing results computed with the old file or code.
     """
-    text = json.dumps({"scenario": base.raw, "overrides": overrides, "code": code_digest()},
+    text = json.dumps({"scenario": base.raw, "overrides": overrides, "code": source_digest()},
                       sort_keys=True, separators=(",", ":"), default=str)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-_CODE_SUFFIXES = (".py", ".c", ".h", ".urdf")
-"""The package's files that decide a point's result; the scenarios are hashed per point."""
-
-
-@functools.cache
-def code_digest(root=None) -> str:
-    """SHA-256 (hex) over itsense-cosim's own code, the package folder ``root``'s.
-
-    ``root`` is by default this package's folder; its files of :data:`_CODE_SUFFIXES` are
-    hashed by their paths in it and their contents. An installed wheel and an editable
-    checkout of the same code give the same digest.
-    """
-    root = Path(__file__).resolve().parents[1] if root is None else Path(root)
-    digest = hashlib.sha256()
-    for path in sorted(p for p in root.rglob("*") if p.suffix in _CODE_SUFFIXES
-                       and "__pycache__" not in p.parts and p.is_file()):
-        digest.update(path.relative_to(root).as_posix().encode() + b"\0")
-        digest.update(path.read_bytes() + b"\0")
-    return digest.hexdigest()
 
 
 def load_sweep(path) -> SweepSpec:
